@@ -1,0 +1,25 @@
+# boiler_ctrl: every target installs what it needs first (tools/setup.sh is idempotent).
+# DDS discovery never leaves this machine, and each run takes a ROS domain of its own.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell echo $$(( $$$$ % 100 + 1 )))
+VENV := .venv
+PY := $(VENV)/bin/python
+CORE := boiler_ctrl
+
+.PHONY: setup test lint unit demo bench clean
+
+setup:
+	@bash tools/setup.sh
+
+lint: setup
+	$(VENV)/bin/ruff check $(CORE) test tools
+	$(VENV)/bin/ruff format --check $(CORE) test tools
+	$(VENV)/bin/mypy $(CORE)
+
+unit: setup
+	$(PY) -m pytest -q test
+
+test: lint unit
+
+clean:
+	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info

@@ -1,0 +1,14 @@
+# Predicted targets for the next step and their affine form in the controllable variables:
+#   predicted = gain @ u + offset, with u ordered as controllable_names.
+# offset already includes the compensation.
+std_msgs/Header header
+builtin_interfaces/Time source_stamp   # stamp of the frame this prediction answers
+string[] target_names
+string[] controllable_names
+float64[] predicted                    # at u = current controllable values, compensated
+float64[] compensation                 # mean of the last S errors, per target
+float64[] gain                         # row-major, len(target_names) x len(controllable_names)
+float64[] offset                       # per target
+string model_sha256
+bool valid                             # false when the predictor could not form a prediction
+string reason                          # why not valid (empty when valid)

@@ -1,0 +1,12 @@
+# The optimizer's answer to one prediction.
+std_msgs/Header header
+builtin_interfaces/Time source_stamp   # stamp of the frame this solution answers
+string[] names                         # controllable names
+float64[] values                       # chosen values (the held values on a fallback)
+float64 objective
+string status                          # solver status text, e.g. "solved", "fallback:max_iter"
+int32 status_code
+uint32 iterations
+float64 solve_time_s
+bool accepted                          # true only when values are a verified solver optimum
+string reason                          # why not accepted (empty when accepted)

@@ -1,0 +1,85 @@
+"""Shared fixtures. Every test run keeps DDS discovery on this machine, in a domain of its own."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
+
+from boiler_ctrl.catalog import Catalog, catalog_from_document, load_catalog
+
+
+@pytest.fixture(scope="session")
+def catalog() -> Catalog:
+    return load_catalog()
+
+
+def small_catalog_document(zones: int = 4, feeders: int = 8, throttles: int = 6) -> dict[str, Any]:
+    """A catalog of a smaller plant, with other counts than the default one."""
+    signals: list[dict[str, Any]] = []
+    for i in range(zones):
+        signals.append(
+            {"name": f"zone_{i}_t", "unit": "degC", "role": "target", "valid": [400, 1800], "kind": "zone_temperature"}
+        )
+    for side in ("a", "b"):
+        signals.append({"name": f"o2_{side}", "unit": "pct", "role": "target", "valid": [0, 21], "kind": "flue_o2"})
+    signals.append({"name": "gen_mw", "unit": "MW", "role": "measured", "valid": [0, 500], "kind": "load"})
+    signals.append({"name": "coal_dem", "unit": "t/h", "role": "measured", "valid": [0, 300], "kind": "coal_demand"})
+    signals.append({"name": "stack_nox", "unit": "mg/Nm3", "role": "measured", "valid": [0, 2500], "kind": "nox"})
+    for i in range(feeders):
+        signals.append(
+            {
+                "name": f"feeder_{i}",
+                "unit": "t/h",
+                "role": "controllable",
+                "valid": [0, 60],
+                "bounds": [4, 40],
+                "max_move_per_tick": 2.0,
+                "kind": "coal_feed",
+            }
+        )
+    for i in range(throttles):
+        signals.append(
+            {
+                "name": f"damper_{i}",
+                "unit": "pct",
+                "role": "controllable",
+                "valid": [0, 100],
+                "bounds": [15, 95],
+                "max_move_per_tick": 4.0,
+                "kind": "air_throttle",
+            }
+        )
+    return {
+        "schema": "boiler_ctrl.catalog/1",
+        "plant": "small-test-unit",
+        "tick_s": 432,
+        "signals": signals,
+        "groups": {
+            "zone_temperatures": [f"zone_{i}_t" for i in range(zones)],
+            "flue_o2": ["o2_a", "o2_b"],
+            "coal_feeders": [f"feeder_{i}" for i in range(feeders)],
+            "air_throttles": [f"damper_{i}" for i in range(throttles)],
+        },
+    }
+
+
+@pytest.fixture
+def small_catalog() -> Catalog:
+    return catalog_from_document(small_catalog_document(), source="small-test-unit")
+
+
+@pytest.fixture
+def write_yaml(tmp_path: Path):  # type: ignore[no-untyped-def]
+    def write(document: Any, name: str = "doc.yaml") -> Path:
+        path = tmp_path / name
+        path.write_text(yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
+        return path
+
+    return write

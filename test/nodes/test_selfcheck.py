@@ -1,0 +1,22 @@
+"""Two rclpy nodes exchange every custom message type (and the SetMode service) over loopback."""
+
+from __future__ import annotations
+
+import rclpy
+
+from boiler_ctrl.nodes.selfcheck import run_round_trip, sample_messages
+
+
+def test_every_custom_message_round_trips():
+    rclpy.init()
+    try:
+        assert run_round_trip(timeout_s=20.0) == []
+    finally:
+        rclpy.try_shutdown()
+    assert {type(m).__name__ for m in sample_messages().values()} == {
+        "PlantFrame",
+        "Prediction",
+        "Solution",
+        "SetpointCommand",
+        "RunInfo",
+    }
