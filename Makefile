@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CORE := boiler_ctrl
 
-.PHONY: setup test lint unit demo bench clean
+.PHONY: setup test lint unit demo bench clean sample
 
 setup:
 	@bash tools/setup.sh
@@ -23,3 +23,8 @@ test: lint unit
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache build *.egg-info
+
+# The committed sample in bags/: 3 plant days of the twin under base control (seed 1).
+sample: setup
+	rm -rf bags/twin_3d bags/twin_3d.csv
+	$(VENV)/bin/boiler-ctrl simulate --days 3 --seed 1 --out bags/twin_3d --csv bags/twin_3d.csv

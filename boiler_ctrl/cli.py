@@ -6,7 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.errors import BoilerCtrlError, RecordingError
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -18,7 +18,88 @@ def build_parser() -> argparse.ArgumentParser:
     check = sub.add_parser("catalog", help="validate a signal catalog and print its summary")
     check.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     check.set_defaults(handler=_cmd_catalog)
+
+    sim = sub.add_parser(
+        "simulate",
+        help="run the digital-twin boiler under base control and write its history as a bag (and CSV)",
+        description="Run the digital twin under today's base control for D plant days; write a rosbag2 "
+        "directory (MCAP) with one PlantFrame per tick, and optionally the same rows as a historian CSV.",
+    )
+    sim.add_argument("--days", type=float, required=True, help="plant days to simulate (positive)")
+    sim.add_argument("--seed", type=int, default=1, help="disturbance seed (same seed, same bytes)")
+    sim.add_argument("--out", required=True, help="bag directory to create (must not exist)")
+    sim.add_argument("--csv", help="also write a historian CSV here")
+    sim.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    sim.set_defaults(handler=_cmd_simulate)
+
+    plot = sub.add_parser("plot", help="draw signals of a bag or CSV over time as a PNG")
+    plot.add_argument("bag", nargs="?", help="bag directory")
+    plot.add_argument("--csv", help="historian CSV instead of a bag")
+    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.add_argument(
+        "--signals",
+        action="append",
+        help="comma-separated signals for one panel (repeatable); default: zone temperatures, O2, load",
+    )
+    plot.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    plot.set_defaults(handler=_cmd_plot)
+
+    bench = sub.add_parser("bench", help="benchmarks: each writes results.json and results.md to --out")
+    bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    twin = bench_sub.add_parser("twin", help="time a 65-day twin simulation (target: under 10 s)")
+    twin.add_argument("--out", required=True, help="folder for results.json and results.md")
+    twin.add_argument("--days", type=float, default=65.0)
+    twin.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    twin.set_defaults(handler=_cmd_bench_twin)
     return parser
+
+
+def _cmd_bench_twin(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import twin
+    from boiler_ctrl.catalog import load_catalog
+
+    results = twin.run(load_catalog(args.catalog), Path(args.out), days=args.days)
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if results["meets_target"] else 1
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.catalog import load_catalog
+    from boiler_ctrl.io.bag import write_history_bag
+    from boiler_ctrl.io.historian_csv import write_history_csv
+    from boiler_ctrl.progress import progress_bar
+    from boiler_ctrl.twin.simulate import simulate_history, ticks_for_days
+
+    catalog = load_catalog(args.catalog)
+    n_ticks = ticks_for_days(catalog, args.days)
+    out = Path(args.out)
+    for target in (out, Path(args.csv) if args.csv else None):
+        if target is not None and target.exists():
+            raise RecordingError(f"{target}: exists already; choose a new output path")
+    with progress_bar(n_ticks, "simulate") as advance:
+        history = simulate_history(catalog, args.days, args.seed, progress=advance)
+    with progress_bar(len(history), "write bag") as advance:
+        write_history_bag(out, history, progress=advance)
+    if args.csv:
+        write_history_csv(Path(args.csv), history)
+    print(f"{out}: {len(history)} frames over {args.days:g} plant days")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from boiler_ctrl.catalog import load_catalog
+    from boiler_ctrl.io.source import load_history
+    from boiler_ctrl.plotting import default_plot_groups, plot_history
+
+    catalog = load_catalog(args.catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    panels = [tuple(p.split(",")) for p in args.signals] if args.signals else default_plot_groups(catalog)
+    print(plot_history(history, catalog, args.out, panels))
+    return 0
 
 
 def _cmd_catalog(args: argparse.Namespace) -> int:

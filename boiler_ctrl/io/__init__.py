@@ -1,0 +1,1 @@
+"""Bag, CSV and message-type I/O of the pure core (rosbags and mcap, never rclpy)."""

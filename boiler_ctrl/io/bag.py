@@ -1,0 +1,114 @@
+"""Plant history as a rosbag2 directory (MCAP storage), one PlantFrame per tick."""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.errors import ReaderError, WriterError
+
+from boiler_ctrl.catalog import Catalog
+from boiler_ctrl.errors import DataError, RecordingError
+from boiler_ctrl.history import NS_PER_S, PlantHistory
+from boiler_ctrl.io.msgtypes import typestore
+from boiler_ctrl.topics import PLANT_FRAME, PLANT_FRAME_TYPE
+
+QUALITY_GOOD = 0
+
+
+@contextmanager
+def complete_or_nothing(out: Path) -> Iterator[Path]:
+    """Yield a path of the same name inside a hidden staging folder beside ``out``; move it to
+    ``out`` only if the block finishes.
+
+    So an interrupted or failed write never leaves something at ``out`` that looks complete, and
+    what is written inside (a bag names its MCAP file after its folder) already has its final name.
+    Raises RecordingError if ``out`` exists or its folder is not writable.
+    """
+    out = Path(out)
+    if out.exists():
+        raise RecordingError(f"{out}: exists already; choose a new output path")
+    staging = out.with_name(f".{out.name}.partial")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir()
+    except OSError as err:
+        raise RecordingError(f"{out.parent}: cannot write here: {err.strerror or err}") from err
+    try:
+        yield staging / out.name
+        (staging / out.name).rename(out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def frame_message(names: list[str], stamp_ns: int, sequence: int, values: np.ndarray) -> object:
+    """A rosbags PlantFrame message (all signals GOOD)."""
+    store = typestore()
+    frame_cls = store.types[PLANT_FRAME_TYPE]
+    header = store.types["std_msgs/msg/Header"](
+        stamp=store.types["builtin_interfaces/msg/Time"](sec=stamp_ns // NS_PER_S, nanosec=stamp_ns % NS_PER_S),
+        frame_id="plant",
+    )
+    return frame_cls(
+        header=header,
+        sequence=sequence,
+        names=names,
+        values=np.ascontiguousarray(values, dtype=np.float64),
+        quality=np.full(len(names), QUALITY_GOOD, dtype=np.uint8),
+    )
+
+
+def write_history_bag(out: Path, history: PlantHistory, progress: Callable[[int], None] | None = None) -> Path:
+    """Write ``history`` as a rosbag2 directory at ``out`` (must not exist). Returns ``out``.
+
+    Raises RecordingError when the directory cannot be written; nothing is left at ``out`` then.
+    """
+    store = typestore()
+    names = list(history.names)
+    with complete_or_nothing(Path(out)) as scratch:
+        try:
+            with Writer(scratch, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+                conn = writer.add_connection(PLANT_FRAME, PLANT_FRAME_TYPE, typestore=store)
+                for i, stamp_ns in enumerate(history.stamps_ns.tolist()):
+                    msg = frame_message(names, stamp_ns, i, history.values[i])
+                    writer.write(conn, stamp_ns, store.serialize_cdr(msg, PLANT_FRAME_TYPE))
+                    if progress is not None:
+                        progress(1)
+        except (WriterError, OSError) as err:
+            raise RecordingError(f"{out}: cannot write bag: {err}") from err
+    return Path(out)
+
+
+def read_history_bag(path: Path, catalog: Catalog, topic: str = PLANT_FRAME) -> PlantHistory:
+    """Read the PlantFrame messages of a rosbag2 directory into a catalog-ordered history.
+
+    Frames are reordered by stamp; a frame whose names differ from the catalog's is refused.
+    Raises DataError naming the bag and the problem.
+    """
+    store = typestore()
+    stamps: list[int] = []
+    rows: list[np.ndarray] = []
+    try:
+        with Reader(path) as reader:
+            conns = [c for c in reader.connections if c.topic == topic]
+            if not conns:
+                raise DataError(f"{path}: no {topic} topic in the bag")
+            for conn, _, raw in reader.messages(connections=conns):
+                msg = store.deserialize_cdr(raw, conn.msgtype)
+                if tuple(msg.names) != catalog.names:
+                    missing = sorted(set(catalog.names) - set(msg.names))
+                    raise DataError(
+                        f"{path}: frame {len(rows)} does not carry the catalog's signals in order (missing {missing})"
+                    )
+                stamps.append(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
+                rows.append(np.asarray(msg.values, dtype=np.float64))
+    except ReaderError as err:
+        raise DataError(f"{path}: cannot read bag: {err}") from err
+    if not rows:
+        raise DataError(f"{path}: the bag holds no plant frames")
+    return PlantHistory.from_unsorted(catalog.names, np.asarray(stamps), np.vstack(rows))

@@ -1,0 +1,94 @@
+"""Historian CSV export: a ``timestamp`` column (ISO 8601), then one column per signal.
+
+Reading accepts what real historians produce: rows out of order, gaps, extra columns (ignored),
+columns in any order. A missing catalog column, an unparsable time or value is a clear error.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from boiler_ctrl.catalog import Catalog
+from boiler_ctrl.errors import DataError, RecordingError
+from boiler_ctrl.history import NS_PER_S, PlantHistory
+from boiler_ctrl.io.bag import complete_or_nothing
+
+TIMESTAMP_COLUMN = "timestamp"
+
+
+def iso_from_ns(stamp_ns: int) -> str:
+    seconds, nanos = divmod(int(stamp_ns), NS_PER_S)
+    base = datetime.fromtimestamp(seconds, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S")
+    return f"{base}.{nanos // 1000:06d}Z" if nanos else f"{base}Z"
+
+
+def ns_from_iso(text: str) -> int:
+    """Parse ISO 8601 (``Z`` or an offset; naive means UTC) to integer ns. Raises ValueError."""
+    parsed = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
+    if parsed.tzinfo is None:
+        parsed = parsed.replace(tzinfo=UTC)
+    whole = int(parsed.replace(microsecond=0).timestamp())
+    return whole * NS_PER_S + parsed.microsecond * 1000
+
+
+def write_history_csv(out: Path, history: PlantHistory, progress: Callable[[int], None] | None = None) -> Path:
+    """Write ``history`` as a historian CSV at ``out`` (must not exist). Raises RecordingError."""
+    with complete_or_nothing(Path(out)) as scratch:
+        try:
+            with scratch.open("w", newline="", encoding="utf-8") as handle:
+                writer = csv.writer(handle)
+                writer.writerow([TIMESTAMP_COLUMN, *history.names])
+                for i, stamp_ns in enumerate(history.stamps_ns.tolist()):
+                    writer.writerow([iso_from_ns(stamp_ns), *(repr(float(v)) for v in history.values[i])])
+                    if progress is not None:
+                        progress(1)
+        except OSError as err:
+            raise RecordingError(f"{out}: cannot write CSV: {err.strerror or err}") from err
+    return Path(out)
+
+
+def read_history_csv(path: Path, catalog: Catalog) -> PlantHistory:
+    """Read a historian CSV into a catalog-ordered, time-sorted history.
+
+    Raises DataError naming the file, and the column or line, that is wrong.
+    """
+    path = Path(path)
+    try:
+        with path.open(newline="", encoding="utf-8-sig") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            if header is None:
+                raise DataError(f"{path}: empty file")
+            header = [h.strip() for h in header]
+            if TIMESTAMP_COLUMN not in header:
+                raise DataError(f"{path}: no {TIMESTAMP_COLUMN!r} column")
+            missing = [n for n in catalog.names if n not in header]
+            if missing:
+                raise DataError(f"{path}: missing catalog columns {missing} (catalog {catalog.source})")
+            t_col = header.index(TIMESTAMP_COLUMN)
+            cols = [header.index(n) for n in catalog.names]
+            stamps: list[int] = []
+            rows: list[list[float]] = []
+            for line_no, row in enumerate(reader, start=2):
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                try:
+                    stamps.append(ns_from_iso(row[t_col]))
+                except (ValueError, IndexError) as err:
+                    raise DataError(
+                        f"{path}:{line_no}: bad timestamp {row[t_col] if t_col < len(row) else ''!r}"
+                    ) from err
+                try:
+                    rows.append([float(row[c]) for c in cols])
+                except (ValueError, IndexError) as err:
+                    raise DataError(f"{path}:{line_no}: a catalog column is empty or not a number") from err
+    except OSError as err:
+        raise DataError(f"{path}: cannot read CSV: {err.strerror or err}") from err
+    if not rows:
+        raise DataError(f"{path}: no data rows")
+    return PlantHistory.from_unsorted(catalog.names, np.asarray(stamps), np.asarray(rows))

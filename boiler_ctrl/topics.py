@@ -1,0 +1,17 @@
+"""Topic and type names of the graph: written here once, imported everywhere else."""
+
+PLANT_FRAME = "/plant/frame"
+PREDICTION = "/controller/prediction"
+SOLUTION = "/controller/solution"
+SETPOINT = "/controller/setpoint"
+RUN_INFO = "/controller/run_info"
+MODE = "/controller/mode"
+DIAGNOSTICS = "/diagnostics"
+CLOCK = "/clock"
+
+MSG_PACKAGE = "boiler_ctrl_msgs"
+PLANT_FRAME_TYPE = f"{MSG_PACKAGE}/msg/PlantFrame"
+PREDICTION_TYPE = f"{MSG_PACKAGE}/msg/Prediction"
+SOLUTION_TYPE = f"{MSG_PACKAGE}/msg/Solution"
+SETPOINT_TYPE = f"{MSG_PACKAGE}/msg/SetpointCommand"
+RUN_INFO_TYPE = f"{MSG_PACKAGE}/msg/RunInfo"

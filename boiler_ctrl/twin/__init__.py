@@ -1,0 +1,1 @@
+"""The digital-twin boiler: a simulated coal-fired unit under its base control."""
