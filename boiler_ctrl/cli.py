@@ -44,6 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     plot.set_defaults(handler=_cmd_plot)
 
+    from boiler_ctrl import train_cmd
+
+    train_cmd.add_parser(sub)
+
     bench = sub.add_parser("bench", help="benchmarks: each writes results.json and results.md to --out")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
     twin = bench_sub.add_parser("twin", help="time a 65-day twin simulation (target: under 10 s)")
