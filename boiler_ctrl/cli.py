@@ -55,7 +55,73 @@ def build_parser() -> argparse.ArgumentParser:
     twin.add_argument("--days", type=float, default=65.0)
     twin.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     twin.set_defaults(handler=_cmd_bench_twin)
+    pred = bench_sub.add_parser(
+        "prediction", help="the paper's Table 2 (model x data type), the compensation window study, zone-1 plot"
+    )
+    pred_source = pred.add_mutually_exclusive_group(required=True)
+    pred_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
+    pred_source.add_argument("--csv", help="historian CSV")
+    pred.add_argument("--out", required=True, help="folder for results.json, results.md and the pictures")
+    pred.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    pred.set_defaults(handler=_cmd_bench_prediction)
+    opt = bench_sub.add_parser("optimizer", help="the paper's Table 3: OSQP against IPC, SQP, DE, PSO and GA per tick")
+    opt_source = opt.add_mutually_exclusive_group(required=True)
+    opt_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
+    opt_source.add_argument("--csv", help="historian CSV")
+    opt.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    opt.add_argument("--out", required=True, help="folder for results.json, results.md and the picture")
+    opt.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    opt.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
+    opt.add_argument("--heuristic-ticks", type=int, default=3, help="ticks given to DE, PSO and GA (default 3)")
+    opt.add_argument(
+        "--heuristic-budget-s", type=float, default=5.0, help="wall-clock budget per heuristic tick (default 5 s)"
+    )
+    opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
+    opt.set_defaults(handler=_cmd_bench_optimizer)
     return parser
+
+
+def _cmd_bench_optimizer(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import optimizer
+    from boiler_ctrl.catalog import load_catalog
+    from boiler_ctrl.config import load_config
+    from boiler_ctrl.io.source import load_history
+    from boiler_ctrl.model import load_model
+
+    catalog = load_catalog(args.catalog)
+    config = load_config(catalog, args.config)
+    model = load_model(Path(args.models), catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    results = optimizer.run(
+        history,
+        catalog,
+        config,
+        model,
+        Path(args.out),
+        slsqp_every=args.slsqp_every,
+        heuristic_ticks=args.heuristic_ticks,
+        heuristic_budget_s=args.heuristic_budget_s,
+    )
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if all(results["targets"].values()) else 1
+
+
+def _cmd_bench_prediction(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import prediction
+    from boiler_ctrl.catalog import load_catalog
+    from boiler_ctrl.io.source import load_history
+    from boiler_ctrl.progress import progress_bar
+
+    catalog = load_catalog(args.catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    with progress_bar(9, "models") as advance:
+        prediction.run(history, catalog, Path(args.out), progress=advance)
+    print((Path(args.out) / "results.md").read_text())
+    return 0
 
 
 def _cmd_bench_twin(args: argparse.Namespace) -> int:

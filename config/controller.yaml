@@ -1,0 +1,46 @@
+# Controller configuration: objective, constraints, compensation and solver.
+# Schema: boiler_ctrl/config.py. Group and signal names refer to config/signals.yaml.
+schema: boiler_ctrl.controller/1
+
+# Error compensation: mean of the last S prediction errors (paper: S = 50).
+compensation_window: 50
+
+# Objective, minimised each tick over the controllables u for the next tick. Every term is
+# normalised by a scale in engineering units, so a weight of 1 means "one scale unit costs 1":
+#   balance: weight * variance(group's predicted values) / scale^2
+#            (for two O2 sides the variance is (difference / 2)^2)
+#   level:   weight * mean(group's predicted values) / scale, negated for "maximize"
+#   move_suppression: weight * sum(((u - u_now) / max_move_per_tick)^2)
+objective:
+  balance:
+    - {group: zone_temperatures, weight: 1.0, scale_per_unit: 10.0}   # degC
+    - {group: flue_o2, weight: 1.0, scale_per_unit: 0.1}              # pct
+  level:
+    - {group: zone_temperatures, direction: maximize, weight: 1.0, scale_per_unit: 10.0}
+    - {group: flue_o2, direction: minimize, weight: 1.0, scale_per_unit: 0.1}
+  move_suppression: 0.02
+
+constraints:
+  # Sums over controllable groups. equals_signal: the sum must equal that signal's current value
+  # (the master's demand); if move limits cannot reach it in one tick, the sum is brought as close
+  # as they allow and the reason is recorded. band_fraction_of_current: within +/- that fraction
+  # of the group's current sum.
+  sums:
+    - {group: coal_feeders, equals_signal: coal_demand_tph}
+    - {group: air_throttles, band_fraction_of_current: 0.10}
+  # Limits on predicted targets (a group applies to each member).
+  outputs:
+    - {group: flue_o2, min: 2.0}
+    - {group: zone_temperatures, max: 1450.0}
+  # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
+  move_limits: {}
+
+# OSQP: loose ADMM tolerances are enough because polishing then solves the active set exactly;
+# every result is re-checked to 1e-9 against bounds, move limits and sums before it is used.
+solver:
+  max_iter: 4000
+  time_limit_s: 0.05
+  eps_abs: 1.0e-5
+  eps_rel: 1.0e-5
+  rho: 0.1
+  check_termination: 5

@@ -1,0 +1,53 @@
+"""The benchmarks run end to end on a small history and write what they measured."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from boiler_ctrl.bench import optimizer, prediction
+from boiler_ctrl.config import load_config
+from boiler_ctrl.features import DataType
+from boiler_ctrl.training import fit_models, grid_search, split_rows
+from boiler_ctrl.twin.simulate import simulate_history
+
+
+def test_prediction_benchmark_writes_the_table_and_pictures(catalog, tmp_path):
+    history = simulate_history(catalog, 6, seed=5)
+    results = prediction.run(history, catalog, tmp_path)
+    models = [row["model"] for row in results["table"]]
+    for family in ("SVR (linear)", "SVR (RBF)", "NN"):
+        for data_type in "ABC":
+            assert f"{family} {data_type}" in models
+    measured = [row for row in results["table"] if "temperature_mse" in row]
+    assert all(np.isfinite(row["temperature_mse"]) and row["temperature_mse"] > 0 for row in measured)
+    assert len(results["compensation"]["mse_reduction_pct"]["50"]) == len(catalog.targets)
+    for name in ("results.json", "results.md", "window_study.png", "zone1_predicted_vs_actual.png"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_optimizer_benchmark_compares_solvers_on_the_same_ticks(catalog, tmp_path):
+    history = simulate_history(catalog, 6, seed=5)
+    train, val = split_rows(history, [0.7, 0.3])
+    search = grid_search(history, catalog, DataType.C, train, val, lags_grid=(1,))
+    model = fit_models(history, catalog, search, DataType.C, train, source="test")
+    config = load_config(catalog)
+    results = optimizer.run(
+        history, catalog, config, model, tmp_path, slsqp_every=40, heuristic_ticks=1, heuristic_budget_s=0.5
+    )
+    assert set(results["solvers"]) == {"osqp", "ipc_clarabel", "slsqp", "de", "pso", "ga"}
+    assert results["solvers"]["osqp"]["n"] == results["solvers"]["ipc_clarabel"]["n"] == results["ticks"]
+    assert results["osqp_max_relative_gap_to_ipc"] < 1e-3
+    saved = json.loads((tmp_path / "results.json").read_text())
+    for key in (
+        "median_s",
+        "p99_s",
+        "objective_mean",
+        "objective_min",
+        "objective_max",
+        "objective_std",
+        "converged_fraction",
+    ):
+        assert key in saved["solvers"]["osqp"]
+    assert (tmp_path / "objective_per_tick.png").stat().st_size > 0
