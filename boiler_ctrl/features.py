@@ -93,19 +93,24 @@ class FeatureLayout:
         return rows, cols
 
 
-def usable_rows(history: PlantHistory, catalog: Catalog, bounds_tolerance: float = 1e-6) -> np.ndarray:
-    """Rows fit to learn from or to predict from: finite, in the valid range, controllables in bounds.
-
-    Outliers inside the valid range are kept: the epsilon-SVR's l1 loss is meant to shrug them off.
+def usable_mask(values: np.ndarray, catalog: Catalog) -> np.ndarray:
+    """Rows (n, signals) fit to learn from or to control from: finite, inside the valid ranges, and
+    every controllable within one move of its operating bounds (a tripped unit, a feeder at zero,
+    lies further out). Outliers inside the valid range are kept: the epsilon-SVR's l1 loss is
+    meant to shrug them off.
     """
-    values = history.values
+    values = np.atleast_2d(values)
     ok = np.isfinite(values).all(axis=1)
     ok &= ((values >= catalog.valid_min) & (values <= catalog.valid_max)).all(axis=1)
     u = values[:, catalog.columns(catalog.controllables)]
-    ok &= (
-        (u >= catalog.controllable_lower - bounds_tolerance) & (u <= catalog.controllable_upper + bounds_tolerance)
-    ).all(axis=1)
+    slack = catalog.max_move_per_tick
+    ok &= ((u >= catalog.controllable_lower - slack) & (u <= catalog.controllable_upper + slack)).all(axis=1)
     return np.asarray(ok)
+
+
+def usable_rows(history: PlantHistory, catalog: Catalog) -> np.ndarray:
+    """:func:`usable_mask` of every history row."""
+    return usable_mask(history.values, catalog)
 
 
 @dataclass(frozen=True)

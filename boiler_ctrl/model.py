@@ -22,6 +22,7 @@ from boiler_ctrl.features import DataType, FeatureLayout
 from boiler_ctrl.hashing import sha256_json
 
 MODEL_SCHEMA = "boiler_ctrl.model/1"
+VALIDITY_QUANTILE = 0.005
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,35 @@ class TargetFit:
     epsilon: float
     validation_mse: float
     validation_mape_pct: float
+
+
+@dataclass(frozen=True)
+class ValidityRegion:
+    """Where the model was identified: per controllable, and per controllable group's sum, the
+    range the training data covered (0.5 to 99.5 percentiles). A linear model learned from base
+    control knows nothing of what lies beyond, so the optimizer does not leave this region."""
+
+    lower: np.ndarray  # (controllables,)
+    upper: np.ndarray
+    group_sums: dict[str, tuple[float, float]]
+
+    def document(self, controllables: tuple[str, ...]) -> dict[str, Any]:
+        return {
+            "quantiles": [VALIDITY_QUANTILE, 1.0 - VALIDITY_QUANTILE],
+            "controllables": {
+                n: [float(lo), float(hi)] for n, lo, hi in zip(controllables, self.lower, self.upper, strict=True)
+            },
+            "group_sums": {g: [float(lo), float(hi)] for g, (lo, hi) in self.group_sums.items()},
+        }
+
+    @classmethod
+    def from_document(cls, document: dict[str, Any], controllables: tuple[str, ...]) -> ValidityRegion:
+        ranges = document["controllables"]
+        return cls(
+            lower=np.array([float(ranges[n][0]) for n in controllables]),
+            upper=np.array([float(ranges[n][1]) for n in controllables]),
+            group_sums={str(g): (float(v[0]), float(v[1])) for g, v in document["group_sums"].items()},
+        )
 
 
 @dataclass(frozen=True)
@@ -48,6 +78,7 @@ class LinearModelSet:
     fits: tuple[TargetFit, ...]
     catalog_sha256: str
     catalog_names: tuple[str, ...]
+    validity: ValidityRegion
     training: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -82,6 +113,7 @@ class LinearModelSet:
                 }
                 for i, (name, fit) in enumerate(zip(self.targets, self.fits, strict=True))
             ],
+            "validity": self.validity.document(self.layout.controllables),
             "training": self.training,
         }
         body["sha256"] = sha256_json(body)
@@ -153,6 +185,7 @@ def model_from_json_text(text: str, source: str) -> LinearModelSet:
             fits=fits,
             catalog_sha256=str(document["catalog"]["sha256"]),
             catalog_names=tuple(document["catalog"]["names"]),
+            validity=ValidityRegion.from_document(document["validity"], layout.controllables),
             training=dict(document.get("training", {})),
         )
     except (KeyError, TypeError, ValueError) as err:

@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from boiler_ctrl.catalog import Catalog
 from boiler_ctrl.config import ControllerConfig, Direction
 from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.model import ValidityRegion
 
 CHECK_TOL = 1e-9
 SLACK_LINEAR = 1e3
@@ -67,6 +68,18 @@ class TickProblem:
 
 
 @dataclass(frozen=True)
+class SumRow:
+    """One sum over controllables: from the configuration (equal to a signal, or a band around the
+    current sum), or from the model's validity region (the range of sums it was identified on)."""
+
+    group: str
+    members: tuple[int, ...]
+    equals_signal: str | None = None
+    band_fraction: float | None = None
+    validity: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
 class TickBounds:
     """This tick's hard limits: the bounds/move box and the allowed range of each sum."""
 
@@ -101,13 +114,25 @@ class QPBuilder:
         ConfigError: the gain does not fit the catalog.
     """
 
-    def __init__(self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray) -> None:
+    def __init__(
+        self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None = None
+    ) -> None:
         n_y, n_u = len(catalog.targets), len(catalog.controllables)
         if gain.shape != (n_y, n_u):
             raise ConfigError(f"gain has shape {gain.shape}, catalog needs ({n_y}, {n_u})")
         self.config, self.catalog, self.gain = config, catalog, np.asarray(gain, dtype=float)
         self.n_u, self.n_y = n_u, n_y
         self.lower, self.upper = catalog.controllable_lower, catalog.controllable_upper
+        # the model is trusted only where it was identified: its validity box (never forcing a move)
+        self.valid_lower = self.lower if validity is None else np.maximum(self.lower, validity.lower)
+        self.valid_upper = self.upper if validity is None else np.minimum(self.upper, validity.upper)
+        self.sum_rows = [SumRow(s.group, s.members, s.equals_signal, s.band_fraction) for s in config.sums]
+        fixed = {s.group for s in config.sums if s.equals_signal is not None}
+        if validity is not None:
+            for group, (low, high) in validity.group_sums.items():
+                if group not in fixed and group in catalog.groups:
+                    members = tuple(catalog.controllables.index(m) for m in catalog.groups[group].members)
+                    self.sum_rows.append(SumRow(group, members, validity=(low, high)))
         self.moves = config.max_move_per_tick
         hessian = np.zeros((n_u, n_u))
         self.offset_to_q = np.zeros((n_u, n_y))  # q += offset_to_q @ offset
@@ -139,9 +164,9 @@ class QPBuilder:
         p_full[n_u:, n_u:] = 2.0 * SLACK_QUADRATIC * np.eye(n_s)
         self.P = sp.csc_matrix(np.triu(p_full))
         rows = [np.hstack([np.eye(n_u), np.zeros((n_u, n_s))]), np.hstack([np.zeros((n_s, n_u)), np.eye(n_s)])]
-        for s in config.sums:
+        for sr in self.sum_rows:
             row = np.zeros((1, n_u + n_s))
-            row[0, list(s.members)] = var_scale[list(s.members)]
+            row[0, list(sr.members)] = var_scale[list(sr.members)]
             rows.append(row)
         for j, out in enumerate(self.outputs):
             hi_row = np.zeros((1, n_u + n_s))
@@ -150,42 +175,45 @@ class QPBuilder:
             lo_row[0, n_u + j] = 1.0
             rows += [hi_row, lo_row]
         self.A = sp.csc_matrix(np.vstack(rows))
-        self.sum_matrix = np.zeros((len(config.sums), n_u))
-        for i, sc in enumerate(config.sums):
-            self.sum_matrix[i, list(sc.members)] = 1.0
+        n_sums = len(self.sum_rows)
+        self.sum_matrix = np.zeros((n_sums, n_u))
+        for i, sr in enumerate(self.sum_rows):
+            self.sum_matrix[i, list(sr.members)] = 1.0
         self.out_targets = np.array([o.target for o in self.outputs], dtype=np.intp)
         self.out_lower = np.array([o.lower for o in self.outputs])
         self.out_upper = np.array([o.upper for o in self.outputs])
         m = self.A.shape[0]
         self._q = np.concatenate([np.zeros(n_u), np.full(n_s, SLACK_LINEAR)])
-        self._lo = np.concatenate([np.zeros(n_u + n_s), np.zeros(len(config.sums)), np.full(2 * n_s, -np.inf)])
-        self._hi = np.concatenate(
-            [np.zeros(n_u), np.full(n_s, np.inf), np.zeros(len(config.sums)), np.full(2 * n_s, np.inf)]
-        )
+        self._lo = np.concatenate([np.zeros(n_u + n_s), np.zeros(n_sums), np.full(2 * n_s, -np.inf)])
+        self._hi = np.concatenate([np.zeros(n_u), np.full(n_s, np.inf), np.zeros(n_sums), np.full(2 * n_s, np.inf)])
         assert self._lo.size == m == self._hi.size
 
     def box(self, u_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds intersected with the move limits around ``u_now``."""
-        return np.maximum(self.lower, u_now - self.moves), np.minimum(self.upper, u_now + self.moves)
+        """Bounds and validity box intersected with the move limits around ``u_now``. Outside the
+        validity box a value may stay where it is or move back, never further out."""
+        lower = np.maximum(self.lower, np.minimum(self.valid_lower, u_now))
+        upper = np.minimum(self.upper, np.maximum(self.valid_upper, u_now))
+        return np.maximum(lower, u_now - self.moves), np.minimum(upper, u_now + self.moves)
 
     def bounds(self, problem: TickProblem) -> TickBounds:
         """The box, and per sum constraint the allowed ``[low, high]`` brought inside what the box can reach."""
         box_lo, box_hi = self.box(problem.u_now)
         ranges, notes = [], []
-        for s in self.config.sums:
+        for s in self.sum_rows:
             idx = list(s.members)
             reach_lo, reach_hi = float(box_lo[idx].sum()), float(box_hi[idx].sum())
+            current = float(problem.u_now[idx].sum())
             if s.equals_signal is not None:
-                want = float(problem.frame[self.catalog.index[s.equals_signal]])
-                low = high = want
-            else:
-                current = float(problem.u_now[idx].sum())
-                assert s.band_fraction is not None
+                low = high = float(problem.frame[self.catalog.index[s.equals_signal]])
+            elif s.band_fraction is not None:
                 low, high = current * (1 - s.band_fraction), current * (1 + s.band_fraction)
+            else:
+                assert s.validity is not None
+                low, high = min(s.validity[0], current), max(s.validity[1], current)
             clipped_lo, clipped_hi = min(max(low, reach_lo), reach_hi), max(min(high, reach_hi), reach_lo)
-            if (clipped_lo, clipped_hi) != (low, high):
+            if s.equals_signal is not None and clipped_lo != low:
                 notes.append(
-                    f"sum of {s.group} limited to [{clipped_lo:.4g}, {clipped_hi:.4g}] by move limits (wanted [{low:.4g}, {high:.4g}])"
+                    f"sum of {s.group} brought to {clipped_lo:.6g} by move limits ({s.equals_signal} asks {low:.6g})"
                 )
             ranges.append((clipped_lo, clipped_hi))
         return TickBounds(box_lo, box_hi, tuple(ranges), tuple(notes))
@@ -201,7 +229,7 @@ class QPBuilder:
         lo[:n_u] = (limits.box_lo - u0) / scale
         hi[:n_u] = (limits.box_hi - u0) / scale
         k = n_u + n_s
-        n_sums = len(self.config.sums)
+        n_sums = len(self.sum_rows)
         if n_sums:
             sums_now = self.sum_matrix @ u0
             ranges = np.asarray(limits.sum_ranges)
@@ -222,7 +250,7 @@ class QPBuilder:
             bad = self.catalog.controllables[int(np.argmax(box_lo - box_hi))]
             return None, f"{bad}: current value is outside its bounds by more than one move"
         u = np.clip(u, box_lo, box_hi)
-        for s, (low, high) in zip(self.config.sums, limits.sum_ranges, strict=True):
+        for s, (low, high) in zip(self.sum_rows, limits.sum_ranges, strict=True):
             idx = np.array(s.members)
             total = float(u[idx].sum())
             want = min(max(total, low), high)
@@ -244,7 +272,7 @@ class QPBuilder:
             return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
         for k in np.flatnonzero(np.abs(u - problem.u_now) > self.moves + CHECK_TOL):
             return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
-        for s, (low, high) in zip(self.config.sums, limits.sum_ranges, strict=True):
+        for s, (low, high) in zip(self.sum_rows, limits.sum_ranges, strict=True):
             total = float(u[list(s.members)].sum())
             if total < low - CHECK_TOL * max(1.0, abs(low)) or total > high + CHECK_TOL * max(1.0, abs(high)):
                 return f"sum of {s.group} = {total:.10g} outside [{low:.10g}, {high:.10g}]"
@@ -267,11 +295,17 @@ class OsqpController:
     """OSQP set up once; each :meth:`solve` updates the vectors, warm-starts and checks the result."""
 
     def __init__(
-        self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, *, warm_start: bool = True
+        self,
+        config: ControllerConfig,
+        catalog: Catalog,
+        gain: np.ndarray,
+        validity: ValidityRegion | None = None,
+        *,
+        warm_start: bool = True,
     ) -> None:
         import osqp
 
-        self.builder = QPBuilder(config, catalog, gain)
+        self.builder = QPBuilder(config, catalog, gain, validity)
         self.config = config
         b = self.builder
         n = b.n_u + b.n_s

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from boiler_ctrl.catalog import Catalog
+from boiler_ctrl.catalog import Catalog, Role
 from boiler_ctrl.errors import DataError
 from boiler_ctrl.features import DataType, FeatureLayout, TrainingSet, training_set
 from boiler_ctrl.history import PlantHistory
 from boiler_ctrl.io.historian_csv import iso_from_ns
-from boiler_ctrl.model import LinearModelSet, TargetFit, mape_pct
+from boiler_ctrl.model import VALIDITY_QUANTILE, LinearModelSet, TargetFit, ValidityRegion, mape_pct
 
 DEFAULT_LAGS = (0, 1, 2, 3)
 DEFAULT_C = (0.01, 0.1, 1.0)
@@ -177,6 +177,17 @@ def fit_models(
         for k in range(len(weights))
     )
     stamps = history.stamps_ns[ts.rows]
+    u = history.values[ts.rows][:, catalog.columns(catalog.controllables)]
+    q = VALIDITY_QUANTILE
+    group_sums = {
+        g.name: (
+            float(np.quantile(s := u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1), q)),
+            float(np.quantile(s, 1 - q)),
+        )
+        for g in catalog.groups.values()
+        if g.role is Role.CONTROLLABLE
+    }
+    validity = ValidityRegion(np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), group_sums)
     return LinearModelSet(
         targets=catalog.targets,
         layout=layout,
@@ -185,6 +196,7 @@ def fit_models(
         fits=fits,
         catalog_sha256=catalog.sha256,
         catalog_names=catalog.names,
+        validity=validity,
         training={
             "source": source,
             "rows": int(ts.rows.size),

@@ -191,7 +191,7 @@ def run(
 ) -> dict[str, Any]:
     _, _, test_rows = split_rows(history, [0.70, 0.15, 0.15])
     predictor = OnlinePredictor(model, catalog, config.compensation_window)
-    osqp_ctl = OsqpController(config, catalog, predictor.affine.gain)
+    osqp_ctl = OsqpController(config, catalog, predictor.affine.gain, model.validity)
     builder = osqp_ctl.builder
     zones = (
         [catalog.targets.index(m) for m in catalog.groups["zone_temperatures"].members]
