@@ -28,3 +28,8 @@ clean:
 sample: setup
 	rm -rf bags/twin_3d bags/twin_3d.csv
 	$(VENV)/bin/boiler-ctrl simulate --days 3 --seed 1 --out bags/twin_3d --csv bags/twin_3d.csv
+
+# The main job: set up, simulate 65 days of history, train, run the graph closed loop for 14 plant
+# days on the twin, record it and print baseline against controlled KPIs (runs/demo/).
+demo: setup
+	$(VENV)/bin/boiler-ctrl demo --out runs/demo

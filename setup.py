@@ -25,6 +25,12 @@ setup(
     entry_points={
         "console_scripts": [
             "boiler-ctrl = boiler_ctrl.cli:main",
+            "sensor_replay = boiler_ctrl.nodes.sensor_replay:main",
+            "predictor = boiler_ctrl.nodes.predictor:main",
+            "optimizer = boiler_ctrl.nodes.optimizer:main",
+            "setpoint = boiler_ctrl.nodes.setpoint:main",
+            "plant_sim = boiler_ctrl.nodes.plant_sim:main",
+            "dcs_bridge = boiler_ctrl.nodes.dcs_bridge:main",
         ],
     },
 )

@@ -47,6 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
     from boiler_ctrl import train_cmd
 
     train_cmd.add_parser(sub)
+    from boiler_ctrl import run_cmd
+
+    run_cmd.add_parser(sub)
+    demo = sub.add_parser("demo", help="history, training, 14 days closed loop on the twin, the KPI table (make demo)")
+    demo.add_argument("--out", default="runs/demo", help="folder for history, model, recording and KPIs")
+    demo.add_argument("--days", type=float, default=14.0, help="closed-loop plant days")
+    demo.set_defaults(handler=_cmd_demo)
 
     bench = sub.add_parser("bench", help="benchmarks: each writes results.json and results.md to --out")
     bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
@@ -122,6 +129,15 @@ def _cmd_bench_prediction(args: argparse.Namespace) -> int:
         prediction.run(history, catalog, Path(args.out), progress=advance)
     print((Path(args.out) / "results.md").read_text())
     return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.demo import run_demo
+
+    result = run_demo(Path(args.out), days=args.days)
+    return 0 if result["commands_outside_limits"] == 0 else 1
 
 
 def _cmd_bench_twin(args: argparse.Namespace) -> int:

@@ -3,7 +3,8 @@
 PLANT_FRAME = "/plant/frame"
 PREDICTION = "/controller/prediction"
 SOLUTION = "/controller/solution"
-SETPOINT = "/controller/setpoint"
+SETPOINT = "/controller/setpoint"  # commands for the DCS, only in mode ON
+DECISION = "/controller/decision"  # every tick: what was decided and why (commanded or not)
 RUN_INFO = "/controller/run_info"
 MODE = "/controller/mode"
 DIAGNOSTICS = "/diagnostics"

@@ -1,0 +1,67 @@
+"""Read a controller recording back into core records (frames, predictions, solutions, decisions)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.errors import ReaderError
+
+from boiler_ctrl import topics
+from boiler_ctrl.catalog import Catalog
+from boiler_ctrl.errors import RecordingError
+from boiler_ctrl.history import NS_PER_S
+from boiler_ctrl.io.msgtypes import typestore
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+@dataclass
+class RunRecord:
+    """Everything the graph said, keyed by the stamp of the frame it answers."""
+
+    frames: dict[int, np.ndarray] = field(default_factory=dict)  # plant stamp -> values (catalog order)
+    predictions: dict[int, Any] = field(default_factory=dict)
+    solutions: dict[int, Any] = field(default_factory=dict)
+    decisions: dict[int, Any] = field(default_factory=dict)
+    commands: dict[int, np.ndarray] = field(default_factory=dict)
+    run_info: list[Any] = field(default_factory=list)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def frame_stamps(self) -> np.ndarray:
+        return np.array(sorted(self.frames), dtype=np.int64)
+
+
+def read_run(run_dir: Path, catalog: Catalog) -> RunRecord:
+    """Read a complete recording (with ``metadata.yaml``). Raises RecordingError."""
+    store = typestore()
+    record = RunRecord()
+    try:
+        with Reader(Path(run_dir)) as reader:
+            for conn, _, raw in reader.messages():
+                record.counts[conn.topic] = record.counts.get(conn.topic, 0) + 1
+                _store(record, catalog, conn.topic, store.deserialize_cdr(raw, conn.msgtype))
+    except ReaderError as err:
+        raise RecordingError(f"{run_dir}: cannot read recording: {err}") from err
+    return record
+
+
+def _store(record: RunRecord, catalog: Catalog, topic: str, msg: Any) -> None:
+    if topic == topics.PLANT_FRAME:
+        if tuple(msg.names) == catalog.names:
+            record.frames[_ns(msg.header.stamp)] = np.asarray(msg.values, dtype=float)
+    elif topic == topics.PREDICTION:
+        record.predictions[_ns(msg.source_stamp)] = msg
+    elif topic == topics.SOLUTION:
+        record.solutions[_ns(msg.source_stamp)] = msg
+    elif topic == topics.DECISION:
+        record.decisions[_ns(msg.source_stamp)] = msg
+    elif topic == topics.SETPOINT:
+        record.commands[_ns(msg.source_stamp)] = np.asarray(msg.values, dtype=float)
+    elif topic == topics.RUN_INFO:
+        record.run_info.append(msg)

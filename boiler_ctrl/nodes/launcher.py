@@ -1,0 +1,250 @@
+"""``boiler-ctrl run``: compose the graph (ros2 launch is not available from PyPI wheels).
+
+One process by default (every node on one single-threaded executor: deterministic, fastest), or
+one process per node with ``--processes`` (each node's console script; a node that dies is
+restarted). Ctrl-C or SIGTERM shuts every node down and closes the recording.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.nodes.source import FrameSource
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    source: str  # sim | bag | csv | dcs
+    models: Path
+    bag: Path | None = None
+    csv: Path | None = None
+    days: float = 14.0
+    seed: int = 1
+    speed: float = 0.0
+    record: Path | None = None
+    mode: str = "ON"
+    catalog: Path | None = None
+    config: Path | None = None
+    state_file: Path | None = None
+    processes: bool = False
+    tag_map: Path | None = None
+    use_sim_time: bool = False  # dcs: the DCS side publishes /clock (running faster than real time)
+    wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
+
+    def check(self) -> None:
+        if self.source not in ("sim", "bag", "csv", "dcs"):
+            raise ConfigError(f"--source must be sim, bag, csv or dcs, not {self.source!r}")
+        if self.source == "bag" and self.bag is None:
+            raise ConfigError("--source bag needs --bag DIR")
+        if self.source == "csv" and self.csv is None:
+            raise ConfigError("--source csv needs --csv FILE")
+        if not Path(self.models).is_file():
+            raise ConfigError(f"{self.models}: no such model file (make one with 'boiler-ctrl train')")
+
+
+@dataclass
+class RunReport:
+    ticks: int = 0
+    latencies_s: list[float] = field(default_factory=list)
+    timeouts: int = 0
+    wall_s: float = 0.0
+    commands_applied: int = 0
+    restarts: dict[str, int] = field(default_factory=dict)
+
+
+def _common(options: RunOptions) -> dict[str, Any]:
+    params: dict[str, Any] = {"catalog": str(options.catalog or ""), "config": str(options.config or "")}
+    return params
+
+
+def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
+    """Parameters of every node of the graph, by node name."""
+    common = _common(options)
+    sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
+    controller = {**common, "model": str(options.models), "use_sim_time": sim_time}
+    nodes: dict[str, dict[str, Any]] = {
+        "predictor": {**controller, "state_file": str(options.state_file or "")},
+        "optimizer": dict(controller),
+        "setpoint": {**controller, "record_dir": str(options.record or ""), "mode": options.mode},
+    }
+    source = {**common, "speed": float(options.speed), "wait_for_subscribers": 3}
+    if options.source == "sim":
+        nodes["plant_sim"] = {**source, "days": float(options.days), "seed": int(options.seed)}
+    elif options.source in ("bag", "csv"):
+        nodes["sensor_replay"] = {**source, "bag": str(options.bag or ""), "csv": str(options.csv or "")}
+    else:
+        nodes["dcs_bridge"] = {**common, "tag_map": str(options.tag_map or ""), "use_sim_time": sim_time}
+    return nodes
+
+
+def _overrides(params: dict[str, Any]) -> list[Parameter]:
+    return [Parameter(name, value=value) for name, value in params.items()]
+
+
+def build_graph(options: RunOptions) -> tuple[list[Node], FrameSource | None]:
+    """Create every node in this process (rclpy must be initialised). The setpoint node is left
+    configured and active."""
+    from boiler_ctrl.nodes.optimizer import OptimizerNode
+    from boiler_ctrl.nodes.predictor import PredictorNode
+    from boiler_ctrl.nodes.setpoint import SetpointNode
+
+    params = node_parameters(options)
+    nodes: list[Node] = []
+    setpoint = SetpointNode(parameter_overrides=_overrides(params["setpoint"]))
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    if setpoint.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        setpoint.destroy_node()
+        raise ConfigError("setpoint node failed to configure (see its log)")
+    setpoint.trigger_activate()
+    nodes.append(setpoint)
+    nodes.append(OptimizerNode(parameter_overrides=_overrides(params["optimizer"])))
+    nodes.append(PredictorNode(parameter_overrides=_overrides(params["predictor"])))
+    source: FrameSource | None = None
+    if "plant_sim" in params:
+        from boiler_ctrl.nodes.plant_sim import PlantSimNode
+
+        source = PlantSimNode(parameter_overrides=_overrides(params["plant_sim"]))
+    elif "sensor_replay" in params:
+        from boiler_ctrl.nodes.sensor_replay import SensorReplayNode
+
+        source = SensorReplayNode(parameter_overrides=_overrides(params["sensor_replay"]))
+    else:
+        from boiler_ctrl.nodes.dcs_bridge import DcsBridgeNode
+
+        nodes.append(DcsBridgeNode(parameter_overrides=_overrides(params["dcs_bridge"])))
+    if source is not None:
+        nodes.append(source)
+    return nodes, source
+
+
+def shutdown_graph(nodes: list[Node]) -> None:
+    """Deactivate and clean up the setpoint node (closing the recording), then destroy all."""
+    from boiler_ctrl.nodes.setpoint import SetpointNode
+
+    for node in nodes:
+        if isinstance(node, SetpointNode):
+            try:
+                node.trigger_deactivate()
+                node.trigger_cleanup()
+            except Exception as err:  # a half-configured node must still close its recording
+                node.get_logger().warning(f"lifecycle shutdown: {err}")
+        node.destroy_node()
+
+
+def run_in_process(options: RunOptions) -> RunReport:
+    options.check()
+    report = RunReport()
+    started = time.monotonic()
+    rclpy.init(args=[])
+    nodes: list[Node] = []
+    try:
+        nodes, source = build_graph(options)
+        executor = SingleThreadedExecutor()
+        for node in nodes:
+            executor.add_node(node)
+        while rclpy.ok():
+            if source is not None and source.finished:
+                break
+            if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
+                break
+            executor.spin_once(timeout_sec=0.1)
+        if source is not None:
+            report.ticks, report.latencies_s, report.timeouts = (
+                source.sequence,
+                list(source.latencies_s),
+                source.timeouts,
+            )
+            report.commands_applied = int(getattr(source, "applied_commands", 0))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        shutdown_graph(nodes)
+        rclpy.try_shutdown()
+        report.wall_s = time.monotonic() - started
+    return report
+
+
+def _ros_args(params: dict[str, Any]) -> list[str]:
+    args = ["--ros-args"]
+    for name, value in params.items():
+        text = (
+            str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else str(value)
+        )
+        args += ["-p", f"{name}:={text if text != '' else chr(39) * 2}"]
+    return args
+
+
+def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
+    """One process per node; a node that dies is restarted (its state restored from files)."""
+    options.check()
+    report = RunReport()
+    params = node_parameters(options)
+    params["setpoint"]["autostart"] = True
+    for name in ("plant_sim", "sensor_replay"):
+        if name in params:
+            params[name]["exit_when_done"] = True
+    scripts = {name: [sys.executable, "-m", f"boiler_ctrl.nodes.{name}"] for name in params}
+    started = time.monotonic()
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def spawn(name: str) -> None:
+        procs[name] = subprocess.Popen([*scripts[name], *_ros_args(params[name])], env=os.environ.copy())
+
+    stop = False
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        nonlocal stop
+        stop = True
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    source_name = next((n for n in ("plant_sim", "sensor_replay") if n in params), None)
+    try:
+        for name in ("setpoint", "optimizer", "predictor"):
+            spawn(name)
+        time.sleep(1.0)  # launcher only: let the controller's nodes come up before the source
+        for name in params:
+            if name not in procs:
+                spawn(name)
+        while not stop:
+            if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
+                break
+            for name, proc in list(procs.items()):
+                code = proc.poll()
+                if code is None:
+                    continue
+                if name == source_name and code == 0:
+                    stop = True
+                    break
+                if report.restarts.get(name, 0) >= max_restarts:
+                    raise ConfigError(f"node {name} keeps dying (exit {code}); gave up after {max_restarts} restarts")
+                report.restarts[name] = report.restarts.get(name, 0) + 1
+                print(f"boiler-ctrl run: node {name} exited with {code}; restarting", file=sys.stderr)
+                spawn(name)
+            time.sleep(0.1)
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in procs.values():
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        report.wall_s = time.monotonic() - started
+    return report

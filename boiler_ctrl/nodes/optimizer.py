@@ -1,0 +1,87 @@
+"""Optimizer node: each prediction in, one verified OSQP solution (or a recorded fallback) out."""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from boiler_ctrl_msgs.msg import PlantFrame, Prediction, Solution
+from rclpy.node import Node
+
+from boiler_ctrl import topics
+from boiler_ctrl.catalog import load_catalog
+from boiler_ctrl.config import load_config
+from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.model import load_model
+from boiler_ctrl.nodes.common import TICK_QOS, declare, now_ns, run
+from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns, time_msg
+from boiler_ctrl.qp import OsqpController, QPSolution, SolveStatus, TickProblem
+
+FRAMES_KEPT = 8
+
+
+class OptimizerNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("optimizer", **kwargs)
+        catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
+        config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
+        model_path = declare(self, "model", "", "model file (gives the constant gain and the validity region)")
+        if not model_path:
+            raise BoilerCtrlError("optimizer: parameter 'model' is required")
+        self.catalog = load_catalog(catalog_path or None)
+        self.config = load_config(self.catalog, config_path or None)
+        model = load_model(Path(model_path), self.catalog)
+        self.controller = OsqpController(
+            self.config, self.catalog, model.weights[:, : len(self.catalog.controllables)], model.validity
+        )
+        self.u_cols = self.catalog.columns(self.catalog.controllables)
+        self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
+        self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
+        self.create_subscription(Prediction, topics.PREDICTION, self.on_prediction, TICK_QOS)
+
+    def on_frame(self, msg: PlantFrame) -> None:
+        try:
+            frame = msg_to_frame(self.catalog, msg)
+        except BoilerCtrlError:
+            return  # the predictor reports the refused frame; here it simply has no values
+        self.frames[frame.stamp_ns] = frame.values
+        while len(self.frames) > FRAMES_KEPT:
+            self.frames.popitem(last=False)
+
+    def on_prediction(self, msg: Prediction) -> None:
+        source = stamp_ns(msg.source_stamp)
+        frame = self.frames.get(source)
+        if frame is None:
+            self._fallback(source, SolveStatus.INVALID_INPUT, "no frame for the prediction's stamp")
+            return
+        u_now = frame[self.u_cols]
+        if not msg.valid:
+            self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {msg.reason}", u_now)
+            return
+        try:
+            prediction = msg_to_prediction(self.catalog, msg, u_now)
+            solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame))
+        except BoilerCtrlError as err:
+            self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now)
+            return
+        self.pub.publish(solution_to_msg(self.catalog, solution, source, now_ns(self)))
+
+    def _fallback(self, source: int, status: SolveStatus, reason: str, u_now: np.ndarray | None = None) -> None:
+        values = u_now if u_now is not None else np.full(len(self.catalog.controllables), np.nan)
+        solution = QPSolution(values, False, status, "not solved", float("nan"), 0, 0.0, reason)
+        msg = solution_to_msg(self.catalog, solution, source, now_ns(self))
+        msg.header.stamp = time_msg(now_ns(self))
+        self.pub.publish(msg)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(OptimizerNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,109 @@
+"""Predictor node: frames in, the next tick's affine prediction (with compensation) out.
+
+Publishes one Prediction per frame, ``valid=False`` with the reason when it cannot predict, so
+every tick flows through the graph. The model's identity and the configuration go out once on
+/controller/run_info (transient local) for late joiners and for the recording.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo
+from rclpy.node import Node
+
+from boiler_ctrl import __version__, topics
+from boiler_ctrl.catalog import load_catalog
+from boiler_ctrl.compensator import ErrorCompensator, load_state, save_state
+from boiler_ctrl.config import load_config
+from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.features import usable_mask
+from boiler_ctrl.hashing import canonical_json
+from boiler_ctrl.model import model_from_json_text
+from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
+from boiler_ctrl.nodes.convert import msg_to_frame, prediction_to_msg, time_msg
+from boiler_ctrl.predictor import OnlinePredictor
+
+
+class PredictorNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("predictor", **kwargs)
+        catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
+        config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
+        model_path = declare(self, "model", "", "model file from 'boiler-ctrl train' (required)")
+        self.state_file = declare(self, "state_file", "", "compensator state file, restored at start (empty: none)")
+        if not model_path:
+            raise BoilerCtrlError("predictor: parameter 'model' is required")
+        self.catalog = load_catalog(catalog_path or None)
+        self.config = load_config(self.catalog, config_path or None)
+        self.model_text = Path(model_path).read_text(encoding="utf-8")
+        self.model = model_from_json_text(self.model_text, model_path)
+        self.model.check_catalog(self.catalog, model_path)
+        self.model_sha256 = self.model.sha256
+        compensator = self._restore_compensator()
+        self.predictor = OnlinePredictor(
+            self.model, self.catalog, self.config.compensation_window, compensator=compensator
+        )
+        self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
+        self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
+        self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
+        self._publish_run_info()
+
+    def _restore_compensator(self) -> ErrorCompensator | None:
+        if not self.state_file or not Path(self.state_file).exists():
+            return None
+        try:
+            compensator, _ = ErrorCompensator.from_state(
+                load_state(Path(self.state_file)), self.model.sha256, len(self.catalog.targets), self.state_file
+            )
+        except BoilerCtrlError as err:
+            self.get_logger().warning(f"compensator state not restored, starting empty: {err}")
+            return None
+        self.get_logger().info(f"compensator restored from {self.state_file} ({compensator.filled} errors)")
+        return compensator
+
+    def _publish_run_info(self) -> None:
+        msg = RunInfo()
+        msg.header.stamp = time_msg(now_ns(self))
+        msg.model_sha256 = self.model_sha256
+        msg.model_json = self.model_text
+        msg.config_sha256 = self.config.sha256
+        msg.config_json = canonical_json({"controller": self.config.document, "catalog": dict(self.catalog.document)})
+        msg.software_version = __version__
+        self.info_pub.publish(msg)
+
+    def on_frame(self, msg: PlantFrame) -> None:
+        try:
+            frame = msg_to_frame(self.catalog, msg)
+            usable = bool(usable_mask(frame.values, self.catalog)[0]) and not np.any(frame.quality)
+            prediction = self.predictor.observe(frame.stamp_ns, frame.values, usable)
+        except BoilerCtrlError as err:
+            self._invalid(msg, f"frame refused: {err}")
+            return
+        if prediction is None:
+            self._invalid(msg, "unusable frame" if not usable else "lag window filling")
+            return
+        self.pub.publish(prediction_to_msg(self.catalog, prediction, self.model_sha256, now_ns(self)))
+        if self.state_file:
+            save_state(self.predictor.compensator.state(self.model_sha256, frame.stamp_ns), Path(self.state_file))
+
+    def _invalid(self, frame: PlantFrame, reason: str) -> None:
+        out = Prediction()
+        out.header.stamp = time_msg(now_ns(self))
+        out.source_stamp = frame.header.stamp
+        out.model_sha256 = self.model_sha256
+        out.valid = False
+        out.reason = reason
+        self.pub.publish(out)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(PredictorNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""Sensor replay: a rosbag2 bag or historian CSV to PlantFrame messages (open loop)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.io.source import load_history
+from boiler_ctrl.nodes.common import declare, run
+from boiler_ctrl.nodes.source import FrameSource
+
+
+class SensorReplayNode(FrameSource):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("sensor_replay", **kwargs)
+        bag = declare(self, "bag", "", "rosbag2 directory to replay")
+        csv = declare(self, "csv", "", "historian CSV to replay")
+        if bool(bag) == bool(csv):
+            raise BoilerCtrlError("sensor_replay: set exactly one of the parameters 'bag' and 'csv'")
+        self.history = load_history(self.catalog, bag=bag or None, csv=csv or None)
+        self.row = 0
+
+    def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
+        if self.row >= len(self.history):
+            return None
+        row = self.row
+        self.row += 1
+        return int(self.history.stamps_ns[row]), self.history.values[row], None
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(SensorReplayNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

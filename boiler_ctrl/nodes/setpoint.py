@@ -1,0 +1,209 @@
+"""Setpoint node (managed): the final gate before the DCS, the heartbeat, diagnostics, the recorder.
+
+Lifecycle: ``configure`` loads the catalog and configuration, opens the recording and creates the
+publishers; ``activate`` starts deciding; ``deactivate`` stops every command (the DCS keeps its
+base control); ``cleanup`` closes the recording. Commands go out on /controller/setpoint only in
+mode ON; every tick's decision, with its reason, goes out on /controller/decision.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.srv import SetMode
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from std_msgs.msg import String
+
+from boiler_ctrl import topics
+from boiler_ctrl.catalog import load_catalog
+from boiler_ctrl.config import load_config
+from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
+from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, stamp_ns, time_msg
+from boiler_ctrl.recording import Recorder, run_attachments
+from boiler_ctrl.setpoint import Mode, SetpointGate
+
+# Every topic of the graph, recorded as received.
+RECORDED = (
+    (topics.PLANT_FRAME, PlantFrame, topics.PLANT_FRAME_TYPE),
+    (topics.PREDICTION, Prediction, topics.PREDICTION_TYPE),
+    (topics.SOLUTION, Solution, topics.SOLUTION_TYPE),
+    (topics.SETPOINT, SetpointCommand, topics.SETPOINT_TYPE),
+    (topics.DECISION, SetpointCommand, topics.SETPOINT_TYPE),
+    (topics.RUN_INFO, RunInfo, topics.RUN_INFO_TYPE),
+    (topics.MODE, String, "std_msgs/msg/String"),
+    (topics.DIAGNOSTICS, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray"),
+)
+
+
+class SetpointNode(LifecycleNode):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("setpoint", **kwargs)
+        self.catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
+        self.config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
+        self.model_path = declare(self, "model", "", "model file, stored in the recording for audits")
+        self.record_dir = declare(self, "record_dir", "", "rosbag2 directory to record every topic into (empty: none)")
+        self.initial_mode = declare(self, "mode", "OFF", "mode at activation: OFF, ADVISORY or ON")
+        self.autostart = declare(self, "autostart", False, "configure and activate by itself (process mode)")
+        self.recorder: Recorder | None = None
+        self.gate: SetpointGate | None = None
+        self.active = False
+        self.latest_frame_ns = -1
+        self.u_now: np.ndarray | None = None
+        self.ticks = 0
+        if self.autostart:
+            self.trigger_configure()
+            self.trigger_activate()
+
+    # --- lifecycle ---------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.catalog = load_catalog(self.catalog_path or None)
+            self.config = load_config(self.catalog, self.config_path or None)
+            mode = Mode[str(self.initial_mode).upper()]
+            if mode is Mode.HOLD:
+                raise BoilerCtrlError("mode HOLD cannot be requested")
+            if self.record_dir:
+                model_text = Path(self.model_path).read_text(encoding="utf-8") if self.model_path else "{}"
+                attachments = run_attachments(model_text, self.config.document, dict(self.catalog.document))
+                self.recorder = Recorder(Path(self.record_dir), attachments, now_ns(self))
+        except (BoilerCtrlError, KeyError, OSError) as err:
+            self.get_logger().error(f"configure failed: {err}")
+            return TransitionCallbackReturn.FAILURE
+        self.gate = SetpointGate(self.catalog, self.config.max_move_per_tick, mode)
+        self.u_cols = self.catalog.columns(self.catalog.controllables)
+        self.command_pub = self.create_lifecycle_publisher(SetpointCommand, topics.SETPOINT, TICK_QOS)
+        self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
+        self.mode_pub = self.create_lifecycle_publisher(String, topics.MODE, STATE_QOS)
+        self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        self.frame_sub = self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
+        self.solution_sub = self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS)
+        self.mode_srv = self.create_service(SetMode, "/controller/set_mode", self.on_set_mode)
+        self.raw_subs = []
+        if self.recorder is not None:
+            for topic, msg_type, type_name in RECORDED:
+                qos = STATE_QOS if topic in (topics.RUN_INFO, topics.MODE) else TICK_QOS
+                self.raw_subs.append(
+                    self.create_subscription(
+                        msg_type, topic, lambda data, t=topic, n=type_name: self._record(t, n, data), qos, raw=True
+                    )
+                )
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = True
+        result = super().on_activate(state)
+        self._publish_mode()
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close_recorder()
+        for sub in [self.frame_sub, self.solution_sub, *self.raw_subs]:
+            self.destroy_subscription(sub)
+        self.raw_subs = []
+        self.destroy_service(self.mode_srv)
+        for pub in (self.command_pub, self.decision_pub, self.mode_pub, self.diag_pub):
+            self.destroy_lifecycle_publisher(pub)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._close_recorder()
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        self._close_recorder()
+        super().destroy_node()
+
+    def _close_recorder(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+
+    # --- callbacks ---------------------------------------------------------------------------
+    def _record(self, topic: str, type_name: str, data: bytes) -> None:
+        if self.recorder is not None:
+            self.recorder.write(topic, type_name, now_ns(self), data)
+
+    def on_frame(self, msg: PlantFrame) -> None:
+        try:
+            frame = msg_to_frame(self.catalog, msg)
+        except BoilerCtrlError:
+            return
+        self.latest_frame_ns = max(self.latest_frame_ns, frame.stamp_ns)
+        self.u_now = frame.values[self.u_cols]
+
+    def on_solution(self, msg: Solution) -> None:
+        if not self.active or self.gate is None:
+            return
+        source = stamp_ns(msg.source_stamp)
+        values = np.asarray(msg.values, dtype=float)
+        if self.u_now is None or tuple(msg.names) != self.catalog.controllables:
+            decision = self.gate.decide(
+                values, False, "no frame seen yet or names differ", source, self.latest_frame_ns, values
+            )
+        else:
+            decision = self.gate.decide(
+                values, bool(msg.accepted), msg.reason, source, self.latest_frame_ns, self.u_now
+            )
+        now = now_ns(self)
+        out = decision_to_msg(self.catalog, decision, source, now)
+        if decision.publish:
+            self.command_pub.publish(out)
+        self.decision_pub.publish(out)
+        self._publish_diagnostics(decision.publish, decision.reason, decision.heartbeat, msg, now)
+        self.ticks += 1
+        if self.recorder is not None:
+            self.recorder.flush()
+
+    def on_set_mode(self, request: SetMode.Request, response: SetMode.Response) -> SetMode.Response:
+        assert self.gate is not None
+        try:
+            mode = Mode(request.mode)
+        except ValueError:
+            response.accepted, response.message = False, f"unknown mode {request.mode}"
+        else:
+            response.accepted, response.message = self.gate.request_mode(mode)
+        response.mode = int(self.gate.mode)
+        self.get_logger().info(f"mode request {request.mode} by {request.requested_by!r}: {response.message}")
+        self._publish_mode()
+        return response
+
+    def _publish_mode(self) -> None:
+        if self.gate is not None:
+            self.mode_pub.publish(String(data=self.gate.mode.name))
+
+    def _publish_diagnostics(self, published: bool, reason: str, heartbeat: int, solution: Solution, now: int) -> None:
+        assert self.gate is not None
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK if published or self.gate.mode is not Mode.ON else DiagnosticStatus.WARN,
+            name="boiler_ctrl/setpoint",
+            message=reason,
+            hardware_id="boiler_ctrl",
+            values=[
+                KeyValue(key="mode", value=self.gate.mode.name),
+                KeyValue(key="heartbeat", value=str(heartbeat)),
+                KeyValue(key="solver_status", value=solution.status),
+                KeyValue(key="solve_time_s", value=f"{solution.solve_time_s:.6f}"),
+            ],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = time_msg(now)
+        self.diag_pub.publish(array)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run(SetpointNode, args)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

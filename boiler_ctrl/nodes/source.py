@@ -1,0 +1,104 @@
+"""Frame sources (the twin, a bag or CSV replay): pacing, /clock, and tick latency.
+
+Paced (``speed > 0``): one frame every ``tick_s / speed`` wall seconds, whatever the graph does.
+Lockstep (``speed = 0``): the next frame goes out as soon as the decision answering the previous
+one arrives (or after ``decision_timeout_s`` wall seconds without one), so the graph runs as fast
+as it can and no tick is skipped. Sources are the plant side: they read the wall clock to pace;
+the control path never does. With ``publish_clock`` the frame's plant stamp goes out on /clock
+first, so nodes with ``use_sim_time`` live in plant time.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from boiler_ctrl import topics
+from boiler_ctrl.catalog import load_catalog
+from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, declare
+from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
+
+
+class FrameSource(Node):
+    """Subclasses implement :meth:`next_frame`; ``finished`` turns True after the last frame."""
+
+    def __init__(self, name: str, **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.catalog = load_catalog(
+            declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)") or None
+        )
+        self.speed = declare(
+            self,
+            "speed",
+            0.0,
+            "plant time per wall time; 0 = lockstep, as fast as the graph answers",
+            low=0.0,
+            high=1e6,
+        )
+        self.publish_clock = declare(self, "publish_clock", True, "publish each frame's plant stamp on /clock first")
+        self.decision_timeout_s = declare(
+            self, "decision_timeout_s", 2.0, "lockstep: wall seconds to wait for a decision", low=0.001, high=3600.0
+        )
+        self.subscribers = declare(
+            self, "wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", low=0, high=100
+        )
+        self.exit_when_done = declare(self, "exit_when_done", False, "leave the process after the last frame")
+        self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+        self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)
+        self.sequence = 0
+        self.finished = False
+        self.pending_ns: int | None = None
+        self.sent_at = 0.0
+        self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
+        self.timeouts = 0
+        self.started = False
+        period = self.catalog.tick_s / self.speed if self.speed > 0 else 0.01
+        self.timer = self.create_timer(period, self._on_timer)
+
+    def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
+        """``(stamp_ns, values, quality)`` of the next frame, or None when there are no more."""
+        raise NotImplementedError
+
+    def _on_timer(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            if self.frame_pub.get_subscription_count() < self.subscribers:
+                return
+            self.started = True
+            self._publish_next()
+            return
+        if self.speed > 0:
+            self._publish_next()
+        elif self.pending_ns is not None and time.monotonic() - self.sent_at > self.decision_timeout_s:
+            self.timeouts += 1
+            self._publish_next()
+
+    def _on_decision(self, msg: SetpointCommand) -> None:
+        source = stamp_ns(msg.source_stamp)
+        if source == self.pending_ns:
+            self.latencies_s.append(time.monotonic() - self.sent_at)
+            if self.speed == 0:
+                self._publish_next()
+
+    def _publish_next(self) -> None:
+        item = self.next_frame()
+        if item is None:
+            self.finished = True
+            self.pending_ns = None
+            if self.exit_when_done:
+                raise SystemExit(0)
+            return
+        stamp, values, quality = item
+        if self.publish_clock:
+            self.clock_pub.publish(Clock(clock=time_msg(stamp)))
+        self.pending_ns = stamp
+        self.sent_at = time.monotonic()
+        self.frame_pub.publish(frame_to_msg(self.catalog, stamp, self.sequence, values, quality))
+        self.sequence += 1

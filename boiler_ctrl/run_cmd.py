@@ -1,0 +1,56 @@
+"""``boiler-ctrl run``: the node graph against the twin, a bag, a CSV or a DCS bridge."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    run = sub.add_parser(
+        "run",
+        help="run the controller graph (twin closed loop, bag/CSV replay, or DCS bridge)",
+        description="Compose predictor, optimizer and setpoint nodes with a frame source; record every topic. "
+        "One process by default, one per node with --processes. Ctrl-C stops cleanly and closes the recording.",
+    )
+    run.add_argument("--source", choices=["sim", "bag", "csv", "dcs"], required=True)
+    run.add_argument("--bag", type=Path, help="bag to replay (--source bag)")
+    run.add_argument("--csv", type=Path, help="historian CSV to replay (--source csv)")
+    run.add_argument("--models", type=Path, required=True, help="model file from 'boiler-ctrl train'")
+    run.add_argument("--days", type=float, default=14.0, help="plant days on the twin (--source sim)")
+    run.add_argument("--seed", type=int, default=1, help="twin disturbance seed")
+    run.add_argument("--speed", type=float, default=0.0, help="plant time per wall time; 0 = as fast as it goes")
+    run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
+    run.add_argument("--mode", choices=["OFF", "ADVISORY", "ON"], default="ON", help="controller mode at start")
+    run.add_argument("--catalog", type=Path)
+    run.add_argument("--config", type=Path)
+    run.add_argument("--tag-map", type=Path, help="DCS tag map YAML (--source dcs)")
+    run.add_argument("--sim-time", action="store_true", help="--source dcs: follow /clock published by the DCS side")
+    run.add_argument("--state-file", type=Path, help="compensator state file (restored on restart)")
+    run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")
+    run.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process, run_processes
+
+    options = RunOptions(
+        source=args.source, models=args.models, bag=args.bag, csv=args.csv, days=args.days, seed=args.seed,
+        speed=args.speed, record=args.record, mode=args.mode, catalog=args.catalog, config=args.config,
+        state_file=args.state_file, processes=args.processes, tag_map=args.tag_map, use_sim_time=args.sim_time,
+    )  # fmt: skip
+    report = run_processes(options) if args.processes else run_in_process(options)
+    line = f"{report.ticks} ticks in {report.wall_s:.1f} s wall"
+    if report.latencies_s:
+        p50, p99 = np.percentile(report.latencies_s, [50, 99]) * 1e3
+        line += f", frame-to-decision latency p50 {p50:.2f} ms, p99 {p99:.2f} ms"
+    if report.timeouts:
+        line += f", {report.timeouts} ticks timed out"
+    if report.restarts:
+        line += f", restarts {report.restarts}"
+    print(line)
+    if args.record:
+        print(f"recording: {args.record}")
+    return 0
