@@ -85,7 +85,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
     opt.set_defaults(handler=_cmd_bench_optimizer)
+    graph = bench_sub.add_parser("graph", help="graph latency, ticks per second (one process and per node), memory")
+    graph.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    graph.add_argument("--out", required=True, help="folder for results.json and results.md")
+    graph.add_argument("--days", type=float, default=7.0, help="plant days for the as-fast-as-possible run")
+    graph.set_defaults(handler=_cmd_bench_graph)
     return parser
+
+
+def _cmd_bench_graph(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import graph
+
+    results = graph.run(Path(args.models), Path(args.out), days=args.days)
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if all(results["targets"].values()) else 1
 
 
 def _cmd_bench_optimizer(args: argparse.Namespace) -> int:

@@ -83,3 +83,21 @@ def write_yaml(tmp_path: Path):  # type: ignore[no-untyped-def]
         return path
 
     return write
+
+
+@pytest.fixture(scope="session")
+def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A model trained on 10 days of the twin (type C, 2 lags), written as a model file."""
+    from boiler_ctrl.features import DataType
+    from boiler_ctrl.model import save_model
+    from boiler_ctrl.training import fit_models, grid_search, split_rows
+    from boiler_ctrl.twin.simulate import simulate_history
+
+    catalog = load_catalog()
+    history = simulate_history(catalog, 10, seed=31)
+    train, val = split_rows(history, [0.8, 0.2])
+    search = grid_search(history, catalog, DataType.C, train, val, lags_grid=(2,))
+    model = fit_models(history, catalog, search, DataType.C, split_rows(history, [1.0])[0], source="twin seed 31")
+    path = tmp_path_factory.mktemp("model") / "model.json"
+    save_model(model, path)
+    return path

@@ -7,6 +7,7 @@ restarted). Ctrl-C or SIGTERM shuts every node down and closes the recording.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -18,6 +19,7 @@ from typing import Any
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -42,9 +44,13 @@ class RunOptions:
     processes: bool = False
     tag_map: Path | None = None
     use_sim_time: bool = False  # dcs: the DCS side publishes /clock (running faster than real time)
+    executor: str = "events"  # events | single
+    stats_file: Path | None = None  # the source writes its tick statistics here
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
 
     def check(self) -> None:
+        if self.executor not in ("events", "single"):
+            raise ConfigError(f"--executor must be events or single, not {self.executor!r}")
         if self.source not in ("sim", "bag", "csv", "dcs"):
             raise ConfigError(f"--source must be sim, bag, csv or dcs, not {self.source!r}")
         if self.source == "bag" and self.bag is None:
@@ -58,6 +64,8 @@ class RunOptions:
 @dataclass
 class RunReport:
     ticks: int = 0
+    ticks_per_s: float = 0.0
+    rss_bytes: int = 0
     latencies_s: list[float] = field(default_factory=list)
     timeouts: int = 0
     wall_s: float = 0.0
@@ -80,7 +88,12 @@ def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
         "optimizer": dict(controller),
         "setpoint": {**controller, "record_dir": str(options.record or ""), "mode": options.mode},
     }
-    source = {**common, "speed": float(options.speed), "wait_for_subscribers": 3}
+    source = {
+        **common,
+        "speed": float(options.speed),
+        "wait_for_subscribers": 3,
+        "stats_file": str(options.stats_file or ""),
+    }
     if options.source == "sim":
         nodes["plant_sim"] = {**source, "days": float(options.days), "seed": int(options.seed)}
     elif options.source in ("bag", "csv"):
@@ -94,23 +107,22 @@ def _overrides(params: dict[str, Any]) -> list[Parameter]:
     return [Parameter(name, value=value) for name, value in params.items()]
 
 
-def build_graph(options: RunOptions) -> tuple[list[Node], FrameSource | None]:
-    """Create every node in this process (rclpy must be initialised). The setpoint node is left
-    configured and active."""
+def build_graph(options: RunOptions, nodes: list[Node]) -> FrameSource | None:
+    """Create every node in this process (rclpy must be initialised), appending each to ``nodes``
+    as soon as it exists so that an interrupted start still shuts down what it made. The setpoint
+    node is left configured and active."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+
     from boiler_ctrl.nodes.optimizer import OptimizerNode
     from boiler_ctrl.nodes.predictor import PredictorNode
     from boiler_ctrl.nodes.setpoint import SetpointNode
 
     params = node_parameters(options)
-    nodes: list[Node] = []
     setpoint = SetpointNode(parameter_overrides=_overrides(params["setpoint"]))
-    from rclpy.lifecycle import TransitionCallbackReturn
-
+    nodes.append(setpoint)
     if setpoint.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-        setpoint.destroy_node()
         raise ConfigError("setpoint node failed to configure (see its log)")
     setpoint.trigger_activate()
-    nodes.append(setpoint)
     nodes.append(OptimizerNode(parameter_overrides=_overrides(params["optimizer"])))
     nodes.append(PredictorNode(parameter_overrides=_overrides(params["predictor"])))
     source: FrameSource | None = None
@@ -128,7 +140,7 @@ def build_graph(options: RunOptions) -> tuple[list[Node], FrameSource | None]:
         nodes.append(DcsBridgeNode(parameter_overrides=_overrides(params["dcs_bridge"])))
     if source is not None:
         nodes.append(source)
-    return nodes, source
+    return source
 
 
 def shutdown_graph(nodes: list[Node]) -> None:
@@ -151,9 +163,12 @@ def run_in_process(options: RunOptions) -> RunReport:
     started = time.monotonic()
     rclpy.init(args=[])
     nodes: list[Node] = []
+    source: FrameSource | None = None
     try:
-        nodes, source = build_graph(options)
-        executor = SingleThreadedExecutor()
+        source = build_graph(options, nodes)
+        # rclpy's EventsExecutor (experimental in Jazzy) halves the per-message cost of the
+        # wait-set executor; --executor single keeps the classic one.
+        executor = EventsExecutor() if options.executor == "events" else SingleThreadedExecutor()
         for node in nodes:
             executor.add_node(node)
         while rclpy.ok():
@@ -162,29 +177,46 @@ def run_in_process(options: RunOptions) -> RunReport:
             if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
                 break
             executor.spin_once(timeout_sec=0.1)
-        if source is not None:
-            report.ticks, report.latencies_s, report.timeouts = (
-                source.sequence,
-                list(source.latencies_s),
-                source.timeouts,
-            )
-            report.commands_applied = int(getattr(source, "applied_commands", 0))
+        drain_until = time.monotonic() + 0.3  # let the last tick's messages reach the recorder
+        while rclpy.ok() and time.monotonic() < drain_until:
+            executor.spin_once(timeout_sec=0.02)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        report.rss_bytes = rss_bytes(os.getpid())
+        if source is not None:
+            stats = source.stats()
+            report.ticks, report.ticks_per_s, report.timeouts = (
+                int(stats["ticks"]),
+                float(stats["ticks_per_s"]),
+                int(stats["timeouts"]),
+            )
+            report.latencies_s = list(stats["latencies_s"])
+            report.commands_applied = int(getattr(source, "applied_commands", 0))
         shutdown_graph(nodes)
         rclpy.try_shutdown()
         report.wall_s = time.monotonic() - started
     return report
 
 
+def rss_bytes(pid: int) -> int:
+    """Resident memory of a process (Linux /proc), 0 when unknown."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
 def _ros_args(params: dict[str, Any]) -> list[str]:
+    """``--ros-args -p name:=value`` for each parameter; values are YAML, so strings are quoted
+    (an unquoted ON or yes would arrive as a boolean)."""
     args = ["--ros-args"]
     for name, value in params.items():
-        text = (
-            str(value).lower() if isinstance(value, bool) else repr(value) if isinstance(value, float) else str(value)
-        )
-        args += ["-p", f"{name}:={text if text != '' else chr(39) * 2}"]
+        text = json.dumps(value) if isinstance(value, (str, bool)) else repr(value)
+        args += ["-p", f"{name}:={text}"]
     return args
 
 
@@ -222,6 +254,7 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         while not stop:
             if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
                 break
+            report.rss_bytes = max(report.rss_bytes, sum(rss_bytes(p.pid) for p in procs.values() if p.poll() is None))
             for name, proc in list(procs.items()):
                 code = proc.poll()
                 if code is None:
@@ -247,4 +280,8 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         for s, handler in previous.items():
             signal.signal(s, handler)
         report.wall_s = time.monotonic() - started
+        if options.stats_file and Path(options.stats_file).is_file():
+            stats = json.loads(Path(options.stats_file).read_text())
+            report.ticks, report.ticks_per_s = int(stats["ticks"]), float(stats["ticks_per_s"])
+            report.latencies_s, report.timeouts = list(stats["latencies_s"]), int(stats["timeouts"])
     return report

@@ -10,7 +10,9 @@ first, so nodes with ``use_sim_time`` live in plant time.
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,6 +50,9 @@ class FrameSource(Node):
             self, "wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", low=0, high=100
         )
         self.exit_when_done = declare(self, "exit_when_done", False, "leave the process after the last frame")
+        self.stats_file = declare(
+            self, "stats_file", "", "write tick count, throughput and latencies here as JSON at the end"
+        )
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
         self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)
@@ -58,8 +63,25 @@ class FrameSource(Node):
         self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
         self.timeouts = 0
         self.started = False
+        self.first_sent_at = 0.0
+        self.last_answer_at = 0.0
         period = self.catalog.tick_s / self.speed if self.speed > 0 else 0.01
         self.timer = self.create_timer(period, self._on_timer)
+
+    def done(self) -> bool:
+        """True when the process should end (``exit_when_done`` and the last frame is out)."""
+        return bool(self.exit_when_done and self.finished)
+
+    def stats(self) -> dict[str, Any]:
+        """Ticks, answered ticks per wall second (first frame to last answer), latencies (s)."""
+        span = self.last_answer_at - self.first_sent_at
+        return {
+            "ticks": self.sequence,
+            "answered": len(self.latencies_s),
+            "timeouts": self.timeouts,
+            "ticks_per_s": (len(self.latencies_s) - 1) / span if span > 0 and len(self.latencies_s) > 1 else 0.0,
+            "latencies_s": self.latencies_s,
+        }
 
     def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
         """``(stamp_ns, values, quality)`` of the next frame, or None when there are no more."""
@@ -83,7 +105,8 @@ class FrameSource(Node):
     def _on_decision(self, msg: SetpointCommand) -> None:
         source = stamp_ns(msg.source_stamp)
         if source == self.pending_ns:
-            self.latencies_s.append(time.monotonic() - self.sent_at)
+            self.last_answer_at = time.monotonic()
+            self.latencies_s.append(self.last_answer_at - self.sent_at)
             if self.speed == 0:
                 self._publish_next()
 
@@ -92,13 +115,15 @@ class FrameSource(Node):
         if item is None:
             self.finished = True
             self.pending_ns = None
-            if self.exit_when_done:
-                raise SystemExit(0)
+            if self.stats_file:
+                Path(self.stats_file).write_text(json.dumps(self.stats()))
             return
         stamp, values, quality = item
         if self.publish_clock:
             self.clock_pub.publish(Clock(clock=time_msg(stamp)))
         self.pending_ns = stamp
         self.sent_at = time.monotonic()
+        if self.sequence == 0:
+            self.first_sent_at = self.sent_at
         self.frame_pub.publish(frame_to_msg(self.catalog, stamp, self.sequence, values, quality))
         self.sequence += 1

@@ -1,0 +1,123 @@
+"""The graph on loopback: closed loop on the twin, modes, bag replay, the DCS bridge, Ctrl-C."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from boiler_ctrl import topics
+from boiler_ctrl.config import load_config
+from boiler_ctrl.demo import commands_outside_limits
+from boiler_ctrl.io.run_reader import read_run
+from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+EVERY_TOPIC = {
+    topics.PLANT_FRAME, topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT,
+    topics.RUN_INFO, topics.MODE, topics.DIAGNOSTICS,
+}  # fmt: skip
+
+
+def test_closed_loop_commands_every_tick_inside_limits(catalog, model_file, tmp_path):
+    report = run_in_process(
+        RunOptions(source="sim", models=model_file, days=0.5, seed=3, record=tmp_path / "run", mode="ON")
+    )
+    assert report.ticks == 100 and report.timeouts == 0
+    record = read_run(tmp_path / "run", catalog)
+    assert set(record.counts) == EVERY_TOPIC
+    assert len(record.frames) == len(record.decisions) == 100
+    n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
+    assert n_commands >= 100 - 4  # the first ticks fill the lag window
+    assert outside == 0
+    for stamp, decision in record.decisions.items():
+        assert decision.reason  # every tick says why
+        if stamp in record.commands:
+            assert decision.mode == 2 and len(decision.values) == len(catalog.controllables)
+
+
+@pytest.mark.parametrize("mode", ["OFF", "ADVISORY"])
+def test_off_and_advisory_publish_no_commands(catalog, model_file, tmp_path, mode):
+    run_in_process(RunOptions(source="sim", models=model_file, days=0.1, seed=3, record=tmp_path / "run", mode=mode))
+    record = read_run(tmp_path / "run", catalog)
+    assert topics.SETPOINT not in record.counts
+    assert len(record.decisions) == 20
+    assert all(len(d.values) == 0 for d in record.decisions.values())
+    expected = "mode OFF" if mode == "OFF" else "advisory"
+    assert sum(expected in d.reason for d in record.decisions.values()) >= 15
+
+
+def test_bag_replay_records_every_topic(catalog, model_file, tmp_path):
+    from boiler_ctrl.io.bag import write_history_bag
+    from boiler_ctrl.twin.simulate import simulate_history
+
+    bag = write_history_bag(tmp_path / "history", simulate_history(catalog, 0.3, seed=8))
+    report = run_in_process(RunOptions(source="bag", bag=bag, models=model_file, record=tmp_path / "run", mode="ON"))
+    assert report.ticks == 60
+    record = read_run(tmp_path / "run", catalog)
+    assert set(record.counts) == EVERY_TOPIC
+    assert len(record.frames) == 60
+
+
+def test_an_external_dcs_drives_the_graph_through_float64_tags(catalog, model_file, tmp_path):
+    plant = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name("dcs_plant.py")), "40", "4"], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        run_in_process(
+            RunOptions(
+                source="dcs",
+                models=model_file,
+                record=tmp_path / "run",
+                mode="ON",
+                use_sim_time=True,
+                wall_limit_s=25.0,
+            )
+        )
+    finally:
+        out, _ = plant.communicate(timeout=60)
+    record = read_run(tmp_path / "run", catalog)
+    assert len(record.frames) >= 35
+    assert len(record.commands) >= 30
+    assert int(out.split()[-1]) >= 30  # heartbeats the DCS side saw
+    n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
+    assert outside == 0 and n_commands >= 30
+
+
+def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
+    run_dir = tmp_path / "run"
+    command = [sys.executable, "-m", "boiler_ctrl.cli", "run", "--source", "sim", "--models", str(model_file), "--days", "30",
+               "--speed", "2000", "--record", str(run_dir)]  # fmt: skip
+    proc = subprocess.Popen(command, env=os.environ.copy())
+    deadline = time.monotonic() + 60
+    mcap = run_dir / "run.mcap"
+    while time.monotonic() < deadline and not mcap.exists():
+        time.sleep(0.1)
+    start_size = mcap.stat().st_size  # the model and configuration attachments
+    while time.monotonic() < deadline and mcap.stat().st_size < start_size + 100_000:  # a few ticks recorded
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=30) == 0
+    assert (run_dir / "metadata.yaml").is_file()
+    record = read_run(run_dir, catalog)
+    assert len(record.frames) > 5
+    assert np.all(np.isfinite(np.array(list(record.frames.values()))))
+
+
+def test_nothing_at_run_time_imports_scikit_learn(model_file, tmp_path):
+    script = (
+        "import sys\n"
+        "sys.modules['sklearn'] = None\n"
+        "from pathlib import Path\n"
+        "from boiler_ctrl.nodes.launcher import RunOptions, run_in_process\n"
+        f"report = run_in_process(RunOptions(source='sim', models=Path({str(model_file)!r}), days=0.05, record=Path({str(tmp_path / 'run')!r})))\n"
+        "assert report.ticks == 10, report\n"
+        "assert not [m for m, v in sys.modules.items() if m.startswith('sklearn') and v is not None]\n"
+    )
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
