@@ -50,6 +50,15 @@ def build_parser() -> argparse.ArgumentParser:
     from boiler_ctrl import run_cmd
 
     run_cmd.add_parser(sub)
+    audit = sub.add_parser(
+        "audit",
+        help="re-decide and check every tick of a recording, from the recording alone",
+        description="Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed.",
+    )
+    audit.add_argument("run_dir", help="recording directory (rosbag2 with MCAP; metadata.yaml optional)")
+    audit.add_argument("--json", help="write the report as JSON here")
+    audit.add_argument("--html", help="write the report with pictures as HTML here")
+    audit.set_defaults(handler=_cmd_audit)
     demo = sub.add_parser("demo", help="history, training, 14 days closed loop on the twin, the KPI table (make demo)")
     demo.add_argument("--out", default="runs/demo", help="folder for history, model, recording and KPIs")
     demo.add_argument("--days", type=float, default=14.0, help="closed-loop plant days")
@@ -90,7 +99,24 @@ def build_parser() -> argparse.ArgumentParser:
     graph.add_argument("--out", required=True, help="folder for results.json and results.md")
     graph.add_argument("--days", type=float, default=7.0, help="plant days for the as-fast-as-possible run")
     graph.set_defaults(handler=_cmd_bench_graph)
+    bench_audit = bench_sub.add_parser(
+        "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
+    )
+    bench_audit.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    bench_audit.add_argument("--out", required=True, help="folder for results.json and results.md")
+    bench_audit.add_argument("--days", type=float, default=65.0)
+    bench_audit.set_defaults(handler=_cmd_bench_audit)
     return parser
+
+
+def _cmd_bench_audit(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import audit
+
+    results = audit.run(Path(args.models), Path(args.out), days=args.days)
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if results["meets_target"] else 1
 
 
 def _cmd_bench_graph(args: argparse.Namespace) -> int:
@@ -144,6 +170,27 @@ def _cmd_bench_prediction(args: argparse.Namespace) -> int:
         prediction.run(history, catalog, Path(args.out), progress=advance)
     print((Path(args.out) / "results.md").read_text())
     return 0
+
+
+def _cmd_audit(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from boiler_ctrl.audit import audit_run, write_html
+
+    report = audit_run(Path(args.run_dir))
+    doc = report.document()
+    print(f"{args.run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
+    for label in ("failures", "gaps", "mode_changes", "restarts"):
+        for item in doc[label][:10]:
+            print(f"  {label[:-1]}: {item}")
+        if len(doc[label]) > 10:
+            print(f"  ... {len(doc[label]) - 10} more {label}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+    if args.html:
+        write_html(report, Path(args.html))
+    return report.exit_code
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
