@@ -42,6 +42,7 @@ from boiler_ctrl.predictor import OnlinePredictor
 from boiler_ctrl.qp import OsqpController, TickProblem
 from boiler_ctrl.recording import ATTACHMENT_CONFIG, ATTACHMENT_MODEL
 from boiler_ctrl.setpoint import Mode, SetpointGate
+from boiler_ctrl.validation import FrameValidator, InputState
 
 PREDICTION_TOL = 1e-9
 SOLUTION_TOL_MOVES = 1e-3
@@ -148,10 +149,10 @@ def audit_run(run_dir: Path) -> AuditReport:
         return report
     catalog, config, model, _ = identity
     store = typestore()
-    stream: list[tuple[str, Any]] = []
+    stream: list[tuple[str, Any, int]] = []
     for m in scan.messages:
         try:
-            stream.append((m.topic, store.deserialize_cdr(m.data, m.schema)))
+            stream.append((m.topic, store.deserialize_cdr(m.data, m.schema), m.log_time_ns))
         except Exception as err:  # a corrupt message payload must not end the audit
             report.failures.append(f"{m.topic}: message at byte {m.end_offset} does not decode ({type(err).__name__})")
     _check_run_info(report, stream, model, config)
@@ -160,9 +161,9 @@ def audit_run(run_dir: Path) -> AuditReport:
 
 
 def _check_run_info(
-    report: AuditReport, stream: list[tuple[str, Any]], model: LinearModelSet, config: ControllerConfig
+    report: AuditReport, stream: list[tuple[str, Any, int]], model: LinearModelSet, config: ControllerConfig
 ) -> None:
-    infos = [msg for topic, msg in stream if topic == topics.RUN_INFO]
+    infos = [msg for topic, msg, _ in stream if topic == topics.RUN_INFO]
     if not infos:
         report.failures.append("integrity: no /controller/run_info in the recording; the model in force is unknown")
     for i, info in enumerate(infos):
@@ -184,7 +185,7 @@ def _close(a: np.ndarray, b: np.ndarray, rel: float) -> bool:
 
 def _redecide(
     report: AuditReport,
-    stream: list[tuple[str, Any]],
+    stream: list[tuple[str, Any, int]],
     catalog: Catalog,
     config: ControllerConfig,
     model: LinearModelSet,
@@ -193,6 +194,7 @@ def _redecide(
     controller = OsqpController(config, catalog, predictor.affine.gain, model.validity)
     builder = controller.builder
     gate = SetpointGate(catalog, config.max_move_per_tick, Mode.ON)
+    validator = FrameValidator(catalog, config.inputs)
     u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
     frames: dict[int, np.ndarray] = {}
     problems: dict[int, TickProblem] = {}
@@ -216,18 +218,13 @@ def _redecide(
             report.first_difference = f"tick {_iso(stamp)}: {what}"
         report.failures.append(f"re-decision differs at {_iso(stamp)}: {what}")
 
-    for topic, msg in stream:
+    for topic, msg, log_time in stream:
         if topic == topics.PLANT_FRAME:
             stamp = _ns(msg.header.stamp)
-            values = np.asarray(msg.values, dtype=float)
-            if tuple(msg.names) != catalog.names:
-                report.failures.append(f"frame {_iso(stamp)} does not carry the catalog's signals")
-                continue
-            quality = (
-                np.frombuffer(bytes(msg.quality), dtype=np.uint8)
-                if len(msg.quality)
-                else np.zeros(len(values), np.uint8)
-            )
+            quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
+            # the same validation the predictor ran, with the recorder's clock as "now"
+            checked = validator.check(tuple(msg.names), np.asarray(msg.values, dtype=float), quality, stamp, log_time)
+            values = checked.values
             if last_stamp is not None and stamp - last_stamp > 1.5 * catalog.tick_s * NS_PER_S:
                 report.gaps.append(
                     f"{(stamp - last_stamp) / NS_PER_S:.0f} s between frames at {_iso(last_stamp)} and {_iso(stamp)}"
@@ -240,7 +237,7 @@ def _redecide(
                 series["stamps"].append(stamp)
                 series["predicted"].append(gain_u + pending_prediction[1])
                 series["actual"].append(values[y_cols])
-            usable = bool(usable_mask(values, catalog)[0]) and not np.any(quality)
+            usable = checked.state is InputState.GOOD and bool(usable_mask(values, catalog)[0])
             prediction = predictor.observe(stamp, values, usable)
             recomputed[stamp] = prediction
             pending_prediction = (stamp, prediction.offset) if prediction is not None else None

@@ -72,6 +72,18 @@ class SolverSettings:
 
 
 @dataclass(frozen=True)
+class InputPolicy:
+    """How bad input is handled (see boiler_ctrl.validation)."""
+
+    critical: tuple[int, ...]  # catalog indices of signals whose bad reads shed to HOLD
+    max_bad_reads: int = 2
+    resume_after_good_ticks: int = 3
+    stuck_ticks: int = 20
+    max_age_s: float = 1296.0
+    noncritical_hold: bool = True  # False: a bad non-critical signal drops the tick
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     compensation_window: int
     balance: tuple[BalanceTerm, ...]
@@ -81,6 +93,7 @@ class ControllerConfig:
     outputs: tuple[OutputLimit, ...]
     max_move_per_tick: np.ndarray  # (controllables,), catalog values with overrides
     solver: SolverSettings
+    inputs: InputPolicy
     document: dict[str, Any]
     source: str
 
@@ -208,6 +221,7 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         rho=positive("solver.rho", solver_doc.get("rho", 0.1)),
         check_termination=int(solver_doc.get("check_termination", 5)),
     )
+    inputs = _input_policy(document.get("inputs") or {}, catalog, sums, source)
     config = ControllerConfig(
         compensation_window=window,
         balance=balance,
@@ -217,11 +231,62 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         outputs=tuple(outputs),
         max_move_per_tick=moves,
         solver=solver,
+        inputs=inputs,
         document=document,
         source=source,
     )
     check_feasible(config, catalog)
     return config
+
+
+def _input_policy(doc: Any, catalog: Catalog, sums: list[SumConstraint], source: str) -> InputPolicy:
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{source}: 'inputs' must be a mapping")
+    unknown = set(doc) - {
+        "critical",
+        "max_bad_reads",
+        "resume_after_good_ticks",
+        "stuck_ticks",
+        "max_age_s",
+        "noncritical_bad",
+    }
+    if unknown:
+        raise ConfigError(f"{source}: inputs: unknown keys {sorted(unknown)}")
+    if "critical" in doc:
+        critical: set[int] = set()
+        for entry in doc["critical"] or []:
+            if entry in catalog.groups:
+                critical.update(catalog.index[m] for m in catalog.groups[entry].members)
+            elif entry in catalog.index:
+                critical.add(catalog.index[entry])
+            else:
+                raise ConfigError(
+                    f"{source}: inputs.critical: {entry!r} is neither a group nor a signal of catalog {catalog.source}"
+                )
+    else:  # what the controller cannot do without: targets, controllables, the signals sums follow
+        critical = {catalog.index[n] for n in (*catalog.targets, *catalog.controllables)}
+        critical.update(catalog.index[s.equals_signal] for s in sums if s.equals_signal)
+
+    def count(key: str, default: int) -> int:
+        value = doc.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ConfigError(f"{source}: inputs.{key} must be an integer >= 1, found {value!r}")
+        return value
+
+    hold = doc.get("noncritical_bad", "hold")
+    if hold not in ("hold", "drop"):
+        raise ConfigError(f"{source}: inputs.noncritical_bad must be 'hold' or 'drop', found {hold!r}")
+    max_age = doc.get("max_age_s", 3 * catalog.tick_s)
+    if isinstance(max_age, bool) or not isinstance(max_age, (int, float)) or max_age <= 0:
+        raise ConfigError(f"{source}: inputs.max_age_s must be a positive number, found {max_age!r}")
+    return InputPolicy(
+        critical=tuple(sorted(critical)),
+        max_bad_reads=count("max_bad_reads", 2),
+        resume_after_good_ticks=count("resume_after_good_ticks", 3),
+        stuck_ticks=count("stuck_ticks", 20),
+        max_age_s=float(max_age),
+        noncritical_hold=hold == "hold",
+    )
 
 
 def check_feasible(config: ControllerConfig, catalog: Catalog) -> None:

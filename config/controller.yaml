@@ -35,6 +35,18 @@ constraints:
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
   move_limits: {}
 
+# Bad input (boiler_ctrl/validation.py). A critical signal bad for more than max_bad_reads
+# consecutive frames sheds the controller to HOLD (no commands; the DCS keeps its base control);
+# it resumes after resume_after_good_ticks good frames, from the plant's current values.
+# Default critical set: targets, controllables, and the signals sums follow. Non-critical bad
+# signals are held at their last good value (hold) or drop the tick (drop).
+inputs:
+  max_bad_reads: 2
+  resume_after_good_ticks: 3
+  stuck_ticks: 20
+  max_age_s: 1296          # three ticks
+  noncritical_bad: hold
+
 # OSQP: loose ADMM tolerances are enough because polishing then solves the active set exactly;
 # every result is re-checked to 1e-9 against bounds, move limits and sums before it is used.
 solver:

@@ -16,7 +16,7 @@ from boiler_ctrl.config import load_config
 from boiler_ctrl.errors import BoilerCtrlError
 from boiler_ctrl.model import load_model
 from boiler_ctrl.nodes.common import TICK_QOS, declare, now_ns, run
-from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns, time_msg
+from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns
 from boiler_ctrl.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 
 FRAMES_KEPT = 8
@@ -55,25 +55,30 @@ class OptimizerNode(Node):
         source = stamp_ns(msg.source_stamp)
         frame = self.frames.get(source)
         if frame is None:
-            self._fallback(source, SolveStatus.INVALID_INPUT, "no frame for the prediction's stamp")
+            reason = msg.reason if not msg.valid else "no frame for the prediction's stamp"
+            self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {reason}", None, msg.input_state)
             return
         u_now = frame[self.u_cols]
         if not msg.valid:
-            self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {msg.reason}", u_now)
+            self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {msg.reason}", u_now, msg.input_state)
             return
         try:
             prediction = msg_to_prediction(self.catalog, msg, u_now)
             solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame))
         except BoilerCtrlError as err:
-            self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now)
+            self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now, msg.input_state)
             return
-        self.pub.publish(solution_to_msg(self.catalog, solution, source, now_ns(self)))
+        out = solution_to_msg(self.catalog, solution, source, now_ns(self))
+        out.input_state = msg.input_state
+        self.pub.publish(out)
 
-    def _fallback(self, source: int, status: SolveStatus, reason: str, u_now: np.ndarray | None = None) -> None:
+    def _fallback(
+        self, source: int, status: SolveStatus, reason: str, u_now: np.ndarray | None = None, input_state: int = 1
+    ) -> None:
         values = u_now if u_now is not None else np.full(len(self.catalog.controllables), np.nan)
         solution = QPSolution(values, False, status, "not solved", float("nan"), 0, 0.0, reason)
         msg = solution_to_msg(self.catalog, solution, source, now_ns(self))
-        msg.header.stamp = time_msg(now_ns(self))
+        msg.input_state = int(input_state)
         self.pub.publish(msg)
 
 

@@ -23,8 +23,9 @@ from boiler_ctrl.features import usable_mask
 from boiler_ctrl.hashing import canonical_json
 from boiler_ctrl.model import model_from_json_text
 from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
-from boiler_ctrl.nodes.convert import msg_to_frame, prediction_to_msg, time_msg
+from boiler_ctrl.nodes.convert import prediction_to_msg, stamp_ns, time_msg
 from boiler_ctrl.predictor import OnlinePredictor
+from boiler_ctrl.validation import FrameValidator, InputState, ValidatedFrame
 
 
 class PredictorNode(Node):
@@ -46,6 +47,7 @@ class PredictorNode(Node):
         self.predictor = OnlinePredictor(
             self.model, self.catalog, self.config.compensation_window, compensator=compensator
         )
+        self.validator = FrameValidator(self.catalog, self.config.inputs)
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
@@ -75,27 +77,41 @@ class PredictorNode(Node):
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
+        stamp = stamp_ns(msg.header.stamp)
+        quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
+        checked = self.validator.check(
+            tuple(msg.names), np.asarray(msg.values, dtype=float), quality, stamp, now_ns(self)
+        )
+        usable = checked.state is InputState.GOOD and bool(usable_mask(checked.values, self.catalog)[0])
+        if checked.state is InputState.GOOD and not usable:
+            checked = ValidatedFrame(
+                checked.values,
+                InputState.DEGRADED,
+                "unit not running (controllables outside their operating envelope)",
+                (),
+            )
         try:
-            frame = msg_to_frame(self.catalog, msg)
-            usable = bool(usable_mask(frame.values, self.catalog)[0]) and not np.any(frame.quality)
-            prediction = self.predictor.observe(frame.stamp_ns, frame.values, usable)
+            prediction = self.predictor.observe(stamp, checked.values, usable)
         except BoilerCtrlError as err:
-            self._invalid(msg, f"frame refused: {err}")
+            self._invalid(msg, InputState.DEGRADED, f"frame refused: {err}")
             return
         if prediction is None:
-            self._invalid(msg, "unusable frame" if not usable else "lag window filling")
+            self._invalid(msg, checked.state, checked.reason or "lag window filling")
             return
-        self.pub.publish(prediction_to_msg(self.catalog, prediction, self.model_sha256, now_ns(self)))
+        out = prediction_to_msg(self.catalog, prediction, self.model_sha256, now_ns(self))
+        out.input_state = int(checked.state)
+        self.pub.publish(out)
         if self.state_file:
-            save_state(self.predictor.compensator.state(self.model_sha256, frame.stamp_ns), Path(self.state_file))
+            save_state(self.predictor.compensator.state(self.model_sha256, stamp), Path(self.state_file))
 
-    def _invalid(self, frame: PlantFrame, reason: str) -> None:
+    def _invalid(self, frame: PlantFrame, state: InputState, reason: str) -> None:
         out = Prediction()
         out.header.stamp = time_msg(now_ns(self))
         out.source_stamp = frame.header.stamp
         out.model_sha256 = self.model_sha256
         out.valid = False
         out.reason = reason
+        out.input_state = int(state)
         self.pub.publish(out)
 
 

@@ -145,6 +145,11 @@ class SetpointNode(LifecycleNode):
             return
         source = stamp_ns(msg.source_stamp)
         values = np.asarray(msg.values, dtype=float)
+        # shed on bad critical input; resume only when the predictor says the input is good again
+        if msg.input_state == Prediction.INPUT_SHED:
+            self.gate.shed(msg.reason.removeprefix("no prediction: "))
+        elif msg.input_state == Prediction.INPUT_GOOD:
+            self.gate.resume()
         if self.u_now is None or tuple(msg.names) != self.catalog.controllables:
             decision = self.gate.decide(
                 values, False, "no frame seen yet or names differ", source, self.latest_frame_ns, values

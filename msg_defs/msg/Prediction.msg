@@ -12,3 +12,8 @@ float64[] offset                       # per target
 string model_sha256
 bool valid                             # false when the predictor could not form a prediction
 string reason                          # why not valid (empty when valid)
+uint8 input_state                      # INPUT_* below: how good the frame behind this tick was
+
+uint8 INPUT_GOOD = 0                   # frame usable
+uint8 INPUT_DEGRADED = 1               # this tick dropped (a signal bad, not for long)
+uint8 INPUT_SHED = 2                   # a critical signal stayed bad: the controller must HOLD

@@ -10,3 +10,4 @@ uint32 iterations
 float64 solve_time_s
 bool accepted                          # true only when values are a verified solver optimum
 string reason                          # why not accepted (empty when accepted)
+uint8 input_state                      # Prediction.INPUT_* of the prediction this answers
