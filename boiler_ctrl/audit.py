@@ -39,8 +39,8 @@ from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.kpis import plant_kpis
 from boiler_ctrl.model import LinearModelSet, model_from_json_text
 from boiler_ctrl.predictor import OnlinePredictor
-from boiler_ctrl.qp import OsqpController, TickProblem
-from boiler_ctrl.recording import ATTACHMENT_CONFIG, ATTACHMENT_MODEL
+from boiler_ctrl.qp import OsqpController, TickProblem, objective_value
+from boiler_ctrl.recording import ATTACHMENT_CONFIG, ATTACHMENT_MODEL, recording_files
 from boiler_ctrl.setpoint import Mode, SetpointGate
 from boiler_ctrl.validation import FrameValidator, InputState
 
@@ -107,11 +107,27 @@ class AuditReport:
         }
 
 
-def _find_mcap(run_dir: Path) -> Path:
-    files = sorted(Path(run_dir).glob("*.mcap"))
+def _scan_run(report: AuditReport, run_dir: Path) -> tuple[list[Any], dict[str, bytes], bool]:
+    """Messages and attachments of every file of the run, in order; complete when the last is."""
+    files = recording_files(run_dir)
     if not files:
         raise RecordingError(f"{run_dir}: no .mcap file in the recording")
-    return files[0]
+    messages: list[Any] = []
+    attachments: dict[str, bytes] = {}
+    complete = False
+    for i, path in enumerate(files):
+        scan = scan_mcap(path)
+        messages += scan.messages
+        attachments = {**scan.attachments, **attachments}  # the first file's identity rules
+        complete = scan.complete
+        if i < len(files) - 1:
+            report.restarts.append(
+                f"recorder restarted: {path.name} {scan.ending}; recording continues in {files[i + 1].name}"
+            )
+        report.ending = f"{path.name}: {scan.ending}"
+        if not scan.complete:
+            report.gaps.append(f"{path.name} {scan.ending}")
+    return messages, attachments, complete
 
 
 def _load_identity(
@@ -138,19 +154,16 @@ def audit_run(run_dir: Path) -> AuditReport:
     """Audit one recording. Raises RecordingError only when there is no MCAP to read at all."""
     run_dir = Path(run_dir)
     report = AuditReport(run_dir=str(run_dir))
-    scan = scan_mcap(_find_mcap(run_dir))
-    report.ending, report.complete = scan.ending, scan.complete
+    messages, attachments, report.complete = _scan_run(report, run_dir)
     if not (run_dir / "metadata.yaml").is_file():
         report.gaps.append("no metadata.yaml: the recorder did not close (crash); read the MCAP directly")
-    if not scan.complete:
-        report.gaps.append(f"recording {scan.ending}")
-    identity = _load_identity(report, scan.attachments)
+    identity = _load_identity(report, attachments)
     if identity is None:
         return report
     catalog, config, model, _ = identity
     store = typestore()
     stream: list[tuple[str, Any, int]] = []
-    for m in scan.messages:
+    for m in messages:
         try:
             stream.append((m.topic, store.deserialize_cdr(m.data, m.schema), m.log_time_ns))
         except Exception as err:  # a corrupt message payload must not end the audit
@@ -175,8 +188,6 @@ def _check_run_info(
             report.failures.append(
                 f"integrity: run_info {i} announces configuration {info.config_sha256[:12]}, the attachment is {config.sha256[:12]}"
             )
-    if len(infos) > 1:
-        report.restarts.append(f"{len(infos) - 1} predictor restart(s): run_info announced {len(infos)} times")
 
 
 def _close(a: np.ndarray, b: np.ndarray, rel: float) -> bool:
@@ -190,19 +201,20 @@ def _redecide(
     config: ControllerConfig,
     model: LinearModelSet,
 ) -> None:
+    """Pass 1 re-derives predictions and solutions in recorded order; pass 2 checks every decision
+    and command against them. Messages are keyed by (source stamp, occurrence), so a repeated or
+    backwards stamp is told apart from the tick it copies."""
     predictor = OnlinePredictor(model, catalog, config.compensation_window)
     controller = OsqpController(config, catalog, predictor.affine.gain, model.validity)
     builder = controller.builder
-    gate = SetpointGate(catalog, config.max_move_per_tick, Mode.ON)
     validator = FrameValidator(catalog, config.inputs)
     u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
-    frames: dict[int, np.ndarray] = {}
-    problems: dict[int, TickProblem] = {}
-    recomputed: dict[int, Any] = {}
-    solutions: dict[int, Any] = {}
-    last_frame_ns = -1
-    last_stamp: int | None = None
-    last_mode: int | None = None
+    seen: dict[tuple[str, int], int] = {}
+    frames: dict[tuple[int, int], np.ndarray] = {}
+    problems: dict[tuple[int, int], TickProblem] = {}
+    recomputed: dict[tuple[int, int], Any] = {}
+    solutions: dict[tuple[int, int], Any] = {}
+    late: list[tuple[str, Any, tuple[int, int]]] = []
     series: dict[str, list[Any]] = {
         "stamps": [],
         "predicted": [],
@@ -211,115 +223,206 @@ def _redecide(
         "command_stamps": [],
         "commands": [],
     }
-    pending_prediction: tuple[int, Any] | None = None
+    last_stamp: int | None = None
+    pending_offset: np.ndarray | None = None
+    predictor_instance: str | None = None
+    optimizer_instance: str | None = None
+    after_restart = False
+
+    def key(topic: str, stamp: int) -> tuple[int, int]:
+        n = seen.get((topic, stamp), 0)
+        seen[(topic, stamp)] = n + 1
+        return stamp, n
 
     def differ(stamp: int, what: str) -> None:
         if not report.first_difference:
             report.first_difference = f"tick {_iso(stamp)}: {what}"
         report.failures.append(f"re-decision differs at {_iso(stamp)}: {what}")
 
+    # Frames come from one publisher, so their recorded order is the order the predictor saw.
+    # Every other message is attached to the frame it answers, (stamp, occurrence), because
+    # across processes a prediction may be recorded before its frame.
+    frame_stream: list[tuple[Any, int]] = []  # (frame, log time) in recorded order
+    attached: dict[tuple[str, int, int], tuple[Any, int]] = {}
     for topic, msg, log_time in stream:
         if topic == topics.PLANT_FRAME:
+            frame_stream.append((msg, log_time))
+        elif topic in (topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT):
+            attached[(topic, *key(topic, _ns(msg.source_stamp)))] = (msg, log_time)
+    seen.clear()
+    tick_stream: list[tuple[str, Any, int]] = []
+    for msg, log_time in frame_stream:
+        stamp, n = key("frame order", _ns(msg.header.stamp))
+        # a frame with no prediction at all was never seen by the predictor (down, not yet up):
+        # the replay must not see it either, exactly as the predictor did not
+        seen_by_predictor = (topics.PREDICTION, stamp, n) in attached
+        tick_stream.append((topics.PLANT_FRAME if seen_by_predictor else "unseen frame", msg, log_time))
+        for other in (topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT):
+            found = attached.pop((other, stamp, n), None)
+            if found is not None:
+                tick_stream.append((other, *found))
+    tick_stream += [(other, *found) for (other, _, _), found in attached.items()]  # frames the recording lost
+    seen.clear()
+
+    for topic, msg, log_time in tick_stream:
+        if topic == topics.PLANT_FRAME:
             stamp = _ns(msg.header.stamp)
+            k = key(topic, stamp)
             quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
             # the same validation the predictor ran, with the recorder's clock as "now"
             checked = validator.check(tuple(msg.names), np.asarray(msg.values, dtype=float), quality, stamp, log_time)
             values = checked.values
+            if last_stamp is not None and stamp - last_stamp > 1.5 * catalog.tick_s * NS_PER_S and report.restarts:
+                # frames lost while the recorder restarted: the predictor saw them, the replay cannot
+                after_restart = True
             if last_stamp is not None and stamp - last_stamp > 1.5 * catalog.tick_s * NS_PER_S:
                 report.gaps.append(
                     f"{(stamp - last_stamp) / NS_PER_S:.0f} s between frames at {_iso(last_stamp)} and {_iso(stamp)}"
                 )
-            last_stamp = stamp
-            frames[stamp] = values
-            last_frame_ns = max(last_frame_ns, stamp)
-            if pending_prediction is not None:
-                gain_u = predictor.affine.gain @ values[u_cols]
+            last_stamp = stamp if last_stamp is None else max(stamp, last_stamp)
+            frames[k] = values
+            if pending_offset is not None and np.isfinite(values).all():
                 series["stamps"].append(stamp)
-                series["predicted"].append(gain_u + pending_prediction[1])
+                series["predicted"].append(predictor.affine.gain @ values[u_cols] + pending_offset)
                 series["actual"].append(values[y_cols])
             usable = checked.state is InputState.GOOD and bool(usable_mask(values, catalog)[0])
             prediction = predictor.observe(stamp, values, usable)
-            recomputed[stamp] = prediction
-            pending_prediction = (stamp, prediction.offset) if prediction is not None else None
+            recomputed[k] = prediction
+            pending_offset = prediction.offset if prediction is not None else None
+            report.ticks += 1
+        elif topic == "unseen frame":
+            frames[key(topics.PLANT_FRAME, _ns(msg.header.stamp))] = np.asarray(msg.values, dtype=float)
             report.ticks += 1
         elif topic == topics.PREDICTION:
+            if predictor_instance is not None and msg.header.frame_id != predictor_instance:
+                # the predictor restarted: its compensation came from a state file that is not in
+                # the recording, so from here on only the model part is re-derived
+                after_restart = True
+                report.restarts.append(
+                    f"predictor restarted ({msg.header.frame_id}); compensation taken as recorded from there on"
+                )
+            predictor_instance = msg.header.frame_id
             source = _ns(msg.source_stamp)
-            ours = recomputed.get(source, "absent")
+            k = key(topic, source)
+            ours = recomputed.get(k, "absent")
+            recorded_offset = np.asarray(msg.offset, dtype=float)
             if isinstance(ours, str):
-                differ(source, "prediction for a frame that is not in the recording")
-            elif ours is None:
-                if msg.valid:
+                if report.restarts or not report.complete:
+                    report.gaps.append(f"prediction at {_iso(source)} for a frame lost in a restart or cut")
+                else:
+                    differ(source, "prediction for a frame that is not in the recording")
+                continue
+            if ours is None:
+                if msg.valid and not after_restart:
                     differ(source, "recorded a prediction where the replay has none (window or unusable frame)")
             elif not msg.valid:
-                differ(source, f"recorded no prediction ({msg.reason}) where the replay has one")
-            elif not (
-                _close(np.asarray(msg.offset), ours.offset, PREDICTION_TOL)
-                and _close(np.asarray(msg.compensation), ours.compensation, PREDICTION_TOL)
-            ):
-                worst = int(np.argmax(np.abs(np.asarray(msg.offset) - ours.offset)))
-                differ(
-                    source,
-                    f"prediction of {catalog.targets[worst]}: recorded offset {msg.offset[worst]:.9g}, replay {ours.offset[worst]:.9g}",
-                )
-            if isinstance(ours, str) or ours is None or not msg.valid:
-                continue
-            frame = frames[source]
-            problems[source] = TickProblem(ours.offset, frame[u_cols], frame)
+                if not after_restart:
+                    differ(source, f"recorded no prediction ({msg.reason}) where the replay has one")
+            else:
+                recorded = recorded_offset - np.asarray(msg.compensation) if after_restart else recorded_offset
+                replay = ours.model_offset if after_restart else ours.offset
+                same = _close(recorded, replay, PREDICTION_TOL)
+                if not after_restart:
+                    same = same and _close(np.asarray(msg.compensation), ours.compensation, PREDICTION_TOL)
+                if not same:
+                    worst = int(np.argmax(np.abs(recorded - replay)))
+                    differ(
+                        source,
+                        f"prediction of {catalog.targets[worst]}: recorded offset {recorded[worst]:.9g}, replay {replay[worst]:.9g}",
+                    )
+            if msg.valid and k in frames:
+                frame = frames[k]
+                # each stage is re-derived from the recorded input of that stage
+                problems[k] = TickProblem(recorded_offset, frame[u_cols], frame)
         elif topic == topics.SOLUTION:
+            if optimizer_instance is not None and msg.header.frame_id != optimizer_instance:
+                report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
+            optimizer_instance = msg.header.frame_id
             source = _ns(msg.source_stamp)
-            solutions[source] = msg
-            problem = problems.get(source)
+            k = key(topic, source)
+            solutions[k] = msg
+            problem = problems.get(k)
             if problem is None:
-                if msg.accepted:
+                if msg.accepted and report.restarts:
+                    report.gaps.append(f"solution at {_iso(source)} whose prediction was lost in a restart")
+                elif msg.accepted:
                     differ(source, "an accepted solution without a valid prediction")
                 continue
             ours = controller.solve(problem)
             if bool(msg.accepted) != ours.accepted:
-                differ(
-                    source,
-                    f"solution accepted={msg.accepted} ({msg.reason}), replay accepted={ours.accepted} ({ours.reason})",
-                )
-            elif ours.accepted:
-                moves = np.abs(np.asarray(msg.values) - ours.values) / np.maximum(config.max_move_per_tick, 1e-12)
-                if moves.max() > SOLUTION_TOL_MOVES:
-                    k = int(np.argmax(moves))
+                if ours.accepted and msg.status in ("max_iter", "time_limit", "solver_error"):
+                    # the recorded solver failed where a replay solves: the controller held, which is
+                    # always allowed; shown, not failed
+                    report.gaps.append(f"solver fallback at {_iso(source)} ({msg.reason}) where a replay solves")
+                else:
                     differ(
                         source,
-                        f"solution {catalog.controllables[k]}: recorded {msg.values[k]:.9g}, replay {ours.values[k]:.9g}",
+                        f"solution accepted={msg.accepted} ({msg.reason}), replay accepted={ours.accepted} ({ours.reason})",
                     )
-                elif abs(msg.objective - ours.objective) > OBJECTIVE_TOL * max(1.0, abs(ours.objective)):
-                    differ(source, f"objective recorded {msg.objective:.9g}, replay {ours.objective:.9g}")
+            elif ours.accepted:
+                recorded_u = np.asarray(msg.values, dtype=float)
+                moves = np.abs(recorded_u - ours.values) / np.maximum(config.max_move_per_tick, 1e-12)
+                recorded_objective = objective_value(
+                    config, builder.gain @ recorded_u + problem.offset, recorded_u, problem.u_now
+                )
+                feasible = builder.verify(recorded_u, problem, builder.bounds(problem)) == ""
+                # a different point is fine when it is feasible and as good: flat optima exist and
+                # warm starts differ after a restart
+                as_good = feasible and abs(recorded_objective - ours.objective) <= OBJECTIVE_TOL * max(
+                    1.0, abs(ours.objective)
+                )
+                if moves.max() > SOLUTION_TOL_MOVES and not as_good:
+                    j = int(np.argmax(moves))
+                    differ(
+                        source,
+                        f"solution {catalog.controllables[j]}: recorded {msg.values[j]:.9g}, replay {ours.values[j]:.9g}",
+                    )
+                elif abs(msg.objective - recorded_objective) > OBJECTIVE_TOL * max(1.0, abs(recorded_objective)):
+                    differ(
+                        source,
+                        f"objective recorded {msg.objective:.9g}, the recorded values give {recorded_objective:.9g}",
+                    )
                 series["objective"].append((source, float(msg.objective)))
-        elif topic == topics.DECISION:
-            source = _ns(msg.source_stamp)
+        elif topic in (topics.DECISION, topics.SETPOINT):
+            late.append((topic, msg, key(topic, _ns(msg.source_stamp))))
+
+    incomplete = bool(report.restarts) or not report.complete
+    gate = SetpointGate(catalog, config.max_move_per_tick, Mode.ON)
+    last_mode: int | None = None
+    for topic, msg, k in late:
+        source = k[0]
+        if topic == topics.DECISION:
             if last_mode is not None and msg.mode != last_mode:
                 report.mode_changes.append(f"{_iso(source)}: {Mode(last_mode).name} -> {Mode(msg.mode).name}")
             last_mode = int(msg.mode)
             published = len(msg.values) > 0
-            key = "published" if published else (msg.reason.split(":")[0] or "no reason")
-            report.status_counts[key] = report.status_counts.get(key, 0) + 1
+            label = "published" if published else (msg.reason.split(":")[0] or "no reason")
+            report.status_counts[label] = report.status_counts.get(label, 0) + 1
             if not published and not msg.reason:
                 report.failures.append(f"tick {_iso(source)}: nothing published and no reason recorded")
-            solution = solutions.get(source)
-            answered = frames.get(source)
+            solution, answered = solutions.get(k), frames.get(k)
             if solution is None or answered is None:
                 if published:
-                    report.failures.append(f"tick {_iso(source)}: a command without a recorded solution or frame")
+                    (report.gaps if incomplete else report.failures).append(
+                        f"tick {_iso(source)}: a command whose solution or frame is not in the recording"
+                    )
                 continue
             gate.mode = Mode(msg.mode)
             expected = gate.decide(
                 np.asarray(solution.values), bool(solution.accepted), solution.reason, source, source, answered[u_cols]
             )
             if expected.publish != published:
-                differ(
-                    source,
-                    f"decision published={published}, the gate on the recorded solution says {expected.publish} ({expected.reason})",
-                )
-        elif topic == topics.SETPOINT:
-            source = _ns(msg.source_stamp)
+                what = f"decision published={published} ({msg.reason}), the gate on the recorded solution says {expected.publish} ({expected.reason})"
+                if not published and incomplete:
+                    report.gaps.append(
+                        f"tick {_iso(source)}: {what}; a restarted node refuses until it has seen a frame"
+                    )
+                else:
+                    differ(source, what)
+        else:
             report.commands += 1
             _check_command(
-                report, msg, source, frames.get(source), solutions.get(source), problems.get(source), builder, catalog
+                report, msg, source, frames.get(k), solutions.get(k), problems.get(k), builder, catalog, incomplete
             )
             series["command_stamps"].append(source)
             series["commands"].append(np.asarray(msg.values, dtype=float))
@@ -337,7 +440,11 @@ def _check_command(
     problem: TickProblem | None,
     builder: Any,
     catalog: Catalog,
+    incomplete: bool = False,
 ) -> None:
+    """Every command: mode ON, catalog names, inside bounds always; with its frame, inside move
+    limits and sums too, and equal to its solution. A command whose frame was lost in a crash is
+    a gap (it cannot be fully checked), anywhere else a failure."""
     where = f"command at {_iso(source)}"
     values = np.asarray(msg.values, dtype=float)
     if msg.mode != Mode.ON:
@@ -345,12 +452,20 @@ def _check_command(
     if tuple(msg.names) != catalog.controllables or values.shape != (len(catalog.controllables),):
         report.failures.append(f"{where}: names or length differ from the catalog's controllables")
         return
+    outside = np.flatnonzero(
+        (values < catalog.controllable_lower - 1e-9) | (values > catalog.controllable_upper + 1e-9)
+    )
+    if outside.size:
+        k = int(outside[0])
+        report.failures.append(f"{where}: outside limits: {catalog.controllables[k]} = {values[k]:.6g} outside bounds")
     if frame is None or problem is None:
-        report.failures.append(f"{where}: answers no recorded frame with a valid prediction")
+        (report.gaps if incomplete else report.failures).append(
+            f"{where}: answers no recorded frame with a valid prediction"
+        )
         return
     why = builder.verify(values, problem, builder.bounds(problem))
-    if why:
-        report.failures.append(f"{where}: {why}")
+    if why and not outside.size:
+        report.failures.append(f"{where}: outside limits: {why}")
     if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"{where}: differs from the solution it answers")
 

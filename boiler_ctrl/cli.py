@@ -59,6 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     audit.add_argument("--json", help="write the report as JSON here")
     audit.add_argument("--html", help="write the report with pictures as HTML here")
     audit.set_defaults(handler=_cmd_audit)
+    faults = sub.add_parser(
+        "faults", help="fault campaign on the twin: bad input of every kind, solver failure, SIGKILL of each node"
+    )
+    faults.add_argument("--out", required=True, help="folder for results.json and results.md")
+    faults.add_argument("--models", help="model file (default: trained on bags/twin_3d)")
+    faults.set_defaults(handler=_cmd_faults)
     demo = sub.add_parser("demo", help="history, training, 14 days closed loop on the twin, the KPI table (make demo)")
     demo.add_argument("--out", default="runs/demo", help="folder for history, model, recording and KPIs")
     demo.add_argument("--days", type=float, default=14.0, help="closed-loop plant days")
@@ -191,6 +197,16 @@ def _cmd_audit(args: argparse.Namespace) -> int:
     if args.html:
         write_html(report, Path(args.html))
     return report.exit_code
+
+
+def _cmd_faults(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.faults import run_campaign
+
+    results = run_campaign(Path(args.out), Path(args.models) if args.models else None)
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if results["all_passed"] else 1
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -175,6 +175,10 @@ class QPBuilder:
             lo_row[0, n_u + j] = 1.0
             rows += [hi_row, lo_row]
         self.A = sp.csc_matrix(np.vstack(rows))
+        # the only frame values the QP reads besides the controllables: the signals sums follow
+        self.frame_cols_used = np.array(
+            [catalog.index[sr.equals_signal] for sr in self.sum_rows if sr.equals_signal], dtype=np.intp
+        )
         n_sums = len(self.sum_rows)
         self.sum_matrix = np.zeros((n_sums, n_u))
         for i, sr in enumerate(self.sum_rows):
@@ -341,9 +345,13 @@ class OsqpController:
             )
 
         if not (
-            np.isfinite(problem.offset).all() and np.isfinite(problem.u_now).all() and np.isfinite(problem.frame).all()
+            np.isfinite(problem.offset).all()
+            and np.isfinite(problem.u_now).all()
+            and np.isfinite(problem.frame[b.frame_cols_used]).all()
         ):
-            return fallback(SolveStatus.INVALID_INPUT, "not solved", "non-finite prediction offset or current values")
+            return fallback(
+                SolveStatus.INVALID_INPUT, "not solved", "non-finite prediction offset, current values or sum target"
+            )
         limits = b.bounds(problem)
         notes = list(limits.notes)
         q, lo, hi = b.vectors(problem, limits)

@@ -27,13 +27,22 @@ ATTACHMENT_CONFIG = "config.json"
 class Recorder:
     """Context manager; ``close`` is idempotent. Raises RecordingError when the folder is unusable."""
 
-    def __init__(self, run_dir: Path, attachments: dict[str, bytes] | None = None, log_time_ns: int = 0) -> None:
+    def __init__(
+        self, run_dir: Path, attachments: dict[str, bytes] | None = None, log_time_ns: int = 0, *, append: bool = False
+    ) -> None:
+        """``append``: a recorder restarted after a crash continues the run in the next file
+        (``NAME_1.mcap``, ...); without it an existing non-empty folder is refused."""
         self.run_dir = Path(run_dir)
-        if self.run_dir.exists() and any(self.run_dir.iterdir()):
+        existing = recording_files(self.run_dir) if self.run_dir.is_dir() else []
+        if existing and not append:
             raise RecordingError(f"{self.run_dir}: exists and is not empty; recordings are never overwritten")
+        if append and (self.run_dir / "metadata.yaml").exists():
+            raise RecordingError(f"{self.run_dir}: the recording was closed; start a new one")
+        self.previous_files = [p.name for p in existing]
+        name = self.run_dir.name if not existing else f"{self.run_dir.name}_{len(existing)}"
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            self.path = self.run_dir / f"{self.run_dir.name}.mcap"
+            self.path = self.run_dir / f"{name}.mcap"
             self._stream: IO[bytes] | None = self.path.open("xb")
         except OSError as err:
             raise RecordingError(f"{self.run_dir}: cannot record here: {err.strerror or err}") from err
@@ -114,14 +123,23 @@ class Recorder:
             "topics_with_message_count": topics,
             "compression_format": "",
             "compression_mode": "",
-            "relative_file_paths": [self.path.name],
+            "relative_file_paths": [*self.previous_files, self.path.name],
             "files": [
+                *(
+                    {
+                        "path": name,
+                        "starting_time": {"nanoseconds_since_epoch": start},
+                        "duration": {"nanoseconds": 0},
+                        "message_count": 0,
+                    }
+                    for name in self.previous_files
+                ),
                 {
                     "path": self.path.name,
                     "starting_time": {"nanoseconds_since_epoch": start},
                     "duration": {"nanoseconds": duration},
                     "message_count": self.message_count,
-                }
+                },
             ],
             "custom_data": {"recorder": "boiler_ctrl"},
             "ros_distro": "jazzy",
@@ -137,6 +155,16 @@ class Recorder:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.close()
+
+
+def recording_files(run_dir: Path) -> list[Path]:
+    """The MCAP files of a run in the order they were written (NAME.mcap, NAME_1.mcap, ...)."""
+
+    def index(path: Path) -> int:
+        suffix = path.stem.removeprefix(Path(run_dir).name)
+        return int(suffix[1:]) if suffix.startswith("_") and suffix[1:].isdigit() else 0
+
+    return sorted(Path(run_dir).glob("*.mcap"), key=index)
 
 
 def run_attachments(

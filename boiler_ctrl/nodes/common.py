@@ -13,6 +13,8 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from boiler_ctrl.errors import BoilerCtrlError
+
 # Frames, predictions, solutions and commands: reliable, a short queue (a late tick is useless).
 TICK_QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 # State a late joiner needs (mode, the model's identity): reliable, transient local, last value only.
@@ -52,6 +54,9 @@ def declare(
     return node.declare_parameter(name, default, descriptor).value
 
 
+EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it
+
+
 def now_ns(node: Node) -> int:
     return int(node.get_clock().now().nanoseconds)
 
@@ -61,7 +66,12 @@ def run(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:
-        node = factory()
+        try:
+            node = factory()
+        except BoilerCtrlError as err:
+            # a bad model, catalog or configuration: say so and stay down (exit 2: do not restart)
+            print(f"boiler_ctrl: node refused to start: {err}", file=sys.stderr)
+            return EXIT_REFUSED
         executor = EventsExecutor()
         executor.add_node(node)
         done = getattr(node, "done", lambda: False)

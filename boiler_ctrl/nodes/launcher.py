@@ -24,6 +24,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.nodes.common import EXIT_REFUSED
 from boiler_ctrl.nodes.source import FrameSource
 
 
@@ -46,6 +47,9 @@ class RunOptions:
     use_sim_time: bool = False  # dcs: the DCS side publishes /clock (running faster than real time)
     executor: str = "events"  # events | single
     stats_file: Path | None = None  # the source writes its tick statistics here
+    fault: str = ""  # source: inject bad input KIND:SIGNAL:START:TICKS
+    solver_fault: str = ""  # optimizer: make OSQP fail START:TICKS
+    kill: tuple[str, int] | None = None  # --processes: SIGKILL this node once the source passed this tick
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
 
     def check(self) -> None:
@@ -84,15 +88,17 @@ def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
     sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
     controller = {**common, "model": str(options.models), "use_sim_time": sim_time}
     nodes: dict[str, dict[str, Any]] = {
-        "predictor": {**controller, "state_file": str(options.state_file or "")},
-        "optimizer": dict(controller),
+        "predictor": {**controller, "state_file": str(options.state_file or default_state_file(options))},
+        "optimizer": {**controller, "solver_fault": options.solver_fault},
         "setpoint": {**controller, "record_dir": str(options.record or ""), "mode": options.mode},
     }
     source = {
         **common,
         "speed": float(options.speed),
-        "wait_for_subscribers": 3,
+        # predictor, optimizer, setpoint, and the recorder's own subscription when recording
+        "wait_for_subscribers": 4 if options.record else 3,
         "stats_file": str(options.stats_file or ""),
+        "fault": options.fault,
     }
     if options.source == "sim":
         nodes["plant_sim"] = {**source, "days": float(options.days), "seed": int(options.seed)}
@@ -101,6 +107,13 @@ def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
     else:
         nodes["dcs_bridge"] = {**common, "tag_map": str(options.tag_map or ""), "use_sim_time": sim_time}
     return nodes
+
+
+def default_state_file(options: RunOptions) -> str:
+    """Beside the recording, so a restarted predictor resumes its compensation; none without one."""
+    if options.record is None:
+        return ""
+    return str(Path(options.record).parent / f".{Path(options.record).name}.compensator.json")
 
 
 def _overrides(params: dict[str, Any]) -> list[Parameter]:
@@ -199,6 +212,14 @@ def run_in_process(options: RunOptions) -> RunReport:
     return report
 
 
+def _source_ticks(stats_file: Path | None) -> int:
+    """How far the source got, from the progress it writes every 10 ticks (0 when unknown)."""
+    try:
+        return int(json.loads(Path(stats_file).read_text())["ticks"]) if stats_file else 0
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
 def rss_bytes(pid: int) -> int:
     """Resident memory of a process (Linux /proc), 0 when unknown."""
     try:
@@ -226,6 +247,7 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     report = RunReport()
     params = node_parameters(options)
     params["setpoint"]["autostart"] = True
+    params["setpoint"]["record_append"] = True  # a restarted recorder continues the run in a new file
     for name in ("plant_sim", "sensor_replay"):
         if name in params:
             params[name]["exit_when_done"] = True
@@ -251,9 +273,13 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         for name in params:
             if name not in procs:
                 spawn(name)
+        killed = False
         while not stop:
             if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
                 break
+            if options.kill and not killed and _source_ticks(options.stats_file) >= options.kill[1]:
+                procs[options.kill[0]].send_signal(signal.SIGKILL)  # fault campaign: an abrupt crash
+                killed = True
             report.rss_bytes = max(report.rss_bytes, sum(rss_bytes(p.pid) for p in procs.values() if p.poll() is None))
             for name, proc in list(procs.items()):
                 code = proc.poll()
@@ -262,6 +288,10 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
                 if name == source_name and code == 0:
                     stop = True
                     break
+                if code == EXIT_REFUSED:
+                    raise ConfigError(
+                        f"node {name} refused to start on its configuration (see its message); not restarted"
+                    )
                 if report.restarts.get(name, 0) >= max_restarts:
                     raise ConfigError(f"node {name} keeps dying (exit {code}); gave up after {max_restarts} restarts")
                 report.restarts[name] = report.restarts.get(name, 0) + 1
@@ -282,6 +312,7 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         report.wall_s = time.monotonic() - started
         if options.stats_file and Path(options.stats_file).is_file():
             stats = json.loads(Path(options.stats_file).read_text())
-            report.ticks, report.ticks_per_s = int(stats["ticks"]), float(stats["ticks_per_s"])
-            report.latencies_s, report.timeouts = list(stats["latencies_s"]), int(stats["timeouts"])
+            if not stats.get("running"):
+                report.ticks, report.ticks_per_s = int(stats["ticks"]), float(stats["ticks_per_s"])
+                report.latencies_s, report.timeouts = list(stats["latencies_s"]), int(stats["timeouts"])
     return report

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import time
 from collections import OrderedDict
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,13 @@ class OptimizerNode(Node):
             self.config, self.catalog, model.weights[:, : len(self.catalog.controllables)], model.validity
         )
         self.u_cols = self.catalog.columns(self.catalog.controllables)
+        fault = declare(self, "solver_fault", "", "make OSQP fail for a window of ticks: START:TICKS (fault campaign)")
+        self.fault_window = tuple(int(v) for v in fault.split(":")) if fault else None
+        self.ticks = 0
+        # which optimizer instance answered: a new id in a recording is a restart
+        self.instance = f"optimizer pid {os.getpid()} started {time.time_ns()}"
         self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.waiting: OrderedDict[int, Prediction] = OrderedDict()
         self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.create_subscription(Prediction, topics.PREDICTION, self.on_prediction, TICK_QOS)
@@ -50,10 +58,19 @@ class OptimizerNode(Node):
         self.frames[frame.stamp_ns] = frame.values
         while len(self.frames) > FRAMES_KEPT:
             self.frames.popitem(last=False)
+        waiting = self.waiting.pop(frame.stamp_ns, None)
+        if waiting is not None:
+            self.on_prediction(waiting)
 
     def on_prediction(self, msg: Prediction) -> None:
         source = stamp_ns(msg.source_stamp)
         frame = self.frames.get(source)
+        if frame is None and msg.valid and source > max(self.frames, default=-1):
+            # across processes the prediction can overtake its frame: wait for the frame
+            self.waiting[source] = msg
+            while len(self.waiting) > FRAMES_KEPT:
+                self.waiting.popitem(last=False)
+            return
         if frame is None:
             reason = msg.reason if not msg.valid else "no frame for the prediction's stamp"
             self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {reason}", None, msg.input_state)
@@ -62,6 +79,7 @@ class OptimizerNode(Node):
         if not msg.valid:
             self._fallback(source, SolveStatus.INVALID_INPUT, f"no prediction: {msg.reason}", u_now, msg.input_state)
             return
+        self._inject_solver_fault()
         try:
             prediction = msg_to_prediction(self.catalog, msg, u_now)
             solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame))
@@ -69,8 +87,20 @@ class OptimizerNode(Node):
             self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now, msg.input_state)
             return
         out = solution_to_msg(self.catalog, solution, source, now_ns(self))
+        out.header.frame_id = self.instance
         out.input_state = msg.input_state
         self.pub.publish(out)
+
+    def _inject_solver_fault(self) -> None:
+        """Campaign only: one iteration and no polishing for the configured window of ticks."""
+        if self.fault_window is not None:
+            start, length = self.fault_window
+            if self.ticks == start:
+                self.controller.update_settings(max_iter=1, polishing=False)
+            elif self.ticks == start + length:
+                solver = self.config.solver
+                self.controller.update_settings(max_iter=solver.max_iter, polishing=True)
+        self.ticks += 1
 
     def _fallback(
         self, source: int, status: SolveStatus, reason: str, u_now: np.ndarray | None = None, input_state: int = 1
@@ -78,6 +108,7 @@ class OptimizerNode(Node):
         values = u_now if u_now is not None else np.full(len(self.catalog.controllables), np.nan)
         solution = QPSolution(values, False, status, "not solved", float("nan"), 0, 0.0, reason)
         msg = solution_to_msg(self.catalog, solution, source, now_ns(self))
+        msg.header.frame_id = self.instance
         msg.input_state = int(input_state)
         self.pub.publish(msg)
 

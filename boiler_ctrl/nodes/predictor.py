@@ -7,6 +7,8 @@ every tick flows through the graph. The model's identity and the configuration g
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +20,7 @@ from boiler_ctrl import __version__, topics
 from boiler_ctrl.catalog import load_catalog
 from boiler_ctrl.compensator import ErrorCompensator, load_state, save_state
 from boiler_ctrl.config import load_config
-from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.errors import BoilerCtrlError, ModelError
 from boiler_ctrl.features import usable_mask
 from boiler_ctrl.hashing import canonical_json
 from boiler_ctrl.model import model_from_json_text
@@ -39,10 +41,14 @@ class PredictorNode(Node):
             raise BoilerCtrlError("predictor: parameter 'model' is required")
         self.catalog = load_catalog(catalog_path or None)
         self.config = load_config(self.catalog, config_path or None)
-        self.model_text = Path(model_path).read_text(encoding="utf-8")
+        try:
+            self.model_text = Path(model_path).read_text(encoding="utf-8")
+        except OSError as err:
+            raise ModelError(f"{model_path}: cannot read model file: {err.strerror or err}") from err
         self.model = model_from_json_text(self.model_text, model_path)
         self.model.check_catalog(self.catalog, model_path)
         self.model_sha256 = self.model.sha256
+        self.instance = f"predictor pid {os.getpid()} started {time.time_ns()}"
         compensator = self._restore_compensator()
         self.predictor = OnlinePredictor(
             self.model, self.catalog, self.config.compensation_window, compensator=compensator
@@ -51,6 +57,7 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
+        self.announced = False
         self._publish_run_info()
 
     def _restore_compensator(self) -> ErrorCompensator | None:
@@ -69,6 +76,8 @@ class PredictorNode(Node):
     def _publish_run_info(self) -> None:
         msg = RunInfo()
         msg.header.stamp = time_msg(now_ns(self))
+        # which predictor instance announced itself: a new id in a recording is a restart
+        msg.header.frame_id = self.instance
         msg.model_sha256 = self.model_sha256
         msg.model_json = self.model_text
         msg.config_sha256 = self.config.sha256
@@ -77,6 +86,11 @@ class PredictorNode(Node):
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
+        if not self.announced:
+            # once more before the first prediction: a restarted predictor must show in the
+            # recording before anything it predicts, even if the start-up announcement was missed
+            self._publish_run_info()
+            self.announced = True
         stamp = stamp_ns(msg.header.stamp)
         quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
         checked = self.validator.check(
@@ -99,6 +113,7 @@ class PredictorNode(Node):
             self._invalid(msg, checked.state, checked.reason or "lag window filling")
             return
         out = prediction_to_msg(self.catalog, prediction, self.model_sha256, now_ns(self))
+        out.header.frame_id = self.instance
         out.input_state = int(checked.state)
         self.pub.publish(out)
         if self.state_file:
@@ -107,6 +122,7 @@ class PredictorNode(Node):
     def _invalid(self, frame: PlantFrame, state: InputState, reason: str) -> None:
         out = Prediction()
         out.header.stamp = time_msg(now_ns(self))
+        out.header.frame_id = self.instance
         out.source_stamp = frame.header.stamp
         out.model_sha256 = self.model_sha256
         out.valid = False

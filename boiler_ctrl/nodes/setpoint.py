@@ -49,6 +49,9 @@ class SetpointNode(LifecycleNode):
         self.record_dir = declare(self, "record_dir", "", "rosbag2 directory to record every topic into (empty: none)")
         self.initial_mode = declare(self, "mode", "OFF", "mode at activation: OFF, ADVISORY or ON")
         self.autostart = declare(self, "autostart", False, "configure and activate by itself (process mode)")
+        self.record_append = declare(
+            self, "record_append", False, "continue an unfinished recording in a new file (restart)"
+        )
         self.recorder: Recorder | None = None
         self.gate: SetpointGate | None = None
         self.active = False
@@ -56,7 +59,8 @@ class SetpointNode(LifecycleNode):
         self.u_now: np.ndarray | None = None
         self.ticks = 0
         if self.autostart:
-            self.trigger_configure()
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise BoilerCtrlError("setpoint: configure failed (see the log above)")
             self.trigger_activate()
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -70,7 +74,7 @@ class SetpointNode(LifecycleNode):
             if self.record_dir:
                 model_text = Path(self.model_path).read_text(encoding="utf-8") if self.model_path else "{}"
                 attachments = run_attachments(model_text, self.config.document, dict(self.catalog.document))
-                self.recorder = Recorder(Path(self.record_dir), attachments, now_ns(self))
+                self.recorder = Recorder(Path(self.record_dir), attachments, now_ns(self), append=self.record_append)
         except (BoilerCtrlError, KeyError, OSError) as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +23,84 @@ from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl import topics
 from boiler_ctrl.catalog import load_catalog
+from boiler_ctrl.errors import ConfigError
 from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, declare
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
+
+FAULT_KINDS = (
+    "nan",
+    "inf",
+    "out_of_range",
+    "stuck",
+    "missing",
+    "extra",
+    "short",
+    "repeat_stamp",
+    "backwards_stamp",
+    "old_stamp",
+    "flagged",
+)
+
+
+@dataclass
+class Fault:
+    """Bad input injected into published frames (the plant itself is untouched)."""
+
+    kind: str
+    signal: str
+    start: int
+    ticks: int
+    stuck_value: float | None = None
+
+    def active(self, tick: int) -> bool:
+        return self.start <= tick < self.start + self.ticks
+
+    def apply(self, msg: PlantFrame, previous_ns: int, tick_s: float) -> None:
+        index = list(msg.names).index(self.signal)
+        values = list(msg.values)
+        if self.kind == "nan":
+            values[index] = float("nan")
+        elif self.kind == "inf":
+            values[index] = float("inf")
+        elif self.kind == "out_of_range":
+            values[index] = 1e9
+        elif self.kind == "stuck":
+            if self.stuck_value is None:
+                self.stuck_value = values[index]
+            values[index] = self.stuck_value
+        elif self.kind == "missing":
+            del values[index]
+            msg.names = [n for n in msg.names if n != self.signal]
+            msg.quality = bytes(len(values))
+        elif self.kind == "extra":
+            values.append(1.0)
+            msg.names = [*msg.names, "unknown_extra_tag"]
+            msg.quality = bytes(len(values))
+        elif self.kind == "short":
+            values = values[:-3]
+        elif self.kind == "flagged":
+            quality = bytearray(msg.quality)
+            quality[index] = PlantFrame.QUALITY_BAD
+            msg.quality = bytes(quality)
+        elif self.kind in ("repeat_stamp", "backwards_stamp", "old_stamp"):
+            shift = {"repeat_stamp": 0, "backwards_stamp": -tick_s, "old_stamp": -10 * tick_s}[self.kind]
+            base = previous_ns if self.kind != "old_stamp" else stamp_ns(msg.header.stamp)
+            msg.header.stamp = time_msg(int(base + shift * 1e9))
+        msg.values = values
+
+
+def parse_fault(text: str, names: tuple[str, ...]) -> Fault | None:
+    """``KIND:SIGNAL:START_TICK:TICKS`` or empty. Raises ConfigError."""
+    if not text:
+        return None
+    try:
+        kind, signal, start, ticks = text.split(":")
+        fault = Fault(kind, signal, int(start), int(ticks))
+    except ValueError as err:
+        raise ConfigError(f"fault {text!r}: expected KIND:SIGNAL:START_TICK:TICKS") from err
+    if kind not in FAULT_KINDS or signal not in names:
+        raise ConfigError(f"fault {text!r}: kind must be one of {FAULT_KINDS} and signal a catalog signal")
+    return fault
 
 
 class FrameSource(Node):
@@ -44,12 +121,16 @@ class FrameSource(Node):
         )
         self.publish_clock = declare(self, "publish_clock", True, "publish each frame's plant stamp on /clock first")
         self.decision_timeout_s = declare(
-            self, "decision_timeout_s", 2.0, "lockstep: wall seconds to wait for a decision", low=0.001, high=3600.0
+            self, "decision_timeout_s", 10.0, "lockstep: wall seconds to wait for a decision", low=0.001, high=3600.0
         )
         self.subscribers = declare(
             self, "wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", low=0, high=100
         )
         self.exit_when_done = declare(self, "exit_when_done", False, "leave the process after the last frame")
+        self.fault = parse_fault(
+            declare(self, "fault", "", "inject bad input: KIND:SIGNAL:START_TICK:TICKS (tests, fault campaign)"),
+            self.catalog.names,
+        )
         self.stats_file = declare(
             self, "stats_file", "", "write tick count, throughput and latencies here as JSON at the end"
         )
@@ -64,6 +145,7 @@ class FrameSource(Node):
         self.timeouts = 0
         self.started = False
         self.first_sent_at = 0.0
+        self.last_published_ns = 0
         self.last_answer_at = 0.0
         period = self.catalog.tick_s / self.speed if self.speed > 0 else 0.01
         self.timer = self.create_timer(period, self._on_timer)
@@ -121,9 +203,15 @@ class FrameSource(Node):
         stamp, values, quality = item
         if self.publish_clock:
             self.clock_pub.publish(Clock(clock=time_msg(stamp)))
-        self.pending_ns = stamp
+        msg = frame_to_msg(self.catalog, stamp, self.sequence, values, quality)
+        if self.fault is not None and self.fault.active(self.sequence):
+            self.fault.apply(msg, self.last_published_ns, self.catalog.tick_s)
+        self.last_published_ns = stamp_ns(msg.header.stamp)
+        self.pending_ns = self.last_published_ns
         self.sent_at = time.monotonic()
         if self.sequence == 0:
             self.first_sent_at = self.sent_at
-        self.frame_pub.publish(frame_to_msg(self.catalog, stamp, self.sequence, values, quality))
+        self.frame_pub.publish(msg)
         self.sequence += 1
+        if self.stats_file and self.sequence % 10 == 0:
+            Path(self.stats_file).write_text(json.dumps({"ticks": self.sequence, "running": True}))

@@ -98,9 +98,7 @@ def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
     mcap = run_dir / "run.mcap"
     while time.monotonic() < deadline and not mcap.exists():
         time.sleep(0.1)
-    start_size = mcap.stat().st_size  # the model and configuration attachments
-    while time.monotonic() < deadline and mcap.stat().st_size < start_size + 100_000:  # a few ticks recorded
-        time.sleep(0.1)
+    time.sleep(4.0)  # about 18 ticks at 0.216 s each
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=30) == 0
     assert (run_dir / "metadata.yaml").is_file()
