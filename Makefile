@@ -6,7 +6,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 CORE := boiler_ctrl
 
-.PHONY: setup test lint unit demo bench clean sample
+.PHONY: setup test lint unit demo bench clean sample extras
 
 setup:
 	@bash tools/setup.sh
@@ -33,3 +33,7 @@ sample: setup
 # days on the twin, record it and print baseline against controlled KPIs (runs/demo/).
 demo: setup
 	$(VENV)/bin/boiler-ctrl demo --out runs/demo
+
+# Optional extras (the RNN and LSTM rows of the prediction benchmark need torch, CPU build).
+extras: setup
+	$(PY) -m pip install --quiet -r requirements-extras.txt

@@ -172,7 +172,7 @@ def _cmd_bench_prediction(args: argparse.Namespace) -> int:
 
     catalog = load_catalog(args.catalog)
     history = load_history(catalog, bag=args.bag, csv=args.csv)
-    with progress_bar(9, "models") as advance:
+    with progress_bar(11, "models") as advance:
         prediction.run(history, catalog, Path(args.out), progress=advance)
     print((Path(args.out) / "results.md").read_text())
     return 0

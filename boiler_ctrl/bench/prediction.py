@@ -107,8 +107,93 @@ def _recurrent_unavailable() -> str | None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        return "not run: torch is not installed (optional extra: pip install torch==2.13.0, the CPU build)"
-    return "not run: the RNN/LSTM variants are not implemented yet"
+        return "not run: torch is not installed (optional extra: make extras, the CPU build of torch)"
+    return None
+
+
+SEQUENCE_TICKS = 8  # how many past frames the recurrent models read
+
+
+def _sequences(history: PlantHistory, catalog: Catalog, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Type B input as a sequence: for each target row r, frames r-L..r-1 (all signals) with the
+    controllables of r appended to the last step; the targets of r. Rows whose window crosses a
+    gap or a bad row are left out, as for the other models."""
+    from boiler_ctrl.features import usable_rows
+
+    ok = usable_rows(history, catalog)
+    segment = history.segment_ids(catalog.tick_s) * (len(history) + 1) + np.cumsum(~ok)
+    keep = [
+        r
+        for r in rows
+        if r >= SEQUENCE_TICKS and ok[r] and ok[r - SEQUENCE_TICKS] and segment[r - SEQUENCE_TICKS] == segment[r]
+    ]
+    rows = np.array(keep, dtype=np.intp)
+    u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+    window = history.values[rows[:, None] + np.arange(-SEQUENCE_TICKS, 0)[None, :]]  # (n, L, signals)
+    u_next = np.zeros((rows.size, SEQUENCE_TICKS, u_cols.size))
+    u_next[:, -1, :] = history.values[rows][:, u_cols]
+    return np.concatenate([window, u_next], axis=2), history.values[rows][:, y_cols]
+
+
+def _recurrent(
+    kind: str,
+    history: PlantHistory,
+    catalog: Catalog,
+    train_rows: np.ndarray,
+    val_rows: np.ndarray,
+    test_rows: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A one-layer RNN (tanh) or LSTM, 32 hidden units, a linear read-out of all targets, Adam,
+    early stopping on the validation block. Returns (test targets, test predictions)."""
+    import torch
+
+    torch.manual_seed(0)
+    x_train, y_train = _sequences(history, catalog, train_rows)
+    x_val, y_val = _sequences(history, catalog, val_rows)
+    x_test, y_test = _sequences(history, catalog, test_rows)
+    sx = Standardiser.fit(x_train.reshape(-1, x_train.shape[2]))
+    sy = Standardiser.fit(y_train)
+
+    def tensor(a: np.ndarray) -> torch.Tensor:
+        return torch.tensor(a, dtype=torch.float32)
+
+    xt, yt = tensor(sx.apply(x_train)), tensor(sy.apply(y_train))
+    xv, yv = tensor(sx.apply(x_val)), tensor(sy.apply(y_val))
+    cell = torch.nn.LSTM if kind == "lstm" else torch.nn.RNN
+    recurrent = cell(input_size=xt.shape[2], hidden_size=32, batch_first=True)
+    readout = torch.nn.Linear(32, yt.shape[1])
+    params = list(recurrent.parameters()) + list(readout.parameters())
+    optimiser = torch.optim.Adam(params, lr=3e-3)
+
+    def forward(x: torch.Tensor) -> torch.Tensor:
+        out, _ = recurrent(x)
+        return readout(out[:, -1, :])
+
+    best, best_state, patience = np.inf, None, 0
+    for _epoch in range(40):
+        order = torch.randperm(xt.shape[0])
+        for start in range(0, xt.shape[0], 256):
+            batch = order[start : start + 256]
+            optimiser.zero_grad()
+            loss = torch.nn.functional.mse_loss(forward(xt[batch]), yt[batch])
+            loss.backward()
+            optimiser.step()
+        with torch.no_grad():
+            val = float(torch.nn.functional.mse_loss(forward(xv), yv))
+        if val < best - 1e-4:
+            best, patience = val, 0
+            best_state = [p.detach().clone() for p in params]
+        else:
+            patience += 1
+            if patience >= 5:
+                break
+    if best_state is not None:
+        with torch.no_grad():
+            for p, saved in zip(params, best_state, strict=True):
+                p.copy_(saved)
+    with torch.no_grad():
+        predicted = forward(tensor(sx.apply(x_test))).numpy()
+    return y_test, predicted * sy.scale + sy.mean
 
 
 def compensation_study(
@@ -181,8 +266,21 @@ def run(
             )
             tick()
     why = _recurrent_unavailable()
-    for label in ("RNN B", "LSTM B"):
-        rows.append({"model": label, "note": why})
+    for label, kind in (("RNN B", "rnn"), ("LSTM B", "lstm")):
+        if why:
+            rows.append({"model": label, "note": why})
+            continue
+        start = time.perf_counter()
+        y_test, predicted = _recurrent(kind, history, catalog, train_rows, val_rows, test_rows)
+        rows.append(
+            {
+                "model": label,
+                "lags": SEQUENCE_TICKS,
+                "seconds": time.perf_counter() - start,
+                **_scores(y_test, predicted, groups),
+            }
+        )
+        tick()
 
     assert linear_c is not None
     model, test = linear_c
@@ -224,7 +322,7 @@ def run(
 def _markdown(results: dict[str, Any], groups: dict[str, np.ndarray]) -> str:
     labels = list(groups)
     head = (
-        "| model | lags | "
+        "| model | lags (RNN/LSTM: sequence length) | "
         + " | ".join(f"{g} MSE | {g} MAPE (%)" for g in labels)
         + " | paper temp. MSE | paper temp. MAPE (%) |"
     )
