@@ -6,7 +6,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from boiler_ctrl.catalog import Catalog
 from boiler_ctrl.errors import DataError
 
 NS_PER_S = 1_000_000_000
@@ -65,11 +64,3 @@ class PlantHistory:
             return np.zeros(0, dtype=np.int64)
         gap = np.diff(self.stamps_ns) > (1.0 + tolerance) * tick_s * NS_PER_S
         return np.concatenate([[0], np.cumsum(gap)]).astype(np.int64)
-
-
-def check_against_catalog(history: PlantHistory, catalog: Catalog, source: str) -> None:
-    """Raise :class:`DataError` unless ``history`` has exactly the catalog's columns, in order."""
-    if history.names != catalog.names:
-        missing = [n for n in catalog.names if n not in history.names]
-        extra = [n for n in history.names if n not in catalog.names]
-        raise DataError(f"{source}: signals do not match catalog {catalog.source}: missing {missing}, unknown {extra}")
