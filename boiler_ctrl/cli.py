@@ -100,6 +100,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
     opt.set_defaults(handler=_cmd_bench_optimizer)
+    bench_train = bench_sub.add_parser("training", help="time training (search included) and one run-time prediction")
+    bench_train_source = bench_train.add_mutually_exclusive_group(required=True)
+    bench_train_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
+    bench_train_source.add_argument("--csv", help="historian CSV")
+    bench_train.add_argument("--out", required=True, help="folder for results.json and results.md")
+    bench_train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    bench_train.set_defaults(handler=_cmd_bench_training)
     graph = bench_sub.add_parser("graph", help="graph latency, ticks per second (one process and per node), memory")
     graph.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
     graph.add_argument("--out", required=True, help="folder for results.json and results.md")
@@ -123,6 +130,19 @@ def _cmd_bench_audit(args: argparse.Namespace) -> int:
     results = audit.run(Path(args.models), Path(args.out), days=args.days)
     print((Path(args.out) / "results.md").read_text())
     return 0 if results["meets_target"] else 1
+
+
+def _cmd_bench_training(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from boiler_ctrl.bench import training
+    from boiler_ctrl.catalog import load_catalog
+    from boiler_ctrl.io.source import load_history
+
+    catalog = load_catalog(args.catalog)
+    results = training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
+    print((Path(args.out) / "results.md").read_text())
+    return 0 if all(results["targets"].values()) else 1
 
 
 def _cmd_bench_graph(args: argparse.Namespace) -> int:

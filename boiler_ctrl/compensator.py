@@ -8,6 +8,7 @@ small hashed JSON file so that a restarted predictor resumes where it left off.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -114,8 +115,8 @@ def save_state(document: dict[str, Any], path: Path) -> None:
     """Write atomically (a crash mid-write leaves the previous state)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(document) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    tmp.write_text(json.dumps(document, separators=(",", ":")) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
 
 
 def load_state(path: Path) -> dict[str, Any]:

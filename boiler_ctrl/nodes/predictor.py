@@ -37,6 +37,9 @@ class PredictorNode(Node):
         config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
         model_path = declare(self, "model", "", "model file from 'boiler-ctrl train' (required)")
         self.state_file = declare(self, "state_file", "", "compensator state file, restored at start (empty: none)")
+        self.state_every = declare(
+            self, "state_every_ticks", 5, "save the compensator state every this many ticks", low=1, high=10_000
+        )
         if not model_path:
             raise BoilerCtrlError("predictor: parameter 'model' is required")
         self.catalog = load_catalog(catalog_path or None)
@@ -54,6 +57,7 @@ class PredictorNode(Node):
             self.model, self.catalog, self.config.compensation_window, compensator=compensator
         )
         self.validator = FrameValidator(self.catalog, self.config.inputs)
+        self.ticks = 0
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
@@ -116,7 +120,9 @@ class PredictorNode(Node):
         out.header.frame_id = self.instance
         out.input_state = int(checked.state)
         self.pub.publish(out)
-        if self.state_file:
+        self.ticks += 1
+        if self.state_file and self.ticks % self.state_every == 0:
+            # a restart loses at most state_every_ticks - 1 of the S errors averaged
             save_state(self.predictor.compensator.state(self.model_sha256, stamp), Path(self.state_file))
 
     def _invalid(self, frame: PlantFrame, state: InputState, reason: str) -> None:

@@ -49,6 +49,14 @@ class SetpointNode(LifecycleNode):
         self.record_dir = declare(self, "record_dir", "", "rosbag2 directory to record every topic into (empty: none)")
         self.initial_mode = declare(self, "mode", "OFF", "mode at activation: OFF, ADVISORY or ON")
         self.autostart = declare(self, "autostart", False, "configure and activate by itself (process mode)")
+        self.watchdog_s = declare(
+            self,
+            "watchdog_s",
+            864.0,
+            "no fresh solution for this long (ROS time): report it, heartbeat stays stopped",
+            low=0.001,
+            high=86400.0,
+        )
         self.record_append = declare(
             self, "record_append", False, "continue an unfinished recording in a new file (restart)"
         )
@@ -87,6 +95,8 @@ class SetpointNode(LifecycleNode):
         self.frame_sub = self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.solution_sub = self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS)
         self.mode_srv = self.create_service(SetMode, "/controller/set_mode", self.on_set_mode)
+        self.last_solution_ns = now_ns(self)
+        self.watchdog = self.create_timer(min(self.watchdog_s / 4, 10.0), self.on_watchdog)
         self.raw_subs = []
         if self.recorder is not None:
             for topic, msg_type, type_name in RECORDED:
@@ -112,6 +122,7 @@ class SetpointNode(LifecycleNode):
         self._close_recorder()
         for sub in [self.frame_sub, self.solution_sub, *self.raw_subs]:
             self.destroy_subscription(sub)
+        self.destroy_timer(self.watchdog)
         self.raw_subs = []
         self.destroy_service(self.mode_srv)
         for pub in (self.command_pub, self.decision_pub, self.mode_pub, self.diag_pub):
@@ -144,7 +155,23 @@ class SetpointNode(LifecycleNode):
         self.latest_frame_ns = max(self.latest_frame_ns, frame.stamp_ns)
         self.u_now = frame.values[self.u_cols]
 
+    def on_watchdog(self) -> None:
+        """The heartbeat only counts published commands, so it has stopped already when solutions
+        stop; this says so on /diagnostics, once per watchdog period."""
+        silent_s = (now_ns(self) - self.last_solution_ns) / 1e9
+        if self.active and silent_s > self.watchdog_s:
+            status = DiagnosticStatus(
+                level=DiagnosticStatus.ERROR,
+                name="boiler_ctrl/setpoint",
+                message=f"no fresh solution for {silent_s:.0f} s; no commands, heartbeat stopped",
+                hardware_id="boiler_ctrl",
+            )
+            array = DiagnosticArray(status=[status])
+            array.header.stamp = time_msg(now_ns(self))
+            self.diag_pub.publish(array)
+
     def on_solution(self, msg: Solution) -> None:
+        self.last_solution_ns = now_ns(self)
         if not self.active or self.gate is None:
             return
         source = stamp_ns(msg.source_stamp)

@@ -119,3 +119,30 @@ def test_nothing_at_run_time_imports_scikit_learn(model_file, tmp_path):
     )
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
+
+
+def test_parameters_cannot_be_changed_at_run_time(model_file):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from boiler_ctrl.nodes.optimizer import OptimizerNode
+
+    rclpy.init()
+    try:
+        node = OptimizerNode(parameter_overrides=[Parameter("model", value=str(model_file))])
+        result = node.set_parameters([Parameter("model", value="/tmp/other.json")])[0]
+        assert not result.successful and "read-only" in result.reason
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+def test_a_bad_model_file_stops_the_node_with_a_clear_message(tmp_path):
+    bad = tmp_path / "model.json"
+    bad.write_text("{not json")
+    result = subprocess.run(
+        [sys.executable, "-m", "boiler_ctrl.nodes.predictor", "--ros-args", "-p", f"model:={bad}"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2
+    assert "model.json: not valid JSON" in result.stderr
