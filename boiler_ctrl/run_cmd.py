@@ -29,6 +29,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--tag-map", type=Path, help="DCS tag map YAML (--source dcs)")
     run.add_argument("--sim-time", action="store_true", help="--source dcs: follow /clock published by the DCS side")
     run.add_argument("--state-file", type=Path, help="compensator state file (restored on restart)")
+    run.add_argument("--params", type=Path, help="ros2 params file for the nodes (default: config/graph.params.yaml)")
     run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")
     run.add_argument(
         "--executor", choices=["events", "single"], default="events", help="in-process executor (default events)"
@@ -42,7 +43,7 @@ def handle(args: argparse.Namespace) -> int:
     options = RunOptions(
         source=args.source, models=args.models, bag=args.bag, csv=args.csv, days=args.days, seed=args.seed,
         speed=args.speed, record=args.record, mode=args.mode, catalog=args.catalog, config=args.config,
-        state_file=args.state_file, processes=args.processes, tag_map=args.tag_map, use_sim_time=args.sim_time, executor=args.executor,
+        state_file=args.state_file, processes=args.processes, tag_map=args.tag_map, use_sim_time=args.sim_time, executor=args.executor, params_file=args.params,
     )  # fmt: skip
     report = run_processes(options) if args.processes else run_in_process(options)
     line = f"{report.ticks} ticks in {report.wall_s:.1f} s wall"

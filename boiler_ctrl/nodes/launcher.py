@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+import yaml
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -26,6 +27,7 @@ from rclpy.parameter import Parameter
 from boiler_ctrl.errors import ConfigError
 from boiler_ctrl.nodes.common import EXIT_REFUSED
 from boiler_ctrl.nodes.source import FrameSource
+from boiler_ctrl.paths import config_dir
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,7 @@ class RunOptions:
     stats_file: Path | None = None  # the source writes its tick statistics here
     fault: str = ""  # source: inject bad input KIND:SIGNAL:START:TICKS
     solver_fault: str = ""  # optimizer: make OSQP fail START:TICKS
+    params_file: Path | None = None  # ros2 params file (default: config/graph.params.yaml)
     kill: tuple[str, int] | None = None  # --processes: SIGKILL this node once the source passed this tick
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
 
@@ -82,8 +85,26 @@ def _common(options: RunOptions) -> dict[str, Any]:
     return params
 
 
+def load_params_file(path: Path | None) -> dict[str, dict[str, Any]]:
+    """``{node: {parameter: value}}`` from a ros2 params file. Raises ConfigError naming the file."""
+    path = Path(path) if path is not None else config_dir() / "graph.params.yaml"
+    if not path.is_file():
+        return {}
+    try:
+        document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        return {str(node): dict(section.get("ros__parameters") or {}) for node, section in document.items()}
+    except (yaml.YAMLError, AttributeError) as err:
+        raise ConfigError(f"{path}: not a ros2 params file ({err})") from err
+
+
 def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
-    """Parameters of every node of the graph, by node name."""
+    """Parameters of every node of the graph, by node name: the params file, then the options."""
+    nodes = _option_parameters(options)
+    from_file = load_params_file(options.params_file)
+    return {name: {**from_file.get(name, {}), **params} for name, params in nodes.items()}
+
+
+def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
     common = _common(options)
     sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
     controller = {**common, "model": str(options.models), "use_sim_time": sim_time}

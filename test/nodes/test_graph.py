@@ -146,3 +146,15 @@ def test_a_bad_model_file_stops_the_node_with_a_clear_message(tmp_path):
     )  # fmt: skip
     assert result.returncode == 2
     assert "model.json: not valid JSON" in result.stderr
+
+
+def test_node_parameters_come_from_the_params_file_with_options_on_top(tmp_path):
+    from boiler_ctrl.nodes.launcher import node_parameters
+
+    params = tmp_path / "graph.params.yaml"
+    params.write_text(
+        "plant_sim:\n  ros__parameters:\n    decision_timeout_s: 3.5\nsetpoint:\n  ros__parameters:\n    mode: 'OFF'\n"
+    )
+    nodes = node_parameters(RunOptions(source="sim", models=Path("m.json"), mode="ADVISORY", params_file=params))
+    assert nodes["plant_sim"]["decision_timeout_s"] == 3.5
+    assert nodes["setpoint"]["mode"] == "ADVISORY"  # the command line wins

@@ -1,0 +1,23 @@
+# ROS 2 parameters of the graph's nodes, in the usual ros2 params-file form. The launcher loads
+# this file (or --params FILE) and lays the command-line options over it; each node declares its
+# parameters with descriptors (description, ranges, read-only) and reads them once at start.
+predictor:
+  ros__parameters:
+    state_every_ticks: 5          # save the compensator state every N ticks (restart resumes from it)
+optimizer:
+  ros__parameters:
+    solver_fault: ""              # fault campaign only
+setpoint:
+  ros__parameters:
+    mode: "OFF"                   # OFF, ADVISORY or ON at activation; the launcher's --mode overrides
+    watchdog_s: 864.0             # no fresh solution for this long: diagnostics ERROR (2 ticks)
+plant_sim:
+  ros__parameters:
+    heartbeat_timeout_ticks: 2    # the DCS sheds to base control after this many ticks without a command
+    decision_timeout_s: 10.0      # lockstep: wall seconds to wait for a decision
+sensor_replay:
+  ros__parameters:
+    decision_timeout_s: 10.0
+dcs_bridge:
+  ros__parameters:
+    frame_timeout_s: 600.0        # assemble a frame with stale tags after this long (ROS time)
