@@ -9,6 +9,13 @@ from collections.abc import Sequence
 from boiler_ctrl.errors import BoilerCtrlError, RecordingError
 
 
+def add_history_source(parser: argparse.ArgumentParser) -> None:
+    """Exactly one of --bag DIR and --csv FILE: where plant history comes from."""
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
+    source.add_argument("--csv", help="historian CSV (timestamp column + one column per catalog signal)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="boiler-ctrl",
@@ -80,16 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     pred = bench_sub.add_parser(
         "prediction", help="the paper's Table 2 (model x data type), the compensation window study, zone-1 plot"
     )
-    pred_source = pred.add_mutually_exclusive_group(required=True)
-    pred_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
-    pred_source.add_argument("--csv", help="historian CSV")
+    add_history_source(pred)
     pred.add_argument("--out", required=True, help="folder for results.json, results.md and the pictures")
     pred.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     pred.set_defaults(handler=_cmd_bench_prediction)
     opt = bench_sub.add_parser("optimizer", help="the paper's Table 3: OSQP against IPC, SQP, DE, PSO and GA per tick")
-    opt_source = opt.add_mutually_exclusive_group(required=True)
-    opt_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
-    opt_source.add_argument("--csv", help="historian CSV")
+    add_history_source(opt)
     opt.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
     opt.add_argument("--out", required=True, help="folder for results.json, results.md and the picture")
     opt.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
@@ -101,9 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
     opt.set_defaults(handler=_cmd_bench_optimizer)
     bench_train = bench_sub.add_parser("training", help="time training (search included) and one run-time prediction")
-    bench_train_source = bench_train.add_mutually_exclusive_group(required=True)
-    bench_train_source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
-    bench_train_source.add_argument("--csv", help="historian CSV")
+    add_history_source(bench_train)
     bench_train.add_argument("--out", required=True, help="folder for results.json and results.md")
     bench_train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     bench_train.set_defaults(handler=_cmd_bench_training)

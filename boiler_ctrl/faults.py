@@ -87,10 +87,17 @@ def run_scenario(scenario: Scenario, models: Path, work: Path, seed: int) -> dic
 
     run_dir = work / "run"
     options = RunOptions(
-        source="sim", models=models, days=DAYS, seed=seed, record=run_dir, mode="ON", fault=scenario.fault,
-        solver_fault=scenario.solver_fault, stats_file=work / "stats.json",
+        source="sim",
+        models=models,
+        days=DAYS,
+        seed=seed,
+        record=run_dir,
+        mode="ON",
+        fault=scenario.fault,
+        solver_fault=scenario.solver_fault,
+        stats_file=work / "stats.json",
         kill=(scenario.kill, START) if scenario.kill else None,
-    )  # fmt: skip
+    )
     report = run_processes(options) if scenario.kill else run_in_process(options)
     audit = audit_run(run_dir)
     order = _decisions(run_dir)  # in recorded order: a faked stamp still counts as its own tick

@@ -41,10 +41,24 @@ def handle(args: argparse.Namespace) -> int:
     from boiler_ctrl.nodes.launcher import RunOptions, run_in_process, run_processes
 
     options = RunOptions(
-        source=args.source, models=args.models, bag=args.bag, csv=args.csv, days=args.days, seed=args.seed,
-        speed=args.speed, record=args.record, mode=args.mode, catalog=args.catalog, config=args.config,
-        state_file=args.state_file, processes=args.processes, tag_map=args.tag_map, use_sim_time=args.sim_time, executor=args.executor, params_file=args.params,
-    )  # fmt: skip
+        source=args.source,
+        models=args.models,
+        bag=args.bag,
+        csv=args.csv,
+        days=args.days,
+        seed=args.seed,
+        speed=args.speed,
+        record=args.record,
+        mode=args.mode,
+        catalog=args.catalog,
+        config=args.config,
+        state_file=args.state_file,
+        processes=args.processes,
+        tag_map=args.tag_map,
+        use_sim_time=args.sim_time,
+        executor=args.executor,
+        params_file=args.params,
+    )
     report = run_processes(options) if args.processes else run_in_process(options)
     line = f"{report.ticks} ticks in {report.wall_s:.1f} s wall"
     if report.latencies_s:

@@ -22,9 +22,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         description="Chronological split (last 15%% for validation), grid search over lags, C and epsilon, "
         "then a refit on all the history with the chosen hyperparameters. Prints per-target validation MSE/MAPE.",
     )
-    source = train.add_mutually_exclusive_group(required=True)
-    source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
-    source.add_argument("--csv", help="historian CSV (timestamp column + one column per catalog signal)")
+    from boiler_ctrl.cli import add_history_source
+
+    add_history_source(train)
     train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     train.add_argument("--out", required=True, help="model file to write (JSON)")
     train.add_argument(

@@ -27,8 +27,12 @@ def recording(model_file, tmp_path_factory) -> Path:  # type: ignore[no-untyped-
     return run_dir
 
 
-def _rewrite(src: Path, dst: Path, mutate_message: Callable[[str, Any, int], bool] | None = None,
-             mutate_attachments: Callable[[dict[str, bytes]], None] | None = None) -> Path:  # fmt: skip
+def _rewrite(
+    src: Path,
+    dst: Path,
+    mutate_message: Callable[[str, Any, int], bool] | None = None,
+    mutate_attachments: Callable[[dict[str, bytes]], None] | None = None,
+) -> Path:
     """Copy a recording message by message, letting the caller alter one; returns the new run dir."""
     scan = scan_mcap(next(src.glob("*.mcap")))
     attachments = dict(scan.attachments)

@@ -46,8 +46,12 @@ def run(
             "latency_max_s": float(lat.max()),
         }
         fast = run_in_process(RunOptions(source="sim", models=models, days=days, seed=12, record=tmp / "fast"))
-        results["one_process"] = {"ticks": fast.ticks, "ticks_per_s": fast.ticks_per_s, "rss_mb": fast.rss_bytes / 2**20,
-                                  "latency_p99_s": float(np.percentile(fast.latencies_s, 99))}  # fmt: skip
+        results["one_process"] = {
+            "ticks": fast.ticks,
+            "ticks_per_s": fast.ticks_per_s,
+            "rss_mb": fast.rss_bytes / 2**20,
+            "latency_p99_s": float(np.percentile(fast.latencies_s, 99)),
+        }
         procs = run_processes(
             RunOptions(
                 source="sim",
@@ -58,8 +62,12 @@ def run(
                 stats_file=tmp / "stats.json",
             )
         )
-        results["processes"] = {"ticks": procs.ticks, "ticks_per_s": procs.ticks_per_s, "rss_mb": procs.rss_bytes / 2**20,
-                                "restarts": procs.restarts}  # fmt: skip
+        results["processes"] = {
+            "ticks": procs.ticks,
+            "ticks_per_s": procs.ticks_per_s,
+            "rss_mb": procs.rss_bytes / 2**20,
+            "restarts": procs.restarts,
+        }
     results["targets"] = {
         "p99_latency_under_20ms": results["paced"]["latency_p99_s"] < TARGET_P99_S,
         "ticks_per_s_one_process_at_least_300": results["one_process"]["ticks_per_s"] >= TARGET_TICKS_PER_S,

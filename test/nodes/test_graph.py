@@ -19,9 +19,15 @@ from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 
 EVERY_TOPIC = {
-    topics.PLANT_FRAME, topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT,
-    topics.RUN_INFO, topics.MODE, topics.DIAGNOSTICS,
-}  # fmt: skip
+    topics.PLANT_FRAME,
+    topics.PREDICTION,
+    topics.SOLUTION,
+    topics.DECISION,
+    topics.SETPOINT,
+    topics.RUN_INFO,
+    topics.MODE,
+    topics.DIAGNOSTICS,
+}
 
 
 def test_closed_loop_commands_every_tick_inside_limits(catalog, model_file, tmp_path):
@@ -91,8 +97,22 @@ def test_an_external_dcs_drives_the_graph_through_float64_tags(catalog, model_fi
 
 def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
     run_dir = tmp_path / "run"
-    command = [sys.executable, "-m", "boiler_ctrl.cli", "run", "--source", "sim", "--models", str(model_file), "--days", "30",
-               "--speed", "2000", "--record", str(run_dir)]  # fmt: skip
+    command = [
+        sys.executable,
+        "-m",
+        "boiler_ctrl.cli",
+        "run",
+        "--source",
+        "sim",
+        "--models",
+        str(model_file),
+        "--days",
+        "30",
+        "--speed",
+        "2000",
+        "--record",
+        str(run_dir),
+    ]
     proc = subprocess.Popen(command, env=os.environ.copy())
     deadline = time.monotonic() + 60
     mcap = run_dir / "run.mcap"
@@ -142,8 +162,11 @@ def test_a_bad_model_file_stops_the_node_with_a_clear_message(tmp_path):
     bad.write_text("{not json")
     result = subprocess.run(
         [sys.executable, "-m", "boiler_ctrl.nodes.predictor", "--ros-args", "-p", f"model:={bad}"],
-        capture_output=True, text=True, timeout=60, check=False,
-    )  # fmt: skip
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert result.returncode == 2
     assert "model.json: not valid JSON" in result.stderr
 
