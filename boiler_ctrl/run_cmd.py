@@ -23,7 +23,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--seed", type=int, default=1, help="twin disturbance seed")
     run.add_argument("--speed", type=float, default=0.0, help="plant time per wall time; 0 = as fast as it goes")
     run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
-    run.add_argument("--mode", choices=["OFF", "ADVISORY", "ON"], default="ON", help="controller mode at start")
+    run.add_argument(
+        "--mode",
+        choices=["OFF", "ADVISORY", "ON"],
+        default="ADVISORY",
+        help="mode at start (default ADVISORY: solutions shown, nothing commanded; switch with /controller/set_mode)",
+    )
     run.add_argument("--catalog", type=Path)
     run.add_argument("--config", type=Path)
     run.add_argument("--tag-map", type=Path, help="DCS tag map YAML (--source dcs)")
