@@ -181,3 +181,49 @@ def test_node_parameters_come_from_the_params_file_with_options_on_top(tmp_path)
     nodes = node_parameters(RunOptions(source="sim", models=Path("m.json"), mode="ADVISORY", params_file=params))
     assert nodes["plant_sim"]["decision_timeout_s"] == 3.5
     assert nodes["setpoint"]["mode"] == "ADVISORY"  # the command line wins
+
+
+def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, tmp_path):
+    import rclpy
+    from boiler_ctrl_msgs.msg import SetpointCommand
+    from boiler_ctrl_msgs.srv import SetMode
+    from rclpy.experimental import EventsExecutor
+    from rclpy.node import Node
+
+    from boiler_ctrl.nodes.launcher import build_graph, shutdown_graph
+
+    rclpy.init()
+    nodes: list = []
+    try:
+        source = build_graph(RunOptions(source="sim", models=model_file, days=0.3, seed=2, mode="ADVISORY"), nodes)
+        operator = Node("operator")
+        commands: list = []
+        operator.create_subscription(SetpointCommand, topics.SETPOINT, commands.append, 10)
+        client = operator.create_client(SetMode, "/controller/set_mode")
+        executor = EventsExecutor()
+        for node in [*nodes, operator]:
+            executor.add_node(node)
+
+        def call(mode: int):  # type: ignore[no-untyped-def]
+            future = client.call_async(SetMode.Request(mode=mode, requested_by="test"))
+            deadline = time.monotonic() + 10
+            while not future.done() and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            return future.result()
+
+        deadline = time.monotonic() + 20
+        while source.sequence < 20 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert commands == []  # advisory: nothing commanded
+        refused = call(SetpointCommand.MODE_HOLD)
+        assert not refused.accepted and "cannot be requested" in refused.message
+        accepted = call(SetpointCommand.MODE_ON)
+        assert accepted.accepted and accepted.mode == SetpointCommand.MODE_ON
+        while not source.finished and time.monotonic() < deadline + 20:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(commands) >= 10
+        assert all(c.mode == SetpointCommand.MODE_ON for c in commands)
+        operator.destroy_node()
+    finally:
+        shutdown_graph(nodes)
+        rclpy.try_shutdown()
