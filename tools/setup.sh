@@ -31,7 +31,8 @@ if ! stamp_ok requirements "$req_hash"; then
   # The wheels' CMake exports name the build machine's Python; point them at this one.
   py_include=$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
   np_include=$("$py" -c 'import numpy; print(numpy.get_include())')
-  grep -rlZ --include='*.cmake' '/opt/python/cp311-cp311/' "$venv/share" 2>/dev/null \
+  # (nothing to fix when an earlier run already did: grep then finds nothing, which is fine)
+  { grep -rlZ --include='*.cmake' '/opt/python/cp311-cp311/' "$venv/share" 2>/dev/null || true; } \
     | xargs -0 -r sed -i \
         -e "s#/opt/python/cp311-cp311/include/python3.11#$py_include#g" \
         -e "s#/opt/python/cp311-cp311/lib/python3.11/site-packages/numpy/_core/include#$np_include#g"
@@ -42,6 +43,7 @@ fi
 msg_hash=$(cd "$root/msg_defs" && find . -type f \( -name '*.msg' -o -name '*.srv' -o -name CMakeLists.txt -o -name package.xml \) | sort | xargs cat | sha256sum | cut -d' ' -f1)
 if ! stamp_ok msg_defs "$msg_hash"; then
   say "building msg_defs (boiler_ctrl_msgs) into the venv"
+  export PATH="$venv/bin:$PATH"  # the pinned cmake from requirements.txt, not whatever the machine has
   build="$venv/build/msg_defs"
   rm -rf "$build"
   mkdir -p "$build"
