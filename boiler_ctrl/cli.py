@@ -129,7 +129,7 @@ def _cmd_bench_audit(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import audit
 
     results = audit.run(Path(args.models), Path(args.out), days=args.days)
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if results["meets_target"] else 1
 
 
@@ -142,7 +142,7 @@ def _cmd_bench_training(args: argparse.Namespace) -> int:
 
     catalog = load_catalog(args.catalog)
     results = training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if all(results["targets"].values()) else 1
 
 
@@ -152,7 +152,7 @@ def _cmd_bench_graph(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import graph
 
     results = graph.run(Path(args.models), Path(args.out), days=args.days)
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if all(results["targets"].values()) else 1
 
 
@@ -179,7 +179,7 @@ def _cmd_bench_optimizer(args: argparse.Namespace) -> int:
         heuristic_ticks=args.heuristic_ticks,
         heuristic_budget_s=args.heuristic_budget_s,
     )
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if all(results["targets"].values()) else 1
 
 
@@ -195,7 +195,7 @@ def _cmd_bench_prediction(args: argparse.Namespace) -> int:
     history = load_history(catalog, bag=args.bag, csv=args.csv)
     with progress_bar(11, "models") as advance:
         prediction.run(history, catalog, Path(args.out), progress=advance)
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0
 
 
@@ -226,7 +226,7 @@ def _cmd_faults(args: argparse.Namespace) -> int:
     from boiler_ctrl.faults import run_campaign
 
     results = run_campaign(Path(args.out), Path(args.models) if args.models else None)
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if results["all_passed"] else 1
 
 
@@ -246,7 +246,7 @@ def _cmd_bench_twin(args: argparse.Namespace) -> int:
     from boiler_ctrl.catalog import load_catalog
 
     results = twin.run(load_catalog(args.catalog), Path(args.out), days=args.days)
-    print((Path(args.out) / "results.md").read_text())
+    _show_results(args.out)
     return 0 if results["meets_target"] else 1
 
 
@@ -299,6 +299,13 @@ def _cmd_catalog(args: argparse.Namespace) -> int:
         print(f"  group {group.name} ({group.role.value}): {len(group.members)} signals")
     print(f"  sha256 {catalog.sha256}")
     return 0
+
+
+def _show_results(out: str) -> None:
+    """Every benchmark writes results.md beside results.json; show it."""
+    from pathlib import Path
+
+    print((Path(out) / "results.md").read_text())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

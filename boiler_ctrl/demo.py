@@ -51,7 +51,6 @@ def commands_outside_limits(catalog: Catalog, config: ControllerConfig, record: 
 
 def kpi_table(catalog: Catalog, config: ControllerConfig, record: RunRecord, seed: int, days: float) -> dict[str, Any]:
     stamps = record.frame_stamps()
-    controlled = np.array([record.frames[s] for s in stamps])
     base = run_loop(catalog, config, None, days, seed)
     base_by_stamp = dict(zip(base.stamps_ns.tolist(), base.frames, strict=True))
     common = [s for s in stamps.tolist() if s in base_by_stamp]

@@ -19,6 +19,7 @@ from boiler_ctrl.errors import BoilerCtrlError
 from boiler_ctrl.model import load_model
 from boiler_ctrl.nodes.common import TICK_QOS, declare, now_ns, run
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns
+from boiler_ctrl.predictor import AffineModel
 from boiler_ctrl.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 
 FRAMES_KEPT = 8
@@ -36,7 +37,7 @@ class OptimizerNode(Node):
         self.config = load_config(self.catalog, config_path or None)
         model = load_model(Path(model_path), self.catalog)
         self.controller = OsqpController(
-            self.config, self.catalog, model.weights[:, : len(self.catalog.controllables)], model.validity
+            self.config, self.catalog, AffineModel(model, self.catalog).gain, model.validity
         )
         self.u_cols = self.catalog.columns(self.catalog.controllables)
         fault = declare(self, "solver_fault", "", "make OSQP fail for a window of ticks: START:TICKS (fault campaign)")
