@@ -63,10 +63,17 @@ class OutputLimit:
 
 @dataclass(frozen=True)
 class SolverSettings:
+    """OSQP settings (see config/controller.yaml). ``eps_abs``/``eps_rel`` are the first pass;
+    a result whose optimality certificate exceeds ``optimality_tol`` (objective units) is refined
+    to ``refine_eps`` from where it stopped. ``time_limit_s`` applies to each pass."""
+
     max_iter: int = 4000
     time_limit_s: float = 0.05
-    eps_abs: float = 1e-7
-    eps_rel: float = 1e-7
+    eps_abs: float = 1e-5
+    eps_rel: float = 1e-5
+    refine_eps: float = 1e-6
+    optimality_tol: float = 1e-6
+    check_dualgap: bool = False
     rho: float = 0.1
     check_termination: int = 5
 
@@ -213,13 +220,29 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         outputs.extend(OutputLimit(k, lower, upper) for k in indices)
 
     solver_doc = document.get("solver") or {}
+    if not isinstance(solver_doc, dict):
+        raise ConfigError(f"{source}: 'solver' must be a mapping")
+    defaults = SolverSettings()
+    unknown = set(solver_doc) - set(SolverSettings.__dataclass_fields__)
+    if unknown:
+        raise ConfigError(f"{source}: solver: unknown keys {sorted(unknown)}")
+
+    def setting(key: str) -> float:
+        return positive(f"solver.{key}", solver_doc.get(key, getattr(defaults, key)))
+
+    check_dualgap = solver_doc.get("check_dualgap", defaults.check_dualgap)
+    if not isinstance(check_dualgap, bool):
+        raise ConfigError(f"{source}: solver.check_dualgap must be true or false, found {check_dualgap!r}")
     solver = SolverSettings(
-        max_iter=int(solver_doc.get("max_iter", 4000)),
-        time_limit_s=positive("solver.time_limit_s", solver_doc.get("time_limit_s", 0.05)),
-        eps_abs=positive("solver.eps_abs", solver_doc.get("eps_abs", 1e-7)),
-        eps_rel=positive("solver.eps_rel", solver_doc.get("eps_rel", 1e-7)),
-        rho=positive("solver.rho", solver_doc.get("rho", 0.1)),
-        check_termination=int(solver_doc.get("check_termination", 5)),
+        max_iter=int(setting("max_iter")),
+        time_limit_s=setting("time_limit_s"),
+        eps_abs=setting("eps_abs"),
+        eps_rel=setting("eps_rel"),
+        refine_eps=setting("refine_eps"),
+        optimality_tol=setting("optimality_tol"),
+        check_dualgap=check_dualgap,
+        rho=setting("rho"),
+        check_termination=int(setting("check_termination")),
     )
     inputs = _input_policy(document.get("inputs") or {}, catalog, sums, source)
     config = ControllerConfig(

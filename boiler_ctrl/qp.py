@@ -17,6 +17,7 @@ import enum
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -30,6 +31,7 @@ CHECK_TOL = 1e-9
 SLACK_LINEAR = 1e3
 SLACK_QUADRATIC = 1e3
 INACCURATE_RESIDUAL_MAX = 1e-5
+CERT_RESIDUAL = 1e-7  # feasibility and stationarity a certified point must meet (normalised units)
 
 
 class SolveStatus(enum.Enum):
@@ -56,6 +58,7 @@ class QPSolution:
     solve_time_s: float
     reason: str
     notes: tuple[str, ...] = ()
+    optimality_gap: float = math.inf  # certified bound on the distance from the optimum; inf: not certified
 
 
 @dataclass(frozen=True)
@@ -69,8 +72,10 @@ class TickProblem:
 
 @dataclass(frozen=True)
 class SumRow:
-    """One sum over controllables: from the configuration (equal to a signal, or a band around the
-    current sum), or from the model's validity region (the range of sums it was identified on)."""
+    """One sum over a group of controllables, with every range that applies to it: equal to a
+    signal (the master's demand), a band around the current sum, and the range of sums the model
+    was identified on. One row per group, because two parallel rows on one sum are degenerate
+    constraints and make OSQP's polishing fail."""
 
     group: str
     members: tuple[int, ...]
@@ -81,11 +86,13 @@ class SumRow:
 
 @dataclass(frozen=True)
 class TickBounds:
-    """This tick's hard limits: the bounds/move box and the allowed range of each sum."""
+    """This tick's hard limits: the bounds/move box and the allowed range of each sum (arrays in
+    ``QPBuilder.sum_rows`` order, engineering units)."""
 
     box_lo: np.ndarray
     box_hi: np.ndarray
-    sum_ranges: tuple[tuple[float, float], ...]
+    sum_lo: np.ndarray
+    sum_hi: np.ndarray
     notes: tuple[str, ...]
 
 
@@ -108,6 +115,11 @@ def objective_value(config: ControllerConfig, predicted: np.ndarray, u: np.ndarr
 class QPBuilder:
     """Fixed structure of the QP for one model gain and configuration.
 
+    Constraint rows, in order: one per controllable (its move box), one per slack (``s >= 0``),
+    one per sum group, one per finite side of each limited output (``g @ d - s <= upper - c`` or
+    ``g @ d + s >= lower - c``). Sides a row cannot reach are given to OSQP as infinite, so no row
+    duplicates what the box already enforces.
+
     Args:
         gain: (targets, controllables), constant for a linear model.
     Raises:
@@ -126,71 +138,88 @@ class QPBuilder:
         # the model is trusted only where it was identified: its validity box (never forcing a move)
         self.valid_lower = self.lower if validity is None else np.maximum(self.lower, validity.lower)
         self.valid_upper = self.upper if validity is None else np.minimum(self.upper, validity.upper)
-        self.sum_rows = [SumRow(s.group, s.members, s.equals_signal, s.band_fraction) for s in config.sums]
-        fixed = {s.group for s in config.sums if s.equals_signal is not None}
-        if validity is not None:
-            for group, (low, high) in validity.group_sums.items():
-                if group not in fixed and group in catalog.groups:
-                    members = tuple(catalog.controllables.index(m) for m in catalog.groups[group].members)
-                    self.sum_rows.append(SumRow(group, members, validity=(low, high)))
+        self.sum_rows = _sum_rows(config, catalog, validity)
         self.moves = config.max_move_per_tick
+        self._objective_terms()
+        self._output_rows()
+        self._sum_arrays()
+        self.var_scale = np.where(self.moves > 0, self.moves, 1.0)
+        scale, n_s, n_sums = self.var_scale, self.n_s, len(self.sum_rows)
+        p_full = np.zeros((n_u + n_s, n_u + n_s))
+        p_full[:n_u, :n_u] = scale[:, None] * self.hessian * scale[None, :]
+        p_full[n_u:, n_u:] = 2.0 * SLACK_QUADRATIC * np.eye(n_s)
+        self.P = sp.csc_matrix(np.triu(p_full))
+        out_rows = np.zeros((len(self.out_row_target), n_u + n_s))
+        out_rows[:, :n_u] = self.gain[self.out_row_target] * scale
+        out_rows[np.arange(len(self.out_row_target)), n_u + self.out_row_slack] = self.out_row_sign
+        self.A = sp.csc_matrix(
+            np.vstack([np.eye(n_u + n_s), np.hstack([self.sum_matrix * scale, np.zeros((n_sums, n_s))]), out_rows])
+        )
+        # dense copies for the optimality certificate: a few dozen rows, so dense products are fastest
+        self.P_dense, self.A_dense = p_full, self.A.toarray()
+        # per-tick linear term: q = q_from_u @ u_now + q_from_offset @ offset + q_const (normalised)
+        self.q_from_u = scale[:, None] * (self.hessian - 2.0 * np.diag(self.move_weight))
+        self.q_from_offset = scale[:, None] * self.offset_to_q
+        self.q_const = scale * self.q_level
+        self.q_slack = np.full(n_s, SLACK_LINEAR)
+        # the only frame values the QP reads besides the controllables: the signals sums follow
+        self.frame_cols_used = self.sum_signal_cols
+
+    def _objective_terms(self) -> None:
+        """Hessian (controllables x controllables, engineering units) and the linear-term maps."""
+        n_u = self.n_u
         hessian = np.zeros((n_u, n_u))
-        self.offset_to_q = np.zeros((n_u, n_y))  # q += offset_to_q @ offset
-        self.q_const = np.zeros(n_u)
-        for b in config.balance:
+        self.offset_to_q = np.zeros((n_u, self.n_y))  # q += offset_to_q @ offset
+        self.q_level = np.zeros(n_u)
+        for b in self.config.balance:
             idx = list(b.targets)
             n = len(idx)
             centre = np.eye(n) - np.ones((n, n)) / n
             g = self.gain[idx]
-            scale = b.weight / (n * b.scale**2)
-            hessian += 2.0 * scale * g.T @ centre @ g
-            self.offset_to_q[:, idx] += 2.0 * scale * g.T @ centre
-        for lv in config.level:
+            weight = b.weight / (n * b.scale**2)
+            hessian += 2.0 * weight * g.T @ centre @ g
+            self.offset_to_q[:, idx] += 2.0 * weight * g.T @ centre
+        for lv in self.config.level:
             idx = list(lv.targets)
             sign = -1.0 if lv.direction is Direction.MAXIMIZE else 1.0
-            self.q_const += sign * lv.weight / (len(idx) * lv.scale) * self.gain[idx].sum(axis=0)
+            self.q_level += sign * lv.weight / (len(idx) * lv.scale) * self.gain[idx].sum(axis=0)
         live = self.moves > 0
         self.move_weight = np.zeros(n_u)
-        self.move_weight[live] = config.move_suppression / self.moves[live] ** 2
+        self.move_weight[live] = self.config.move_suppression / self.moves[live] ** 2
         hessian += 2.0 * np.diag(self.move_weight)
-        self.outputs = config.outputs
-        n_s = len(self.outputs)
-        self.n_s = n_s
         self.hessian = (hessian + hessian.T) / 2.0
-        self.var_scale = np.where(self.moves > 0, self.moves, 1.0)
-        var_scale = self.var_scale
-        p_full = np.zeros((n_u + n_s, n_u + n_s))
-        p_full[:n_u, :n_u] = var_scale[:, None] * self.hessian * var_scale[None, :]
-        p_full[n_u:, n_u:] = 2.0 * SLACK_QUADRATIC * np.eye(n_s)
-        self.P = sp.csc_matrix(np.triu(p_full))
-        rows = [np.hstack([np.eye(n_u), np.zeros((n_u, n_s))]), np.hstack([np.zeros((n_s, n_u)), np.eye(n_s)])]
-        for sr in self.sum_rows:
-            row = np.zeros((1, n_u + n_s))
-            row[0, list(sr.members)] = var_scale[list(sr.members)]
-            rows.append(row)
-        for j, out in enumerate(self.outputs):
-            hi_row = np.zeros((1, n_u + n_s))
-            hi_row[0, :n_u], hi_row[0, n_u + j] = self.gain[out.target] * var_scale, -1.0
-            lo_row = hi_row.copy()
-            lo_row[0, n_u + j] = 1.0
-            rows += [hi_row, lo_row]
-        self.A = sp.csc_matrix(np.vstack(rows))
-        # the only frame values the QP reads besides the controllables: the signals sums follow
-        self.frame_cols_used = np.array(
-            [catalog.index[sr.equals_signal] for sr in self.sum_rows if sr.equals_signal], dtype=np.intp
-        )
-        n_sums = len(self.sum_rows)
-        self.sum_matrix = np.zeros((n_sums, n_u))
-        for i, sr in enumerate(self.sum_rows):
+
+    def _output_rows(self) -> None:
+        """One slack per limited target (its limits intersected), one row per finite side."""
+        limits: dict[int, tuple[float, float]] = {}
+        for o in self.config.outputs:
+            low, high = limits.get(o.target, (-math.inf, math.inf))
+            limits[o.target] = (max(low, o.lower), min(high, o.upper))
+        self.out_targets = np.array(sorted(limits), dtype=np.intp)
+        self.out_lower = np.array([limits[t][0] for t in self.out_targets])
+        self.out_upper = np.array([limits[t][1] for t in self.out_targets])
+        self.n_s = len(self.out_targets)
+        rows = [(j, -1.0, high) for j, high in enumerate(self.out_upper) if high < math.inf]
+        rows += [(j, 1.0, low) for j, low in enumerate(self.out_lower) if low > -math.inf]
+        self.out_row_slack = np.array([j for j, _, _ in rows], dtype=np.intp)
+        self.out_row_target = self.out_targets[self.out_row_slack]
+        self.out_row_sign = np.array([sign for _, sign, _ in rows])  # -1: an upper limit, +1: a lower limit
+        self.out_row_limit = np.array([limit for _, _, limit in rows])
+        self.out_row_gain = self.gain[self.out_row_target]
+
+    def _sum_arrays(self) -> None:
+        rows = self.sum_rows
+        self.sum_matrix = np.zeros((len(rows), self.n_u))
+        for i, sr in enumerate(rows):
             self.sum_matrix[i, list(sr.members)] = 1.0
-        self.out_targets = np.array([o.target for o in self.outputs], dtype=np.intp)
-        self.out_lower = np.array([o.lower for o in self.outputs])
-        self.out_upper = np.array([o.upper for o in self.outputs])
-        m = self.A.shape[0]
-        self._q = np.concatenate([np.zeros(n_u), np.full(n_s, SLACK_LINEAR)])
-        self._lo = np.concatenate([np.zeros(n_u + n_s), np.zeros(n_sums), np.full(2 * n_s, -np.inf)])
-        self._hi = np.concatenate([np.zeros(n_u), np.full(n_s, np.inf), np.zeros(n_sums), np.full(2 * n_s, np.inf)])
-        assert self._lo.size == m == self._hi.size
+        self.sum_equal = np.array([sr.equals_signal is not None for sr in rows], dtype=bool)
+        self.sum_signal_cols = np.array(
+            [self.catalog.index[sr.equals_signal] for sr in rows if sr.equals_signal], dtype=np.intp
+        )
+        self.sum_has_band = np.array([sr.band_fraction is not None for sr in rows], dtype=bool)
+        self.sum_band = np.array([sr.band_fraction or 0.0 for sr in rows])
+        self.sum_valid_lo = np.array([-math.inf if sr.validity is None else sr.validity[0] for sr in rows])
+        self.sum_valid_hi = np.array([math.inf if sr.validity is None else sr.validity[1] for sr in rows])
 
     def box(self, u_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds and validity box intersected with the move limits around ``u_now``. Outside the
@@ -200,50 +229,48 @@ class QPBuilder:
         return np.maximum(lower, u_now - self.moves), np.minimum(upper, u_now + self.moves)
 
     def bounds(self, problem: TickProblem) -> TickBounds:
-        """The box, and per sum constraint the allowed ``[low, high]`` brought inside what the box can reach."""
+        """The box, and per sum row the allowed ``[low, high]`` brought inside what the box can reach."""
         box_lo, box_hi = self.box(problem.u_now)
-        ranges, notes = [], []
-        for s in self.sum_rows:
-            idx = list(s.members)
-            reach_lo, reach_hi = float(box_lo[idx].sum()), float(box_hi[idx].sum())
-            current = float(problem.u_now[idx].sum())
-            if s.equals_signal is not None:
-                low = high = float(problem.frame[self.catalog.index[s.equals_signal]])
-            elif s.band_fraction is not None:
-                low, high = current * (1 - s.band_fraction), current * (1 + s.band_fraction)
-            else:
-                assert s.validity is not None
-                low, high = min(s.validity[0], current), max(s.validity[1], current)
-            clipped_lo, clipped_hi = min(max(low, reach_lo), reach_hi), max(min(high, reach_hi), reach_lo)
-            if s.equals_signal is not None and clipped_lo != low:
-                notes.append(
-                    f"sum of {s.group} brought to {clipped_lo:.6g} by move limits ({s.equals_signal} asks {low:.6g})"
-                )
-            ranges.append((clipped_lo, clipped_hi))
-        return TickBounds(box_lo, box_hi, tuple(ranges), tuple(notes))
+        reach_lo, reach_hi = self.sum_matrix @ box_lo, self.sum_matrix @ box_hi
+        current = self.sum_matrix @ problem.u_now
+        band = self.sum_has_band
+        low = np.maximum(
+            np.where(band, current * (1 - self.sum_band), -math.inf), np.minimum(self.sum_valid_lo, current)
+        )
+        high = np.minimum(
+            np.where(band, current * (1 + self.sum_band), math.inf), np.maximum(self.sum_valid_hi, current)
+        )
+        demand = problem.frame[self.sum_signal_cols]
+        low[self.sum_equal] = high[self.sum_equal] = demand
+        sum_lo = np.minimum(np.maximum(low, reach_lo), reach_hi)
+        sum_hi = np.maximum(np.minimum(high, reach_hi), reach_lo)
+        notes = tuple(
+            f"sum of {self.sum_rows[i].group} brought to {sum_lo[i]:.6g} by move limits "
+            f"({self.sum_rows[i].equals_signal} asks {low[i]:.6g})"
+            for i in np.flatnonzero(self.sum_equal & (sum_lo != low))
+        )
+        return TickBounds(box_lo, box_hi, sum_lo, sum_hi, notes)
 
     def vectors(self, problem: TickProblem, limits: TickBounds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``q``, ``l``, ``u`` of this tick in the normalised variables."""
-        u0, scale, n_u, n_s = problem.u_now, self.var_scale, self.n_u, self.n_s
-        q = self._q
-        q[:n_u] = scale * (
-            self.hessian @ u0 + self.offset_to_q @ problem.offset + self.q_const - 2.0 * self.move_weight * u0
+        """``q``, ``l``, ``u`` of this tick in the normalised variables (fresh arrays)."""
+        u0, scale = problem.u_now, self.var_scale
+        q = np.concatenate([self.q_from_u @ u0 + self.q_from_offset @ problem.offset + self.q_const, self.q_slack])
+        sums_now = self.sum_matrix @ u0
+        sum_lo, sum_hi = limits.sum_lo - sums_now, limits.sum_hi - sums_now
+        # a side the box alone enforces is left out: a redundant active row is a degenerate one
+        reach_lo, reach_hi = self.sum_matrix @ limits.box_lo - sums_now, self.sum_matrix @ limits.box_hi - sums_now
+        tol = CHECK_TOL * np.maximum(1.0, np.abs(limits.sum_hi))
+        ranged = sum_lo < sum_hi
+        sum_lo = np.where(ranged & (sum_lo <= reach_lo + tol), -math.inf, sum_lo)
+        sum_hi = np.where(ranged & (sum_hi >= reach_hi - tol), math.inf, sum_hi)
+        room = self.out_row_limit - (problem.offset[self.out_row_target] + self.out_row_gain @ u0)
+        upper_row = self.out_row_sign < 0
+        n_s = self.n_s
+        lo = np.concatenate([(limits.box_lo - u0) / scale, np.zeros(n_s), sum_lo, np.where(upper_row, -math.inf, room)])
+        hi = np.concatenate(
+            [(limits.box_hi - u0) / scale, np.full(n_s, math.inf), sum_hi, np.where(upper_row, room, math.inf)]
         )
-        lo, hi = self._lo, self._hi
-        lo[:n_u] = (limits.box_lo - u0) / scale
-        hi[:n_u] = (limits.box_hi - u0) / scale
-        k = n_u + n_s
-        n_sums = len(self.sum_rows)
-        if n_sums:
-            sums_now = self.sum_matrix @ u0
-            ranges = np.asarray(limits.sum_ranges)
-            lo[k : k + n_sums] = ranges[:, 0] - sums_now
-            hi[k : k + n_sums] = ranges[:, 1] - sums_now
-        if n_s:
-            c = problem.offset[self.out_targets] + self.gain[self.out_targets] @ u0
-            hi[k + n_sums :: 2] = self.out_upper - c
-            lo[k + n_sums + 1 :: 2] = self.out_lower - c
-        return q.copy(), lo.copy(), hi.copy()
+        return q, lo, hi
 
     def repair_and_check(
         self, u: np.ndarray, problem: TickProblem, limits: TickBounds
@@ -254,16 +281,18 @@ class QPBuilder:
             bad = self.catalog.controllables[int(np.argmax(box_lo - box_hi))]
             return None, f"{bad}: current value is outside its bounds by more than one move"
         u = np.clip(u, box_lo, box_hi)
-        for s, (low, high) in zip(self.sum_rows, limits.sum_ranges, strict=True):
-            idx = np.array(s.members)
+        totals = self.sum_matrix @ u
+        for i in np.flatnonzero((totals < limits.sum_lo) | (totals > limits.sum_hi)):
+            idx = np.array(self.sum_rows[i].members)
             total = float(u[idx].sum())
-            want = min(max(total, low), high)
-            residual = want - total
-            if residual != 0.0:
-                room = (box_hi[idx] - u[idx]) if residual > 0 else (u[idx] - box_lo[idx])
-                if room.sum() < abs(residual) - CHECK_TOL:
-                    return None, f"sum of {s.group} cannot reach {want:.6g} inside the move limits"
-                u[idx] = np.clip(u[idx] + residual * room / max(room.sum(), 1e-300), box_lo[idx], box_hi[idx])
+            residual = min(max(total, limits.sum_lo[i]), limits.sum_hi[i]) - total
+            room = (box_hi[idx] - u[idx]) if residual > 0 else (u[idx] - box_lo[idx])
+            if room.sum() < abs(residual) - CHECK_TOL:
+                return (
+                    None,
+                    f"sum of {self.sum_rows[i].group} cannot reach {total + residual:.6g} inside the move limits",
+                )
+            u[idx] = np.clip(u[idx] + residual * room / max(room.sum(), 1e-300), box_lo[idx], box_hi[idx])
         why = self.verify(u, problem, limits)
         return (u, "") if not why else (None, why)
 
@@ -276,11 +305,46 @@ class QPBuilder:
             return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
         for k in np.flatnonzero(np.abs(u - problem.u_now) > self.moves + CHECK_TOL):
             return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
-        for s, (low, high) in zip(self.sum_rows, limits.sum_ranges, strict=True):
-            total = float(u[list(s.members)].sum())
-            if total < low - CHECK_TOL * max(1.0, abs(low)) or total > high + CHECK_TOL * max(1.0, abs(high)):
-                return f"sum of {s.group} = {total:.10g} outside [{low:.10g}, {high:.10g}]"
+        totals = self.sum_matrix @ u
+        low, high = limits.sum_lo, limits.sum_hi
+        outside = (totals < low - CHECK_TOL * np.maximum(1.0, np.abs(low))) | (
+            totals > high + CHECK_TOL * np.maximum(1.0, np.abs(high))
+        )
+        for i in np.flatnonzero(outside):
+            return f"sum of {self.sum_rows[i].group} = {totals[i]:.10g} outside [{low[i]:.10g}, {high[i]:.10g}]"
         return ""
+
+    def certificate(self, x: np.ndarray, y: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """A bound on how far the normalised point ``x`` (duals ``y``, OSQP's sign convention) is from
+        the optimum, in objective units, or inf when (x, y) does not certify it: the
+        complementarity (duality) gap ``sum y+ (u - Ax) + y- (Ax - l)``, which bounds the
+        suboptimality when ``x`` is feasible and stationary, so the point must also be feasible
+        and stationary to CERT_RESIDUAL (polished solutions are, to rounding)."""
+        ax = self.A_dense @ x
+        violation = float(np.max(np.maximum(lo - ax, ax - hi), initial=0.0))
+        stationarity = float(np.max(np.abs(self.P_dense @ x + q + self.A_dense.T @ y), initial=0.0))
+        if not (violation <= CERT_RESIDUAL and stationarity <= CERT_RESIDUAL):
+            return math.inf
+        with np.errstate(invalid="ignore"):  # a dual on an infinite side: inf * 0 -> nan
+            gap = np.where(y > 0, y * (hi - ax), 0.0) + np.where(y < 0, y * (lo - ax), 0.0)
+        total = float(gap.sum())
+        return total if math.isfinite(total) else math.inf
+
+
+def _sum_rows(config: ControllerConfig, catalog: Catalog, validity: ValidityRegion | None) -> list[SumRow]:
+    """One row per group: the configured sum, with the model's range of identified sums merged in
+    (unless the sum must equal a signal: the master's demand is not the model's to limit)."""
+    rows = {s.group: SumRow(s.group, s.members, s.equals_signal, s.band_fraction) for s in config.sums}
+    for group, (low, high) in validity.group_sums.items() if validity is not None else ():
+        if group not in catalog.groups:
+            continue
+        existing = rows.get(group)
+        if existing is None:
+            members = tuple(catalog.controllables.index(m) for m in catalog.groups[group].members)
+            rows[group] = SumRow(group, members, validity=(low, high))
+        elif existing.equals_signal is None:
+            rows[group] = SumRow(group, existing.members, band_fraction=existing.band_fraction, validity=(low, high))
+    return list(rows.values())
 
 
 _OSQP_STATUS = {
@@ -293,10 +357,17 @@ _OSQP_STATUS = {
     7: SolveStatus.MAX_ITER,
     8: SolveStatus.TIME_LIMIT,
 }
+_REFINABLE = (1, 2, 7)  # solved, solved inaccurately, out of iterations: more ADMM can help
 
 
 class OsqpController:
-    """OSQP set up once; each :meth:`solve` updates the vectors, warm-starts and checks the result."""
+    """OSQP set up once; each :meth:`solve` updates the vectors, warm-starts and checks the result.
+
+    A tick is solved in one pass at the configured (loose) tolerance, then certified: polishing
+    usually finds the exact active set, and the complementarity gap of the polished point bounds
+    its distance from the optimum. Only when that bound exceeds ``optimality_tol`` does ADMM go on
+    from where it stopped to ``refine_eps``; that result is used as OSQP reports it, uncertified.
+    """
 
     def __init__(
         self,
@@ -311,7 +382,7 @@ class OsqpController:
 
         self.builder = QPBuilder(config, catalog, gain, validity)
         self.config = config
-        b = self.builder
+        b, settings = self.builder, config.solver
         n = b.n_u + b.n_s
         self._solver = osqp.OSQP()
         self._solver.setup(
@@ -323,16 +394,42 @@ class OsqpController:
             verbose=False,
             polishing=True,
             warm_starting=warm_start,
-            max_iter=config.solver.max_iter,
-            time_limit=config.solver.time_limit_s,
-            eps_abs=config.solver.eps_abs,
-            eps_rel=config.solver.eps_rel,
-            rho=config.solver.rho,
-            check_termination=config.solver.check_termination,
+            max_iter=settings.max_iter,
+            time_limit=settings.time_limit_s,
+            eps_abs=settings.eps_abs,
+            eps_rel=settings.eps_rel,
+            check_dualgap=settings.check_dualgap,
+            rho=settings.rho,
+            check_termination=settings.check_termination,
         )
 
     def update_settings(self, **settings: float) -> None:
         self._solver.update_settings(**settings)
+
+    def _certified_gap(self, result: Any, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        if int(result.info.status_val) not in (1, 2) or result.x is None or result.y is None:
+            return math.inf
+        return self.builder.certificate(np.asarray(result.x), np.asarray(result.y), q, lo, hi)
+
+    def _solve_certified(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[Any, int, float]:
+        """(OSQP result, ADMM iterations over both passes, certified optimality gap or inf)."""
+        settings = self.config.solver
+        solver = self._solver
+        solver.update(q=q, l=lo, u=hi)
+        result = solver.solve(raise_error=False)
+        iterations = int(result.info.iter)
+        gap = self._certified_gap(result, q, lo, hi)
+        if gap <= settings.optimality_tol or int(result.info.status_val) not in _REFINABLE:
+            return result, iterations, gap
+        solver.update_settings(eps_abs=settings.refine_eps, eps_rel=settings.refine_eps)
+        try:
+            refined = solver.solve(raise_error=False)  # warm: continues from the first pass
+        finally:
+            solver.update_settings(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel)
+        iterations += int(refined.info.iter)
+        if int(refined.info.status_val) in (1, 2) or int(result.info.status_val) not in (1, 2):
+            return refined, iterations, self._certified_gap(refined, q, lo, hi)
+        return result, iterations, gap  # the refinement did not finish: the first pass stands
 
     def solve(self, problem: TickProblem) -> QPSolution:
         start = time.perf_counter()
@@ -353,7 +450,6 @@ class OsqpController:
                 SolveStatus.INVALID_INPUT, "not solved", "non-finite prediction offset, current values or sum target"
             )
         limits = b.bounds(problem)
-        notes = list(limits.notes)
         q, lo, hi = b.vectors(problem, limits)
         if np.any(lo > hi):
             return fallback(
@@ -362,13 +458,11 @@ class OsqpController:
                 "bounds and move limits leave no room: " + b.repair_and_check(hold.copy(), problem, limits)[1],
             )
         try:
-            self._solver.update(q=q, l=lo, u=hi)
-            result = self._solver.solve(raise_error=False)
+            result, iterations, gap = self._solve_certified(q, lo, hi)
         except (ValueError, RuntimeError) as err:
             return fallback(SolveStatus.SOLVER_ERROR, "error", f"OSQP raised {type(err).__name__}: {err}")
         info = result.info
         status = _OSQP_STATUS.get(int(info.status_val), SolveStatus.SOLVER_ERROR)
-        iterations = int(info.iter)
         if status is SolveStatus.SOLVED_INACCURATE and not (info.prim_res <= INACCURATE_RESIDUAL_MAX):
             return fallback(
                 status, str(info.status), f"solved inaccurately, primal residual {info.prim_res:.2e}", iterations
@@ -382,12 +476,11 @@ class OsqpController:
             return fallback(
                 SolveStatus.CHECK_FAILED, str(info.status), f"solution failed the final check: {why}", iterations
             )
+        notes = list(limits.notes)
         slack = np.asarray(result.x[b.n_u :])
         if slack.size and slack.max() > 1e-6:
             worst = int(np.argmax(slack))
-            notes.append(
-                f"output limit on {self.builder.catalog.targets[b.outputs[worst].target]} softened by {slack[worst]:.3g}"
-            )
+            notes.append(f"output limit on {b.catalog.targets[b.out_targets[worst]]} softened by {slack[worst]:.3g}")
         predicted = b.gain @ candidate + problem.offset
         return QPSolution(
             values=candidate,
@@ -399,4 +492,5 @@ class OsqpController:
             solve_time_s=time.perf_counter() - start,
             reason="; ".join(notes),
             notes=tuple(notes),
+            optimality_gap=gap,
         )

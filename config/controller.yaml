@@ -47,12 +47,20 @@ inputs:
   max_age_s: 1296          # three ticks
   noncritical_bad: hold
 
-# OSQP: loose ADMM tolerances are enough because polishing then solves the active set exactly;
-# every result is re-checked to 1e-9 against bounds, move limits and sums before it is used.
+# OSQP. Each tick is one ADMM pass at eps_abs/eps_rel, then polishing (an exact solve on the
+# active set ADMM found). The polished point is certified: feasible, stationary, and with a
+# complementarity (duality) gap below optimality_tol (objective units), which bounds how far it is
+# from the optimum. Only an uncertified tick is refined: ADMM goes on from where it stopped to
+# refine_eps. OSQP's own duality-gap test (check_dualgap) is off because the certificate does that
+# job exactly, and it doubled the iterations. Every result is re-checked to 1e-9 against bounds,
+# move limits and sums before it is used; time_limit_s applies to each pass.
 solver:
   max_iter: 4000
   time_limit_s: 0.05
   eps_abs: 1.0e-5
   eps_rel: 1.0e-5
+  refine_eps: 1.0e-6
+  optimality_tol: 1.0e-6
+  check_dualgap: false
   rho: 0.1
   check_termination: 5

@@ -95,7 +95,7 @@ def test_random_instances_respect_every_limit_and_agree_with_the_interior_point_
             u <= catalog.controllable_upper + CHECK_TOL
         )
         assert np.all(np.abs(u - problem.u_now) <= config.max_move_per_tick + CHECK_TOL)
-        for row, (low, high) in zip(b.sum_matrix, limits.sum_ranges, strict=True):
+        for row, low, high in zip(b.sum_matrix, limits.sum_lo, limits.sum_hi, strict=True):
             assert low - CHECK_TOL * max(1, abs(low)) <= row @ u <= high + CHECK_TOL * max(1, abs(high))
         if not solution.accepted:
             np.testing.assert_array_equal(u, problem.u_now)

@@ -52,10 +52,8 @@ def penalised_objective(builder: QPBuilder, u: np.ndarray, problem: TickProblem)
 
 def violation(builder: QPBuilder, u: np.ndarray, limits: TickBounds) -> float:
     worst = float(np.max(np.maximum(limits.box_lo - u, u - limits.box_hi), initial=0.0))
-    for row, (low, high) in zip(builder.sum_matrix, limits.sum_ranges, strict=True):
-        total = float(row @ u)
-        worst = max(worst, low - total, total - high)
-    return worst
+    totals = builder.sum_matrix @ u
+    return max(worst, float(np.max(np.maximum(limits.sum_lo - totals, totals - limits.sum_hi), initial=0.0)))
 
 
 def _clarabel(builder: QPBuilder, problem: TickProblem, limits: TickBounds) -> tuple[np.ndarray, float, str]:
@@ -83,10 +81,9 @@ def _scipy_constraints(builder: QPBuilder, limits: TickBounds) -> list[Any]:
     from scipy.optimize import LinearConstraint
 
     # SLSQP wants equalities and inequalities in separate constraint objects
-    ranges = np.asarray(limits.sum_ranges).reshape(-1, 2)
-    equal = ranges[:, 0] == ranges[:, 1]
+    equal = limits.sum_lo == limits.sum_hi
     return [
-        LinearConstraint(builder.sum_matrix[rows], ranges[rows, 0], ranges[rows, 1])
+        LinearConstraint(builder.sum_matrix[rows], limits.sum_lo[rows], limits.sum_hi[rows])
         for rows in (equal, ~equal)
         if rows.any()
     ]
