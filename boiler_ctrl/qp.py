@@ -31,7 +31,7 @@ CHECK_TOL = 1e-9
 SLACK_LINEAR = 1e3
 SLACK_QUADRATIC = 1e3
 INACCURATE_RESIDUAL_MAX = 1e-5
-CERT_RESIDUAL = 1e-7  # feasibility and stationarity a certified point must meet (normalised units)
+CERT_RESIDUAL = 1e-7  # primal and dual residual a certified point must meet (normalised units)
 
 
 class SolveStatus(enum.Enum):
@@ -155,8 +155,6 @@ class QPBuilder:
         self.A = sp.csc_matrix(
             np.vstack([np.eye(n_u + n_s), np.hstack([self.sum_matrix * scale, np.zeros((n_sums, n_s))]), out_rows])
         )
-        # dense copies for the optimality certificate: a few dozen rows, so dense products are fastest
-        self.P_dense, self.A_dense = p_full, self.A.toarray()
         # per-tick linear term: q = q_from_u @ u_now + q_from_offset @ offset + q_const (normalised)
         self.q_from_u = scale[:, None] * (self.hessian - 2.0 * np.diag(self.move_weight))
         self.q_from_offset = scale[:, None] * self.offset_to_q
@@ -166,28 +164,26 @@ class QPBuilder:
         self.frame_cols_used = self.sum_signal_cols
 
     def _objective_terms(self) -> None:
-        """Hessian (controllables x controllables, engineering units) and the linear-term maps."""
-        n_u = self.n_u
-        hessian = np.zeros((n_u, n_u))
-        self.offset_to_q = np.zeros((n_u, self.n_y))  # q += offset_to_q @ offset
-        self.q_level = np.zeros(n_u)
+        """The objective on predicted values, ``J = p' M p + c' p + move term`` (M: balance
+        variances, c: levels), and through ``p = gain @ u + offset`` the QP's Hessian and linear
+        maps in engineering units."""
+        self.objective_matrix = np.zeros((self.n_y, self.n_y))
+        self.objective_linear = np.zeros(self.n_y)
         for b in self.config.balance:
-            idx = list(b.targets)
-            n = len(idx)
-            centre = np.eye(n) - np.ones((n, n)) / n
-            g = self.gain[idx]
-            weight = b.weight / (n * b.scale**2)
-            hessian += 2.0 * weight * g.T @ centre @ g
-            self.offset_to_q[:, idx] += 2.0 * weight * g.T @ centre
+            n = len(b.targets)
+            centre = np.eye(n) - 1.0 / n  # p' centre p / n is the variance of the group
+            self.objective_matrix[np.ix_(b.targets, b.targets)] += b.weight / (n * b.scale**2) * centre
         for lv in self.config.level:
-            idx = list(lv.targets)
             sign = -1.0 if lv.direction is Direction.MAXIMIZE else 1.0
-            self.q_level += sign * lv.weight / (len(idx) * lv.scale) * self.gain[idx].sum(axis=0)
+            self.objective_linear[list(lv.targets)] += sign * lv.weight / (len(lv.targets) * lv.scale)
         live = self.moves > 0
-        self.move_weight = np.zeros(n_u)
+        self.move_weight = np.zeros(self.n_u)
         self.move_weight[live] = self.config.move_suppression / self.moves[live] ** 2
-        hessian += 2.0 * np.diag(self.move_weight)
+        g, m = self.gain, self.objective_matrix
+        hessian = 2.0 * g.T @ m @ g + 2.0 * np.diag(self.move_weight)
         self.hessian = (hessian + hessian.T) / 2.0
+        self.offset_to_q = 2.0 * g.T @ m  # q += offset_to_q @ offset
+        self.q_level = g.T @ self.objective_linear
 
     def _output_rows(self) -> None:
         """One slack per limited target (its limits intersected), one row per finite side."""
@@ -220,6 +216,15 @@ class QPBuilder:
         self.sum_band = np.array([sr.band_fraction or 0.0 for sr in rows])
         self.sum_valid_lo = np.array([-math.inf if sr.validity is None else sr.validity[0] for sr in rows])
         self.sum_valid_hi = np.array([math.inf if sr.validity is None else sr.validity[1] for sr in rows])
+
+    def objective(self, predicted: np.ndarray, u: np.ndarray, u_now: np.ndarray) -> float:
+        """:func:`objective_value` in matrix form (a few microseconds instead of tens)."""
+        move = u - u_now
+        return float(
+            predicted @ self.objective_matrix @ predicted
+            + self.objective_linear @ predicted
+            + self.move_weight @ (move * move)
+        )
 
     def box(self, u_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds and validity box intersected with the move limits around ``u_now``. Outside the
@@ -298,37 +303,25 @@ class QPBuilder:
 
     def verify(self, u: np.ndarray, problem: TickProblem, limits: TickBounds) -> str:
         """Empty string when ``u`` satisfies bounds, move limits and sums to CHECK_TOL; else what fails."""
-        if not np.isfinite(u).all():
-            return "non-finite value"
         names = self.catalog.controllables
-        for k in np.flatnonzero((u < self.lower - CHECK_TOL) | (u > self.upper + CHECK_TOL)):
-            return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
-        for k in np.flatnonzero(np.abs(u - problem.u_now) > self.moves + CHECK_TOL):
-            return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
+        out_of_bounds = (u < self.lower - CHECK_TOL) | (u > self.upper + CHECK_TOL)
+        too_far = np.abs(u - problem.u_now) > self.moves + CHECK_TOL
         totals = self.sum_matrix @ u
         low, high = limits.sum_lo, limits.sum_hi
-        outside = (totals < low - CHECK_TOL * np.maximum(1.0, np.abs(low))) | (
+        sum_outside = (totals < low - CHECK_TOL * np.maximum(1.0, np.abs(low))) | (
             totals > high + CHECK_TOL * np.maximum(1.0, np.abs(high))
         )
-        for i in np.flatnonzero(outside):
-            return f"sum of {self.sum_rows[i].group} = {totals[i]:.10g} outside [{low[i]:.10g}, {high[i]:.10g}]"
-        return ""
-
-    def certificate(self, x: np.ndarray, y: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-        """A bound on how far the normalised point ``x`` (duals ``y``, OSQP's sign convention) is from
-        the optimum, in objective units, or inf when (x, y) does not certify it: the
-        complementarity (duality) gap ``sum y+ (u - Ax) + y- (Ax - l)``, which bounds the
-        suboptimality when ``x`` is feasible and stationary, so the point must also be feasible
-        and stationary to CERT_RESIDUAL (polished solutions are, to rounding)."""
-        ax = self.A_dense @ x
-        violation = float(np.max(np.maximum(lo - ax, ax - hi), initial=0.0))
-        stationarity = float(np.max(np.abs(self.P_dense @ x + q + self.A_dense.T @ y), initial=0.0))
-        if not (violation <= CERT_RESIDUAL and stationarity <= CERT_RESIDUAL):
-            return math.inf
-        with np.errstate(invalid="ignore"):  # a dual on an infinite side: inf * 0 -> nan
-            gap = np.where(y > 0, y * (hi - ax), 0.0) + np.where(y < 0, y * (lo - ax), 0.0)
-        total = float(gap.sum())
-        return total if math.isfinite(total) else math.inf
+        # NaN fails every comparison above, hence its own test
+        if np.isfinite(u).all() and not (out_of_bounds.any() or too_far.any() or sum_outside.any()):
+            return ""
+        if not np.isfinite(u).all():
+            return "non-finite value"
+        for k in np.flatnonzero(out_of_bounds):
+            return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
+        for k in np.flatnonzero(too_far):
+            return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
+        i = int(np.flatnonzero(sum_outside)[0])
+        return f"sum of {self.sum_rows[i].group} = {totals[i]:.10g} outside [{low[i]:.10g}, {high[i]:.10g}]"
 
 
 def _sum_rows(config: ControllerConfig, catalog: Catalog, validity: ValidityRegion | None) -> list[SumRow]:
@@ -406,10 +399,21 @@ class OsqpController:
     def update_settings(self, **settings: float) -> None:
         self._solver.update_settings(**settings)
 
-    def _certified_gap(self, result: Any, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-        if int(result.info.status_val) not in (1, 2) or result.x is None or result.y is None:
+    @staticmethod
+    def _certified_gap(result: Any, tolerance: float) -> float:
+        """The polished point's duality gap when it certifies the point (feasible and stationary to
+        CERT_RESIDUAL, gap within ``tolerance``: then the gap bounds the distance from the
+        optimum in objective units), else inf. OSQP reports these for the polished point itself."""
+        info = result.info
+        if not (
+            int(info.status_val) in (1, 2)
+            and int(info.status_polish) == 1
+            and info.prim_res <= CERT_RESIDUAL
+            and info.dual_res <= CERT_RESIDUAL
+            and abs(info.duality_gap) <= tolerance
+        ):
             return math.inf
-        return self.builder.certificate(np.asarray(result.x), np.asarray(result.y), q, lo, hi)
+        return float(abs(info.duality_gap))
 
     def _solve_certified(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[Any, int, float]:
         """(OSQP result, ADMM iterations over both passes, certified optimality gap or inf)."""
@@ -418,8 +422,8 @@ class OsqpController:
         solver.update(q=q, l=lo, u=hi)
         result = solver.solve(raise_error=False)
         iterations = int(result.info.iter)
-        gap = self._certified_gap(result, q, lo, hi)
-        if gap <= settings.optimality_tol or int(result.info.status_val) not in _REFINABLE:
+        gap = self._certified_gap(result, settings.optimality_tol)
+        if gap < math.inf or int(result.info.status_val) not in _REFINABLE:
             return result, iterations, gap
         solver.update_settings(eps_abs=settings.refine_eps, eps_rel=settings.refine_eps)
         try:
@@ -428,7 +432,7 @@ class OsqpController:
             solver.update_settings(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel)
         iterations += int(refined.info.iter)
         if int(refined.info.status_val) in (1, 2) or int(result.info.status_val) not in (1, 2):
-            return refined, iterations, self._certified_gap(refined, q, lo, hi)
+            return refined, iterations, self._certified_gap(refined, settings.optimality_tol)
         return result, iterations, gap  # the refinement did not finish: the first pass stands
 
     def solve(self, problem: TickProblem) -> QPSolution:
@@ -487,7 +491,7 @@ class OsqpController:
             accepted=True,
             status=status,
             solver_status=str(info.status),
-            objective=objective_value(self.config, predicted, candidate, problem.u_now),
+            objective=b.objective(predicted, candidate, problem.u_now),
             iterations=iterations,
             solve_time_s=time.perf_counter() - start,
             reason="; ".join(notes),

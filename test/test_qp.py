@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,8 @@ from boiler_ctrl.bench.optimizer import _clarabel, penalised_objective
 from boiler_ctrl.catalog import catalog_from_document
 from boiler_ctrl.config import config_from_document
 from boiler_ctrl.errors import ConfigError
-from boiler_ctrl.qp import CHECK_TOL, OsqpController, SolveStatus, TickProblem
+from boiler_ctrl.model import ValidityRegion
+from boiler_ctrl.qp import CHECK_TOL, OsqpController, QPBuilder, SolveStatus, TickProblem, objective_value
 from test.conftest import small_catalog_document
 
 BASE_CONFIG: dict[str, Any] = {
@@ -170,3 +172,100 @@ def test_warm_start_reduces_iterations_on_consecutive_ticks(plant):
         controller = OsqpController(config, catalog, gain, warm_start=warm)
         totals[warm] = sum(controller.solve(t).iterations for t in ticks)
     assert totals[True] < totals[False]
+
+
+def test_a_certified_gap_bounds_the_distance_to_the_interior_point_optimum(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(21)
+    certified = 0
+    for _ in range(30):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        if solution.optimality_gap == math.inf:
+            continue
+        certified += 1
+        assert 0 <= solution.optimality_gap <= config.solver.optimality_tol
+        b = controller.builder
+        u_ipc, _, status = _clarabel(b, problem, b.bounds(problem))
+        assert status == "Solved"
+        j_osqp, j_ipc = penalised_objective(b, solution.values, problem), penalised_objective(b, u_ipc, problem)
+        # Clarabel itself is accurate to about 1e-8; the gap covers the rest
+        assert j_osqp - j_ipc <= solution.optimality_gap + 1e-7 * max(1.0, abs(j_ipc))
+    assert certified >= 20
+
+
+def test_an_uncertified_first_pass_is_refined_and_still_agrees_with_the_interior_point_solver(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        gain, problem = _random_problem(catalog, rng)
+        # without polishing an ADMM point is never stationary to 1e-7, so it cannot be certified
+        first_pass = OsqpController(config, catalog, gain)
+        first_pass.update_settings(polishing=False)
+        b = first_pass.builder
+        q, lo, hi = b.vectors(problem, b.bounds(problem))
+        first_pass._solver.update(q=q, l=lo, u=hi)
+        first_iterations = first_pass._solver.solve(raise_error=False).info.iter
+        controller = OsqpController(config, catalog, gain)
+        controller.update_settings(polishing=False)
+        refined = controller.solve(problem)
+        assert refined.accepted, refined.reason
+        assert refined.optimality_gap == math.inf
+        assert refined.iterations > first_iterations  # the second pass ran
+        u_ipc, _, _ = _clarabel(b, problem, b.bounds(problem))
+        j_ipc = penalised_objective(b, u_ipc, problem)
+        assert abs(penalised_objective(b, refined.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
+
+
+def test_one_sum_row_per_group_and_no_side_the_box_already_enforces(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(9)
+    gain, problem = _random_problem(catalog, rng)
+    n_u = len(catalog.controllables)
+    dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
+    validity = ValidityRegion(
+        catalog.controllable_lower.copy(),
+        catalog.controllable_upper.copy(),
+        {"air_throttles": (0.0, float(problem.u_now[dampers].sum()) * 1.02)},
+    )
+    b = QPBuilder(config, catalog, gain, validity)
+    assert [r.group for r in b.sum_rows] == ["coal_feeders", "air_throttles"]
+    limits = b.bounds(problem)
+    current = problem.u_now[dampers].sum()
+    # band of 5 % from the configuration, upper end cut to 2 % by the validity range
+    assert limits.sum_lo[1] == pytest.approx(max(current * 0.95, b.sum_matrix[1] @ limits.box_lo))
+    assert limits.sum_hi[1] == pytest.approx(min(current * 1.02, b.sum_matrix[1] @ limits.box_hi))
+    _, lo, hi = b.vectors(problem, limits)
+    row = n_u + b.n_s + 1
+    reach_lo = b.sum_matrix[1] @ limits.box_lo
+    assert (lo[row] == -math.inf) == (limits.sum_lo[1] <= reach_lo + 1e-9)
+    assert hi[row] == pytest.approx(limits.sum_hi[1] - current)
+    # only finite output limits have rows: the O2 minimum gives one row per O2 side
+    assert b.A.shape[0] == n_u + b.n_s + len(b.sum_rows) + 2
+
+
+def test_the_matrix_form_of_the_objective_equals_the_configured_terms(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(13)
+    gain, problem = _random_problem(catalog, rng)
+    b = QPBuilder(config, catalog, gain)
+    for _ in range(20):
+        u = problem.u_now + rng.uniform(-1, 1, b.n_u) * b.moves
+        predicted = gain @ u + problem.offset
+        assert b.objective(predicted, u, problem.u_now) == pytest.approx(
+            objective_value(config, predicted, u, problem.u_now), rel=1e-12, abs=1e-12
+        )
+
+
+def test_unknown_or_mistyped_solver_settings_are_refused(plant):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["solver"]["polish"] = True
+    with pytest.raises(ConfigError, match=r"solver: unknown keys \['polish'\]"):
+        config_from_document(document, catalog)
+    document = copy.deepcopy(BASE_CONFIG)
+    document["solver"]["check_dualgap"] = "yes"
+    with pytest.raises(ConfigError, match=r"solver\.check_dualgap must be true or false"):
+        config_from_document(document, catalog)
