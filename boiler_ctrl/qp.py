@@ -282,10 +282,11 @@ class QPBuilder:
     ) -> tuple[np.ndarray | None, str]:
         """Clip into the box, restore sums within it, verify to CHECK_TOL. Returns (u, "") or (None, why)."""
         box_lo, box_hi = limits.box_lo, limits.box_hi
-        if np.any(box_lo > box_hi + CHECK_TOL):
-            bad = self.catalog.controllables[int(np.argmax(box_lo - box_hi))]
+        crossed = box_lo - box_hi
+        if crossed.max() > CHECK_TOL:
+            bad = self.catalog.controllables[int(crossed.argmax())]
             return None, f"{bad}: current value is outside its bounds by more than one move"
-        u = np.clip(u, box_lo, box_hi)
+        u = np.minimum(np.maximum(u, box_lo), box_hi)
         totals = self.sum_matrix @ u
         for i in np.flatnonzero((totals < limits.sum_lo) | (totals > limits.sum_hi)):
             idx = np.array(self.sum_rows[i].members)
@@ -303,24 +304,26 @@ class QPBuilder:
 
     def verify(self, u: np.ndarray, problem: TickProblem, limits: TickBounds) -> str:
         """Empty string when ``u`` satisfies bounds, move limits and sums to CHECK_TOL; else what fails."""
-        names = self.catalog.controllables
-        out_of_bounds = (u < self.lower - CHECK_TOL) | (u > self.upper + CHECK_TOL)
-        too_far = np.abs(u - problem.u_now) > self.moves + CHECK_TOL
+        bound_excess = np.maximum(self.lower - u, u - self.upper)
+        move_excess = np.abs(u - problem.u_now) - self.moves
         totals = self.sum_matrix @ u
         low, high = limits.sum_lo, limits.sum_hi
-        sum_outside = (totals < low - CHECK_TOL * np.maximum(1.0, np.abs(low))) | (
-            totals > high + CHECK_TOL * np.maximum(1.0, np.abs(high))
-        )
-        # NaN fails every comparison above, hence its own test
-        if np.isfinite(u).all() and not (out_of_bounds.any() or too_far.any() or sum_outside.any()):
+        sum_excess = np.maximum(low - totals, totals - high) / np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
+        # the usual case in three comparisons; NaN anywhere makes one of them false
+        if (
+            bound_excess.max() <= CHECK_TOL
+            and move_excess.max() <= CHECK_TOL
+            and sum_excess.max(initial=0.0) <= CHECK_TOL
+        ):
             return ""
         if not np.isfinite(u).all():
             return "non-finite value"
-        for k in np.flatnonzero(out_of_bounds):
+        names = self.catalog.controllables
+        for k in np.flatnonzero(~(bound_excess <= CHECK_TOL)):
             return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
-        for k in np.flatnonzero(too_far):
+        for k in np.flatnonzero(~(move_excess <= CHECK_TOL)):
             return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
-        i = int(np.flatnonzero(sum_outside)[0])
+        i = int(np.flatnonzero(~(sum_excess <= CHECK_TOL))[0])
         return f"sum of {self.sum_rows[i].group} = {totals[i]:.10g} outside [{low[i]:.10g}, {high[i]:.10g}]"
 
 
