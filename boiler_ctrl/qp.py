@@ -1,14 +1,15 @@
 """The per-tick quadratic program (paper eq. 1) and its OSQP solver.
 
 Decision variables ``x = [d, s]``: the move of each controllable for the next tick in units of its
-move limit (``u = u_now + max_move * d``, so every variable is of order one and ADMM converges in
-few iterations), and one slack per output-limit row, so predicted-output limits are soft (penalised heavily) while bounds,
-move limits and sums are hard. With a linear model the gain matrix is constant, so the QP's
-matrices are fixed at set-up; each tick only ``q``, ``l`` and ``u`` change (OSQP ``update``).
+move limit (``u = u_now + max_move * d``, so every variable is of order one), and one slack per
+limited output, so predicted-output limits are soft (penalised heavily) while bounds, move limits
+and sums are hard. With a linear model the gain matrix is constant, so the QP's matrices are fixed
+at set-up; each tick only ``q``, ``l`` and ``u`` change (OSQP ``update``).
 
-Every candidate is checked after the solve: clipped to the bounds/move box, sums repaired within
-that box, then verified to 1e-9. Anything that does not pass becomes a fallback: hold the current
-values (publish nothing new), with the reason.
+A polished OSQP point is accepted as optimal when its duality gap certifies it; otherwise ADMM is
+refined once. Every candidate is then clipped to the bounds/move box, sums repaired within that
+box, and verified to 1e-9. Anything that does not pass becomes a fallback: hold the current values
+(publish nothing new), with the reason.
 """
 
 from __future__ import annotations

@@ -203,6 +203,8 @@ def run(
         for name in ("osqp", "ipc_clarabel", "slsqp", "de", "pso", "ga")
     }
     gaps: list[float] = []
+    osqp_iterations: list[int] = []
+    osqp_certified: list[bool] = []
     optimised, recorded = [], []
     start_row = max(int(test_rows[0]) - model.layout.window - config.compensation_window, 0)
     tick = 0
@@ -220,6 +222,8 @@ def run(
         records["osqp"]["objective"].append(j_osqp)
         records["osqp"]["converged"].append(float(solution.accepted))
         records["osqp"]["tick"].append(tick)
+        osqp_iterations.append(solution.iterations)
+        osqp_certified.append(solution.optimality_gap <= config.solver.optimality_tol)
         u_ipc, t_ipc, status = _clarabel(builder, problem, limits)
         j_ipc = penalised_objective(builder, u_ipc, problem)
         records["ipc_clarabel"]["time"].append(t_ipc)
@@ -265,6 +269,9 @@ def run(
         "solvers": table,
         "osqp_max_relative_gap_to_ipc": float(max(gaps)) if gaps else float("nan"),
         "osqp_speedup_over_slsqp_median": slsqp_median / table["osqp"]["median_s"],
+        "osqp_iterations_median": float(np.median(osqp_iterations)),
+        "osqp_iterations_p99": float(np.percentile(osqp_iterations, 99)),
+        "osqp_certified_fraction": float(np.mean(osqp_certified)),
         "targets": {
             "osqp_p99_under_1ms": osqp_p99 < 1e-3,
             "osqp_gap_within_1e-4": bool(gaps) and max(gaps) <= 1e-4,
@@ -370,6 +377,9 @@ def _markdown(results: dict[str, Any]) -> str:
         "",
         f"OSQP largest relative objective gap to the interior-point optimum: {results['osqp_max_relative_gap_to_ipc']:.2e} (target 1e-4).",
         f"OSQP median speed-up over SLSQP: {results['osqp_speedup_over_slsqp_median']:.0f}x (target 100x).",
+        f"OSQP ADMM iterations per tick: median {results['osqp_iterations_median']:.0f}, p99 {results['osqp_iterations_p99']:.0f}; "
+        f"{results['osqp_certified_fraction']:.1%} of ticks certified optimal by the duality gap of a polished point; "
+        "the others are OSQP's answer at refine_eps, uncertified.",
         f"Targets: {results['targets']}",
         "",
         "Objective values are this project's configured objective (config/controller.yaml), not the paper's scale.",

@@ -39,6 +39,8 @@ def test_optimizer_benchmark_compares_solvers_on_the_same_ticks(catalog, tmp_pat
     assert set(results["solvers"]) == {"osqp", "ipc_clarabel", "slsqp", "de", "pso", "ga"}
     assert results["solvers"]["osqp"]["n"] == results["solvers"]["ipc_clarabel"]["n"] == results["ticks"]
     assert results["osqp_max_relative_gap_to_ipc"] < 1e-3
+    assert 0.5 <= results["osqp_certified_fraction"] <= 1.0
+    assert results["osqp_iterations_median"] <= results["osqp_iterations_p99"]
     saved = json.loads((tmp_path / "results.json").read_text())
     for key in (
         "median_s",
