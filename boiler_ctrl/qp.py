@@ -156,11 +156,25 @@ class QPBuilder:
         self.A = sp.csc_matrix(
             np.vstack([np.eye(n_u + n_s), np.hstack([self.sum_matrix * scale, np.zeros((n_sums, n_s))]), out_rows])
         )
-        # per-tick linear term: q = q_from_u @ u_now + q_from_offset @ offset + q_const (normalised)
-        self.q_from_u = scale[:, None] * (self.hessian - 2.0 * np.diag(self.move_weight))
-        self.q_from_offset = scale[:, None] * self.offset_to_q
-        self.q_const = scale * self.q_level
-        self.q_slack = np.full(n_s, SLACK_LINEAR)
+        # one product per tick, tick_map @ [u_now; offset] + tick_const, gives the linear term q
+        # (normalised), each output row's current prediction and each sum's current value
+        n_out = len(self.out_row_target)
+        select_offset = np.zeros((n_out, self.n_y))
+        select_offset[np.arange(n_out), self.out_row_target] = 1.0
+        self.tick_map = np.block(
+            [
+                [scale[:, None] * (self.hessian - 2.0 * np.diag(self.move_weight)), scale[:, None] * self.offset_to_q],
+                [self.gain[self.out_row_target], select_offset],
+                [self.sum_matrix, np.zeros((n_sums, self.n_y))],
+            ]
+        )
+        self.tick_const = np.concatenate([scale * self.q_level, np.zeros(n_out + n_sums)])
+        # the constant parts of q, l and u; the rest is filled per tick
+        self._q = np.concatenate([np.zeros(n_u), np.full(n_s, SLACK_LINEAR)])
+        self._lo = np.concatenate([np.zeros(n_u + n_s + n_sums), np.full(n_out, -math.inf)])
+        self._hi = np.concatenate([np.zeros(n_u), np.full(n_s, math.inf), np.zeros(n_sums), np.full(n_out, math.inf)])
+        self._upper_out, self._lower_out = np.flatnonzero(self.out_row_sign < 0), np.flatnonzero(self.out_row_sign > 0)
+        self._upper_rows, self._lower_rows = n_u + n_s + n_sums + self._upper_out, n_u + n_s + n_sums + self._lower_out
         # the only frame values the QP reads besides the controllables: the signals sums follow
         self.frame_cols_used = self.sum_signal_cols
 
@@ -202,21 +216,25 @@ class QPBuilder:
         self.out_row_target = self.out_targets[self.out_row_slack]
         self.out_row_sign = np.array([sign for _, sign, _ in rows])  # -1: an upper limit, +1: a lower limit
         self.out_row_limit = np.array([limit for _, _, limit in rows])
-        self.out_row_gain = self.gain[self.out_row_target]
 
     def _sum_arrays(self) -> None:
         rows = self.sum_rows
         self.sum_matrix = np.zeros((len(rows), self.n_u))
         for i, sr in enumerate(rows):
             self.sum_matrix[i, list(sr.members)] = 1.0
-        self.sum_equal = np.array([sr.equals_signal is not None for sr in rows], dtype=bool)
+        self.sum_members = [np.array(sr.members, dtype=np.intp) for sr in rows]
         self.sum_signal_cols = np.array(
             [self.catalog.index[sr.equals_signal] for sr in rows if sr.equals_signal], dtype=np.intp
         )
-        self.sum_has_band = np.array([sr.band_fraction is not None for sr in rows], dtype=bool)
-        self.sum_band = np.array([sr.band_fraction or 0.0 for sr in rows])
-        self.sum_valid_lo = np.array([-math.inf if sr.validity is None else sr.validity[0] for sr in rows])
-        self.sum_valid_hi = np.array([math.inf if sr.validity is None else sr.validity[1] for sr in rows])
+        # per row: catalog column of the signal it equals (or None), band fraction, validity range
+        self._sum_rules = [
+            (
+                None if sr.equals_signal is None else self.catalog.index[sr.equals_signal],
+                sr.band_fraction,
+                sr.validity if sr.validity is not None else (-math.inf, math.inf),
+            )
+            for sr in rows
+        ]
 
     def objective(self, predicted: np.ndarray, u: np.ndarray, u_now: np.ndarray) -> float:
         """:func:`objective_value` in matrix form (a few microseconds instead of tens)."""
@@ -237,45 +255,49 @@ class QPBuilder:
     def bounds(self, problem: TickProblem) -> TickBounds:
         """The box, and per sum row the allowed ``[low, high]`` brought inside what the box can reach."""
         box_lo, box_hi = self.box(problem.u_now)
-        reach_lo, reach_hi = self.sum_matrix @ box_lo, self.sum_matrix @ box_hi
-        current = self.sum_matrix @ problem.u_now
-        band = self.sum_has_band
-        low = np.maximum(
-            np.where(band, current * (1 - self.sum_band), -math.inf), np.minimum(self.sum_valid_lo, current)
-        )
-        high = np.minimum(
-            np.where(band, current * (1 + self.sum_band), math.inf), np.maximum(self.sum_valid_hi, current)
-        )
-        demand = problem.frame[self.sum_signal_cols]
-        low[self.sum_equal] = high[self.sum_equal] = demand
-        sum_lo = np.minimum(np.maximum(low, reach_lo), reach_hi)
-        sum_hi = np.maximum(np.minimum(high, reach_hi), reach_lo)
-        notes = tuple(
-            f"sum of {self.sum_rows[i].group} brought to {sum_lo[i]:.6g} by move limits "
-            f"({self.sum_rows[i].equals_signal} asks {low[i]:.6g})"
-            for i in np.flatnonzero(self.sum_equal & (sum_lo != low))
-        )
-        return TickBounds(box_lo, box_hi, sum_lo, sum_hi, notes)
+        sums = zip(*(np.array((box_lo, box_hi, problem.u_now)) @ self.sum_matrix.T).tolist(), strict=True)
+        sum_lo, sum_hi, notes = [], [], []
+        # a handful of rows: plain floats are faster than numpy calls here
+        for row, (signal_col, band, (valid_lo, valid_hi)), (reach_lo, reach_hi, current) in zip(
+            self.sum_rows, self._sum_rules, sums, strict=True
+        ):
+            if signal_col is not None:
+                low = high = float(problem.frame[signal_col])
+            else:
+                low, high = min(valid_lo, current), max(valid_hi, current)
+                if band is not None:
+                    low, high = max(low, current * (1 - band)), min(high, current * (1 + band))
+            clipped_lo, clipped_hi = min(max(low, reach_lo), reach_hi), max(min(high, reach_hi), reach_lo)
+            if signal_col is not None and clipped_lo != low:
+                notes.append(
+                    f"sum of {row.group} brought to {clipped_lo:.6g} by move limits ({row.equals_signal} asks {low:.6g})"
+                )
+            sum_lo.append(clipped_lo)
+            sum_hi.append(clipped_hi)
+        return TickBounds(box_lo, box_hi, np.array(sum_lo), np.array(sum_hi), tuple(notes))
 
     def vectors(self, problem: TickProblem, limits: TickBounds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``q``, ``l``, ``u`` of this tick in the normalised variables (fresh arrays)."""
-        u0, scale = problem.u_now, self.var_scale
-        q = np.concatenate([self.q_from_u @ u0 + self.q_from_offset @ problem.offset + self.q_const, self.q_slack])
-        sums_now = self.sum_matrix @ u0
-        sum_lo, sum_hi = limits.sum_lo - sums_now, limits.sum_hi - sums_now
-        # a side the box alone enforces is left out: a redundant active row is a degenerate one
-        reach_lo, reach_hi = self.sum_matrix @ limits.box_lo - sums_now, self.sum_matrix @ limits.box_hi - sums_now
-        tol = CHECK_TOL * np.maximum(1.0, np.abs(limits.sum_hi))
-        ranged = sum_lo < sum_hi
-        sum_lo = np.where(ranged & (sum_lo <= reach_lo + tol), -math.inf, sum_lo)
-        sum_hi = np.where(ranged & (sum_hi >= reach_hi - tol), math.inf, sum_hi)
-        room = self.out_row_limit - (problem.offset[self.out_row_target] + self.out_row_gain @ u0)
-        upper_row = self.out_row_sign < 0
-        n_s = self.n_s
-        lo = np.concatenate([(limits.box_lo - u0) / scale, np.zeros(n_s), sum_lo, np.where(upper_row, -math.inf, room)])
-        hi = np.concatenate(
-            [(limits.box_hi - u0) / scale, np.full(n_s, math.inf), sum_hi, np.where(upper_row, room, math.inf)]
-        )
+        u0, n_u, n_s, n_out = problem.u_now, self.n_u, self.n_s, len(self.out_row_target)
+        tick = self.tick_map @ np.concatenate((u0, problem.offset)) + self.tick_const
+        q, lo, hi = self._q.copy(), self._lo.copy(), self._hi.copy()
+        q[:n_u] = tick[:n_u]
+        lo[:n_u] = (limits.box_lo - u0) / self.var_scale
+        hi[:n_u] = (limits.box_hi - u0) / self.var_scale
+        room = self.out_row_limit - tick[n_u : n_u + n_out]
+        lo[self._lower_rows] = room[self._lower_out]
+        hi[self._upper_rows] = room[self._upper_out]
+        sums_now = tick[n_u + n_out :].tolist()
+        reach = zip(*(np.array((limits.box_lo, limits.box_hi)) @ self.sum_matrix.T).tolist(), strict=True)
+        first = n_u + n_s
+        for i, (low, high, now, (reach_lo, reach_hi)) in enumerate(
+            zip(limits.sum_lo.tolist(), limits.sum_hi.tolist(), sums_now, reach, strict=True)
+        ):
+            # a side the box alone enforces is left out: a redundant active row is a degenerate one
+            tol = CHECK_TOL * max(1.0, abs(high))
+            ranged = low < high
+            lo[first + i] = -math.inf if ranged and low <= reach_lo + tol else low - now
+            hi[first + i] = math.inf if ranged and high >= reach_hi - tol else high - now
         return q, lo, hi
 
     def repair_and_check(
@@ -288,34 +310,37 @@ class QPBuilder:
             bad = self.catalog.controllables[int(crossed.argmax())]
             return None, f"{bad}: current value is outside its bounds by more than one move"
         u = np.minimum(np.maximum(u, box_lo), box_hi)
-        totals = self.sum_matrix @ u
-        for i in np.flatnonzero((totals < limits.sum_lo) | (totals > limits.sum_hi)):
-            idx = np.array(self.sum_rows[i].members)
-            total = float(u[idx].sum())
-            residual = min(max(total, limits.sum_lo[i]), limits.sum_hi[i]) - total
+        for i, (total, low, high) in enumerate(
+            zip((self.sum_matrix @ u).tolist(), limits.sum_lo.tolist(), limits.sum_hi.tolist(), strict=True)
+        ):
+            if low <= total <= high:
+                continue
+            idx = self.sum_members[i]
+            residual = min(max(total, low), high) - total
             room = (box_hi[idx] - u[idx]) if residual > 0 else (u[idx] - box_lo[idx])
             if room.sum() < abs(residual) - CHECK_TOL:
                 return (
                     None,
                     f"sum of {self.sum_rows[i].group} cannot reach {total + residual:.6g} inside the move limits",
                 )
-            u[idx] = np.clip(u[idx] + residual * room / max(room.sum(), 1e-300), box_lo[idx], box_hi[idx])
+            u[idx] = np.minimum(
+                np.maximum(u[idx] + residual * room / max(room.sum(), 1e-300), box_lo[idx]), box_hi[idx]
+            )
         why = self.verify(u, problem, limits)
         return (u, "") if not why else (None, why)
 
     def verify(self, u: np.ndarray, problem: TickProblem, limits: TickBounds) -> str:
-        """Empty string when ``u`` satisfies bounds, move limits and sums to CHECK_TOL; else what fails."""
+        """Empty string when ``u`` satisfies bounds, move limits and sums (relative to the sum's
+        size) to CHECK_TOL; else what fails."""
         bound_excess = np.maximum(self.lower - u, u - self.upper)
         move_excess = np.abs(u - problem.u_now) - self.moves
-        totals = self.sum_matrix @ u
-        low, high = limits.sum_lo, limits.sum_hi
-        sum_excess = np.maximum(low - totals, totals - high) / np.maximum(1.0, np.maximum(np.abs(low), np.abs(high)))
-        # the usual case in three comparisons; NaN anywhere makes one of them false
-        if (
-            bound_excess.max() <= CHECK_TOL
-            and move_excess.max() <= CHECK_TOL
-            and sum_excess.max(initial=0.0) <= CHECK_TOL
-        ):
+        sums = list(zip((self.sum_matrix @ u).tolist(), limits.sum_lo.tolist(), limits.sum_hi.tolist(), strict=True))
+        # NaN anywhere makes a comparison false, so it is never taken for "inside"
+        sums_inside = [
+            low - CHECK_TOL * max(1.0, abs(low)) <= total <= high + CHECK_TOL * max(1.0, abs(high))
+            for total, low, high in sums
+        ]
+        if bound_excess.max() <= CHECK_TOL and move_excess.max() <= CHECK_TOL and all(sums_inside):
             return ""
         if not np.isfinite(u).all():
             return "non-finite value"
@@ -324,8 +349,9 @@ class QPBuilder:
             return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
         for k in np.flatnonzero(~(move_excess <= CHECK_TOL)):
             return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
-        i = int(np.flatnonzero(~(sum_excess <= CHECK_TOL))[0])
-        return f"sum of {self.sum_rows[i].group} = {totals[i]:.10g} outside [{low[i]:.10g}, {high[i]:.10g}]"
+        i = sums_inside.index(False)
+        total, low, high = sums[i]
+        return f"sum of {self.sum_rows[i].group} = {total:.10g} outside [{low:.10g}, {high:.10g}]"
 
 
 def _sum_rows(config: ControllerConfig, catalog: Catalog, validity: ValidityRegion | None) -> list[SumRow]:
