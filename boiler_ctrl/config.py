@@ -191,6 +191,10 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
     for i, s in enumerate(constraints.get("sums") or []):
         where = f"constraints.sums[{i}]"
         members = group_indices(where, s.get("group"), Role.CONTROLLABLE)
+        if any(existing.group == s["group"] for existing in sums):
+            raise ConfigError(
+                f"{source}: {where}: group {s['group']!r} already has a sum constraint; give each group once"
+            )
         equals, band = s.get("equals_signal"), s.get("band_fraction_of_current")
         if (equals is None) == (band is None):
             raise ConfigError(f"{source}: {where}: give exactly one of 'equals_signal' and 'band_fraction_of_current'")

@@ -269,3 +269,41 @@ def test_unknown_or_mistyped_solver_settings_are_refused(plant):
     document["solver"]["check_dualgap"] = "yes"
     with pytest.raises(ConfigError, match=r"solver\.check_dualgap must be true or false"):
         config_from_document(document, catalog)
+
+
+def test_a_group_with_two_sum_constraints_is_refused(plant):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"]["sums"].append({"group": "air_throttles", "band_fraction_of_current": 0.2})
+    with pytest.raises(ConfigError, match="group 'air_throttles' already has a sum constraint"):
+        config_from_document(document, catalog)
+
+
+@pytest.mark.parametrize(
+    "constraints",
+    [
+        {"sums": [], "outputs": []},
+        {"sums": [], "outputs": [{"group": "zone_temperatures", "min": 1100.0, "max": 1300.0}]},
+        {
+            "sums": [{"group": "air_throttles", "band_fraction_of_current": 0.05}],
+            "outputs": [{"signal": "o2_a", "min": 2.0}],
+        },
+    ],
+    ids=["nothing", "two-sided outputs only", "one band, one output"],
+)
+def test_other_constraint_sets_solve_inside_every_limit(plant, constraints):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"] = constraints
+    config = config_from_document(document, catalog)
+    rng = np.random.default_rng(17)
+    for _ in range(10):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        b = controller.builder
+        assert b.verify(solution.values, problem, b.bounds(problem)) == ""
+        u_ipc, _, _ = _clarabel(b, problem, b.bounds(problem))
+        j_ipc = penalised_objective(b, u_ipc, problem)
+        assert abs(penalised_objective(b, solution.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
