@@ -187,7 +187,7 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         moves[controllables.index(name)] = non_negative(f"constraints.move_limits.{name}", value)
     moves.setflags(write=False)
 
-    sums = []
+    sums: list[SumConstraint] = []
     for i, s in enumerate(constraints.get("sums") or []):
         where = f"constraints.sums[{i}]"
         members = group_indices(where, s.get("group"), Role.CONTROLLABLE)
