@@ -3,7 +3,8 @@
 Paced (``speed > 0``): one frame every ``tick_s / speed`` wall seconds, whatever the graph does.
 Lockstep (``speed = 0``): the next frame goes out as soon as the decision answering the previous
 one arrives (or after ``decision_timeout_s`` wall seconds without one), so the graph runs as fast
-as it can and no tick is skipped. Sources are the plant side: they read the wall clock to pace;
+as it can and no tick is skipped; after a time-out it also waits until every frame subscriber is
+back (a node being restarted), so frames do not go into a graph that cannot answer them. Sources are the plant side: they read the wall clock to pace;
 the control path never does. With ``publish_clock`` the frame's plant stamp goes out on /clock
 first, so nodes with ``use_sim_time`` live in plant time.
 """
@@ -181,6 +182,8 @@ class FrameSource(Node):
         if self.speed > 0:
             self._publish_next()
         elif self.pending_ns is not None and time.monotonic() - self.sent_at > self.decision_timeout_s:
+            if self.frame_pub.get_subscription_count() < self.subscribers:
+                return
             self.timeouts += 1
             self._publish_next()
 
