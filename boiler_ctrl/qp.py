@@ -176,7 +176,7 @@ class QPBuilder:
         self._upper_out, self._lower_out = np.flatnonzero(self.out_row_sign < 0), np.flatnonzero(self.out_row_sign > 0)
         self._upper_rows, self._lower_rows = n_u + n_s + n_sums + self._upper_out, n_u + n_s + n_sums + self._lower_out
         # the only frame values the QP reads besides the controllables: the signals sums follow
-        self.frame_cols_used = self.sum_signal_cols
+        self.frame_cols_used = np.array([col for col, _, _ in self._sum_rules if col is not None], dtype=np.intp)
 
     def _objective_terms(self) -> None:
         """The objective on predicted values, ``J = p' M p + c' p + move term`` (M: balance
@@ -223,9 +223,6 @@ class QPBuilder:
         for i, sr in enumerate(rows):
             self.sum_matrix[i, list(sr.members)] = 1.0
         self.sum_members = [np.array(sr.members, dtype=np.intp) for sr in rows]
-        self.sum_signal_cols = np.array(
-            [self.catalog.index[sr.equals_signal] for sr in rows if sr.equals_signal], dtype=np.intp
-        )
         # per row: catalog column of the signal it equals (or None), band fraction, validity range
         self._sum_rules = [
             (
@@ -387,9 +384,10 @@ class OsqpController:
     """OSQP set up once; each :meth:`solve` updates the vectors, warm-starts and checks the result.
 
     A tick is solved in one pass at the configured (loose) tolerance, then certified: polishing
-    usually finds the exact active set, and the complementarity gap of the polished point bounds
-    its distance from the optimum. Only when that bound exceeds ``optimality_tol`` does ADMM go on
-    from where it stopped to ``refine_eps``; that result is used as OSQP reports it, uncertified.
+    usually finds the exact active set, and the duality gap OSQP reports for the polished point
+    (feasible and stationary to CERT_RESIDUAL) bounds its distance from the optimum. Only when the
+    point is not certified within ``optimality_tol`` does ADMM go on from where it stopped to
+    ``refine_eps``; if that pass is not certified either, its result is used as OSQP reports it.
     """
 
     def __init__(
