@@ -214,6 +214,7 @@ def _redecide(
     problems: dict[tuple[int, int], TickProblem] = {}
     recomputed: dict[tuple[int, int], Any] = {}
     solutions: dict[tuple[int, int], Any] = {}
+    recorded_predictions: set[tuple[int, int]] = set()
     late: list[tuple[str, Any, tuple[int, int]]] = []
     series: dict[str, list[Any]] = {
         "stamps": [],
@@ -254,8 +255,9 @@ def _redecide(
     for msg, log_time in frame_stream:
         stamp, n = key("frame order", _ns(msg.header.stamp))
         # a frame with no prediction at all was never seen by the predictor (down, not yet up):
-        # the replay must not see it either, exactly as the predictor did not
-        seen_by_predictor = (topics.PREDICTION, stamp, n) in attached
+        # the replay must not see it either, exactly as the predictor did not; a solution proves
+        # the predictor answered it even when the recorder missed the prediction
+        seen_by_predictor = (topics.PREDICTION, stamp, n) in attached or (topics.SOLUTION, stamp, n) in attached
         tick_stream.append((topics.PLANT_FRAME if seen_by_predictor else "unseen frame", msg, log_time))
         for other in (topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT):
             found = attached.pop((other, stamp, n), None)
@@ -304,6 +306,7 @@ def _redecide(
             predictor_instance = msg.header.frame_id
             source = _ns(msg.source_stamp)
             k = key(topic, source)
+            recorded_predictions.add(k)
             ours = recomputed.get(k, "absent")
             recorded_offset = np.asarray(msg.offset, dtype=float)
             if isinstance(ours, str):
@@ -343,7 +346,11 @@ def _redecide(
             solutions[k] = msg
             problem = problems.get(k)
             if problem is None:
-                if msg.accepted and report.restarts:
+                if msg.accepted and k not in recorded_predictions:
+                    # the recorder missed the prediction (a node restarting and DDS matching anew):
+                    # this tick cannot be re-derived, but its command is still checked below
+                    report.gaps.append(f"solution at {_iso(source)} whose prediction is not in the recording")
+                elif msg.accepted and report.restarts:
                     report.gaps.append(f"solution at {_iso(source)} whose prediction was lost in a restart")
                 elif msg.accepted:
                     differ(source, "an accepted solution without a valid prediction")
@@ -421,9 +428,7 @@ def _redecide(
                     differ(source, what)
         else:
             report.commands += 1
-            _check_command(
-                report, msg, source, frames.get(k), solutions.get(k), problems.get(k), builder, catalog, incomplete
-            )
+            _check_command(report, msg, source, frames.get(k), solutions.get(k), builder, catalog, incomplete)
             series["command_stamps"].append(source)
             series["commands"].append(np.asarray(msg.values, dtype=float))
     running = [v for v in frames.values() if usable_mask(v, catalog)[0]]
@@ -437,7 +442,6 @@ def _check_command(
     source: int,
     frame: np.ndarray | None,
     solution: Any,
-    problem: TickProblem | None,
     builder: Any,
     catalog: Catalog,
     incomplete: bool = False,
@@ -458,11 +462,12 @@ def _check_command(
     if outside.size:
         k = int(outside[0])
         report.failures.append(f"{where}: outside limits: {catalog.controllables[k]} = {values[k]:.6g} outside bounds")
-    if frame is None or problem is None:
-        (report.gaps if incomplete else report.failures).append(
-            f"{where}: answers no recorded frame with a valid prediction"
-        )
+    if frame is None:
+        (report.gaps if incomplete else report.failures).append(f"{where}: answers no recorded frame")
         return
+    # the limits depend on the frame alone (current values, the signals sums follow), not on the
+    # prediction, so a command is checked in full even when its prediction is not in the recording
+    problem = TickProblem(np.zeros(len(catalog.targets)), frame[catalog.columns(catalog.controllables)], frame)
     why = builder.verify(values, problem, builder.bounds(problem))
     if why and not outside.size:
         report.failures.append(f"{where}: outside limits: {why}")

@@ -32,8 +32,10 @@ def _rewrite(
     dst: Path,
     mutate_message: Callable[[str, Any, int], bool] | None = None,
     mutate_attachments: Callable[[dict[str, bytes]], None] | None = None,
+    drop: Callable[[str, int], bool] | None = None,
 ) -> Path:
-    """Copy a recording message by message, letting the caller alter one; returns the new run dir."""
+    """Copy a recording message by message, letting the caller alter one or leave some out;
+    returns the new run dir."""
     scan = scan_mcap(next(src.glob("*.mcap")))
     attachments = dict(scan.attachments)
     if mutate_attachments:
@@ -42,6 +44,8 @@ def _rewrite(
     done = False
     with Recorder(dst, attachments) as recorder:
         for i, m in enumerate(scan.messages):
+            if drop and drop(m.topic, i):
+                continue
             data = m.data
             if mutate_message and not done:
                 msg = store.deserialize_cdr(m.data, m.schema)
@@ -155,3 +159,25 @@ def test_cut_recordings_never_crash_and_keep_every_complete_message(recording, t
         assert report.exit_code in (EXIT_GAPS, EXIT_FAILED)  # no metadata.yaml, or cut off
         if cut < full.end_offset:
             assert not scanned.complete and "cut off" in scanned.ending
+
+
+def test_a_prediction_the_recorder_missed_is_a_gap_and_its_command_still_checked(recording, tmp_path):
+    scan = scan_mcap(next(recording.glob("*.mcap")))
+    predictions = [i for i, m in enumerate(scan.messages) if m.topic == topics.PREDICTION]
+    missed = predictions[len(predictions) // 2]
+    report = audit_run(_rewrite(recording, tmp_path / "run", drop=lambda topic, i: i == missed))
+    assert report.failures == []
+    assert report.exit_code == EXIT_GAPS
+    assert any("whose prediction is not in the recording" in g for g in report.gaps), report.gaps
+
+    def out_of_bounds(topic: str, msg: Any, i: int) -> bool:
+        # the command answering the frame whose prediction is missing: the next setpoint after it
+        if topic == topics.SETPOINT and i > missed:
+            msg.values = msg.values.copy()
+            msg.values[0] = 1e6
+            return True
+        return False
+
+    report = audit_run(_rewrite(recording, tmp_path / "run2", out_of_bounds, drop=lambda topic, i: i == missed))
+    assert report.exit_code == EXIT_FAILED
+    assert any("outside" in f for f in report.failures), report.failures
