@@ -58,7 +58,7 @@ if ! stamp_ok msg_defs "$msg_hash"; then
   stamp_set msg_defs "$msg_hash"
 fi
 
-pkg_hash=$(hash_of "$root/setup.py" "$root/package.xml")
+pkg_hash=$(hash_of "$root/setup.py" "$root/setup.cfg" "$root/package.xml")
 if ! stamp_ok package "$pkg_hash"; then
   say "installing boiler_ctrl (editable)"
   "$py" -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e "$root" \
