@@ -1,0 +1,250 @@
+"""A plant that is not the twin, for tests: other names, counts, groups, dynamics and tags.
+
+Five furnace zones, two O2 probes, five mills and six secondary-air dampers, with a hidden linear
+gain structure drawn from a seed (each zone fed mostly by two mills, dampers shifting heat between
+neighbours, O2 following total air over fuel), first-order lags, a load cycle, operator biases
+that unbalance the zones, and noise. Base control shares the fuel demand over the mills with
+biases and a small excitation, and trims the dampers on mean O2. Nothing here is shared with
+``boiler_ctrl.twin``: the controller must learn this plant from its historian alone.
+
+Run as a DCS-side process: ``python foreign_plant.py TICKS SEED TAG_MAP.yaml`` publishes every
+signal as std_msgs/Float64 on its own tag names and applies what arrives on the output tags.
+"""
+
+from __future__ import annotations
+
+import csv
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ZONES = [f"furnace_t_{i}" for i in range(1, 6)]
+O2 = ["o2_probe_a_pct", "o2_probe_b_pct"]
+MILLS = [f"mill_{i}_feed_tph" for i in range(1, 6)]
+DAMPERS = [f"sa_damper_{i}_pct" for i in range(1, 7)]
+MEASURED = ["unit_load_mw", "fuel_demand_tph", "furnace_draft_pa"]
+TICK_S = 432
+START_NS = 1_780_000_000 * 10**9
+
+
+def catalog_document() -> dict[str, Any]:
+    signals: list[dict[str, Any]] = [{"name": z, "unit": "degC", "role": "target", "valid": [600, 1700]} for z in ZONES]
+    signals += [{"name": o, "unit": "pct", "role": "target", "valid": [0, 21]} for o in O2]
+    signals += [
+        {"name": "unit_load_mw", "unit": "MW", "role": "measured", "valid": [0, 400]},
+        {"name": "fuel_demand_tph", "unit": "t/h", "role": "measured", "valid": [0, 250]},
+        {"name": "furnace_draft_pa", "unit": "Pa", "role": "measured", "valid": [-500, 500]},
+    ]
+    signals += [
+        {
+            "name": m,
+            "unit": "t/h",
+            "role": "controllable",
+            "valid": [0, 60],
+            "bounds": [8, 45],
+            "max_move_per_tick": 2.5,
+        }
+        for m in MILLS
+    ]
+    signals += [
+        {
+            "name": d,
+            "unit": "pct",
+            "role": "controllable",
+            "valid": [0, 100],
+            "bounds": [20, 90],
+            "max_move_per_tick": 4.0,
+        }
+        for d in DAMPERS
+    ]
+    return {
+        "schema": "boiler_ctrl.catalog/1",
+        "plant": "foreign-unit-2",
+        "tick_s": TICK_S,
+        "signals": signals,
+        "groups": {"furnace": ZONES, "o2_probes": O2, "mills": MILLS, "secondary_air": DAMPERS},
+    }
+
+
+def config_document() -> dict[str, Any]:
+    return {
+        "schema": "boiler_ctrl.controller/1",
+        "compensation_window": 50,
+        "objective": {
+            "balance": [
+                {"group": "furnace", "weight": 1.0, "scale_per_unit": 10.0},
+                {"group": "o2_probes", "weight": 1.0, "scale_per_unit": 0.1},
+            ],
+            "level": [
+                {"group": "furnace", "direction": "maximize", "weight": 0.2, "scale_per_unit": 10.0},
+                {"group": "o2_probes", "direction": "minimize", "weight": 0.2, "scale_per_unit": 0.1},
+            ],
+            "move_suppression": 0.05,
+        },
+        "constraints": {
+            "sums": [
+                {"group": "mills", "equals_signal": "fuel_demand_tph"},
+                {"group": "secondary_air", "band_fraction_of_current": 0.05},
+            ],
+            "outputs": [{"group": "o2_probes", "min": 2.0}],
+        },
+    }
+
+
+def tag_map_document() -> dict[str, Any]:
+    names = ZONES + O2 + MEASURED + MILLS + DAMPERS
+    return {
+        "in": {n: f"/unit2/ai/{n}" for n in names},
+        "out": {n: f"/unit2/ao/{n}" for n in MILLS + DAMPERS},
+        "heartbeat": "/unit2/ao/supervisor_alive",
+    }
+
+
+class ForeignPlant:
+    """One tick per :meth:`step`; ``command`` (mills then dampers) replaces base control's values."""
+
+    def __init__(self, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        self.rng = rng
+        n_z, n_m, n_d = len(ZONES), len(MILLS), len(DAMPERS)
+        # each zone is fed mostly by two neighbouring mills; dampers move heat to their zone and
+        # away from the neighbours
+        self.mill_gain = np.zeros((n_z, n_m))
+        for z in range(n_z):
+            self.mill_gain[z, z] = rng.uniform(5.0, 8.0)
+            self.mill_gain[z, (z + 1) % n_m] = rng.uniform(2.0, 4.0)
+        self.damper_gain = rng.normal(0.0, 0.4, (n_z, n_d))
+        for d in range(n_d):
+            z = d % n_z
+            self.damper_gain[z, d] += rng.uniform(1.0, 2.0)
+            self.damper_gain[(z + 2) % n_z, d] -= rng.uniform(0.5, 1.0)
+        self.o2_side = rng.uniform(0.0, 0.03, (2, n_d))
+        self.o2_side[0, : n_d // 2] += 0.02
+        self.o2_side[1, n_d // 2 :] += 0.02
+        self.mill_bias = rng.uniform(-0.18, 0.18, n_m)  # operators' uneven mill loading
+        self.damper_bias = rng.uniform(-8.0, 8.0, n_d)
+        self.zone_offset = rng.normal(0.0, 12.0, n_z)
+        self.temps = np.full(n_z, 1250.0)
+        self.o2 = np.full(2, 3.5)
+        self.mills = np.full(n_m, 24.0)
+        self.dampers = np.full(n_d, 55.0)
+        self.trim = 0.0
+        self.tick = 0
+
+    def base_control(self, demand: float) -> tuple[np.ndarray, np.ndarray]:
+        share = 1.0 + self.mill_bias + self.rng.normal(0, 0.04, self.mills.size)
+        mills = np.clip(demand * share / share.sum(), 8, 45)
+        dampers = np.clip(55.0 + self.damper_bias + self.trim + self.rng.normal(0, 2.0, self.dampers.size), 20, 90)
+        return mills, dampers
+
+    def step(self, command: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """Advance one tick; returns (stamp in ns, frame in catalog order)."""
+        self.tick += 1
+        hours = self.tick * TICK_S / 3600
+        load = 230 + 60 * np.sin(2 * np.pi * hours / 24) + self.rng.normal(0, 3)
+        demand = float(np.clip(load * 0.52, 60, 200))
+        if command is None:
+            mills, dampers = self.base_control(demand)
+        else:
+            mills, dampers = command[: self.mills.size], command[self.mills.size :]
+        self.mills, self.dampers = mills, dampers
+        # the master's total always holds: supervisory values redistribute it
+        mill_dev = mills - mills.mean()
+        damper_dev = dampers - 55.0
+        air_ratio = dampers.mean() / 55.0 * 120.0 / max(mills.sum(), 1.0)
+        target_t = (
+            1180
+            + 0.35 * (load - 230)
+            + self.mill_gain @ mill_dev
+            + self.damper_gain @ damper_dev
+            + self.zone_offset
+            - 40.0 * (air_ratio - 1.0) ** 2
+        )
+        target_o2 = 3.4 + 2.5 * (air_ratio - 1.0) + self.o2_side @ damper_dev
+        self.temps = 0.5 * self.temps + 0.5 * target_t + self.rng.normal(0, 3.0, self.temps.size)
+        self.o2 = 0.6 * self.o2 + 0.4 * target_o2 + self.rng.normal(0, 0.03, 2)
+        self.trim = float(np.clip(self.trim + 2.0 * (3.5 - self.o2.mean()), -15, 15))  # slow O2 trim
+        draft = -80 + self.rng.normal(0, 10)
+        frame = np.concatenate([self.temps, self.o2, [load, demand, draft], mills, dampers])
+        return START_NS + self.tick * TICK_S * 10**9, frame
+
+
+def names() -> list[str]:
+    """Catalog order (targets, measured, controllables, as in :func:`catalog_document`)."""
+    return ZONES + O2 + MEASURED + MILLS + DAMPERS
+
+
+def write_historian_csv(path: Path, ticks: int, seed: int) -> None:
+    """Base-control history as a historian exports it: shuffled rows, an extra column."""
+    from boiler_ctrl.io.historian_csv import iso_from_ns
+
+    plant = ForeignPlant(seed)
+    rows = []
+    for _ in range(ticks):
+        stamp, frame = plant.step()
+        rows.append([iso_from_ns(stamp), *(f"{v:.6f}" for v in frame), "ok"])
+    order = np.random.default_rng(seed + 1).permutation(len(rows))
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["timestamp", *names(), "historian_quality"])
+        writer.writerows(rows[i] for i in order)
+
+
+def main() -> int:
+    import rclpy
+    import yaml
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import Float64
+
+    ticks, seed, tag_map = int(sys.argv[1]), int(sys.argv[2]), yaml.safe_load(Path(sys.argv[3]).read_text())
+    plant = ForeignPlant(seed)
+    rclpy.init()
+    node = Node("foreign_dcs_plant")
+    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+    tags = {n: node.create_publisher(Float64, tag_map["in"][n], qos) for n in names()}
+    clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    controllables = MILLS + DAMPERS
+    received: dict[str, float] = {}
+    for n in controllables:
+        node.create_subscription(Float64, tag_map["out"][n], lambda m, n=n: received.__setitem__(n, m.data), qos)
+    import time
+
+    deadline = time.monotonic() + 20
+    while tags[ZONES[0]].get_subscription_count() == 0 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    command = None
+    spreads = []
+    commanded = 0
+    for _ in range(ticks):
+        stamp, frame = plant.step(command)
+        spreads.append(float(np.std(frame[: len(ZONES)])))
+        clock.publish(Clock(clock=_time(stamp)))
+        received.clear()
+        for n, value in zip(names(), frame, strict=True):
+            tags[n].publish(Float64(data=float(value)))
+        wait_until = time.monotonic() + 1.0
+        while len(received) < len(controllables) and time.monotonic() < wait_until:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        if len(received) == len(controllables):
+            command = np.array([received[n] for n in controllables])
+            commanded += 1
+        else:
+            command = None  # no supervisory command this tick: base control keeps the plant
+    node.destroy_node()
+    rclpy.try_shutdown()
+    print(commanded, float(np.mean(spreads[: ticks // 4])), float(np.mean(spreads[-ticks // 4 :])))
+    return 0
+
+
+def _time(stamp_ns: int) -> Any:
+    from builtin_interfaces.msg import Time
+
+    return Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
