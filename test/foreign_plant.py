@@ -27,6 +27,7 @@ DAMPERS = [f"sa_damper_{i}_pct" for i in range(1, 7)]
 MEASURED = ["unit_load_mw", "fuel_demand_tph", "furnace_draft_pa"]
 TICK_S = 432
 START_NS = 1_780_000_000 * 10**9
+SETTLE_TICKS = 10  # ticks the controller needs to fill its lag window and make its first moves
 
 
 def catalog_document() -> dict[str, Any]:
@@ -236,7 +237,8 @@ def main() -> int:
             command = None  # no supervisory command this tick: base control keeps the plant
     node.destroy_node()
     rclpy.try_shutdown()
-    print(commanded, float(np.mean(spreads[: ticks // 4])), float(np.mean(spreads[-ticks // 4 :])))
+    # ticks commanded, and the mean zone spread after the first SETTLE_TICKS (degC)
+    print(commanded, float(np.mean(spreads[SETTLE_TICKS:])))
     return 0
 
 
