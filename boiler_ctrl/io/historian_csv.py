@@ -7,6 +7,7 @@ columns in any order. A missing catalog column, an unparsable time or value is a
 from __future__ import annotations
 
 import csv
+import math
 from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
@@ -83,12 +84,22 @@ def read_history_csv(path: Path, catalog: Catalog) -> PlantHistory:
                     raise DataError(
                         f"{path}:{line_no}: bad timestamp {row[t_col] if t_col < len(row) else ''!r}"
                     ) from err
-                try:
-                    rows.append([float(row[c]) for c in cols])
-                except (ValueError, IndexError) as err:
-                    raise DataError(f"{path}:{line_no}: a catalog column is empty or not a number") from err
+                # historians write "Bad", "I/O Timeout", "No Data" or nothing for a bad read: such a
+                # cell is a bad value (NaN), so its row is left out of learning, as any bad data is
+                rows.append([_number(row[c]) if c < len(row) else math.nan for c in cols])
     except OSError as err:
         raise DataError(f"{path}: cannot read CSV: {err.strerror or err}") from err
     if not rows:
         raise DataError(f"{path}: no data rows")
-    return PlantHistory.from_unsorted(catalog.names, np.asarray(stamps), np.asarray(rows))
+    values = np.asarray(rows, dtype=float)
+    unreadable = [name for name, column in zip(catalog.names, values.T, strict=True) if not np.isfinite(column).any()]
+    if unreadable:
+        raise DataError(f"{path}: no number at all in the catalog columns {unreadable} (catalog {catalog.source})")
+    return PlantHistory.from_unsorted(catalog.names, np.asarray(stamps), values)
+
+
+def _number(cell: str) -> float:
+    try:
+        return float(cell)
+    except ValueError:
+        return math.nan

@@ -52,8 +52,32 @@ def test_bad_timestamp_and_value_name_the_line(catalog, tmp_path):
     with pytest.raises(DataError, match=r"bad\.csv:2: bad timestamp 'yesterday'"):
         read_history_csv(path, catalog)
     path.write_text("timestamp," + ",".join(catalog.names) + "\n2026-01-01T00:00:00Z," + ",".join(["x"] * 49) + "\n")
-    with pytest.raises(DataError, match=r"bad\.csv:2: a catalog column is empty or not a number"):
+    with pytest.raises(DataError, match=r"bad\.csv: no number at all in the catalog columns \['zone1_temp_degc'"):
         read_history_csv(path, catalog)
+
+
+def test_historian_bad_value_markers_become_bad_values_and_leave_only_their_rows_out(catalog, tmp_path):
+    from boiler_ctrl.features import usable_mask
+
+    history = simulate_history(catalog, 0.5, seed=4)
+    path = write_history_csv(tmp_path / "h.csv", history)
+    lines = path.read_text().splitlines()
+    o2 = catalog.names.index("o2_left_pct")
+    marked = {5: "Bad", 6: "I/O Timeout", 7: "", 8: "No Data"}
+    for row, marker in marked.items():
+        cells = lines[row + 1].split(",")
+        cells[1 + o2] = marker
+        lines[row + 1] = ",".join(cells)
+    lines[20] = ",".join(lines[20].split(",")[:10])  # a line cut short, as an export being written
+    path.write_text("\n".join(lines) + "\n")
+    back = read_history_csv(path, catalog)
+    assert np.isnan(back.values[list(marked), o2]).all()
+    assert np.isnan(back.values[19, 9:]).all() and np.isfinite(back.values[19, :9]).all()
+    bad_rows = {*marked, 19}
+    usable = usable_mask(back.values, catalog)
+    np.testing.assert_array_equal(~usable[sorted(bad_rows)], True)
+    good = [i for i in range(len(history)) if i not in bad_rows]
+    np.testing.assert_array_equal(back.values[good], history.values[good])
 
 
 def test_iso_round_trip():
