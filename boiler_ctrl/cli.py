@@ -97,9 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
     opt.add_argument("--out", required=True, help="folder for results.json, results.md and the picture")
     opt.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     opt.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
-    opt.add_argument("--heuristic-ticks", type=int, default=3, help="ticks given to DE, PSO and GA (default 3)")
+    opt.add_argument("--heuristic-ticks", type=int, default=1, help="ticks given to DE, PSO and GA (default 1)")
     opt.add_argument(
-        "--heuristic-budget-s", type=float, default=5.0, help="wall-clock budget per heuristic tick (default 5 s)"
+        "--heuristic-budget-s",
+        type=float,
+        help="wall-clock budget per heuristic tick (default: the tick interval, as in the paper; 5 for a quick run)",
     )
     opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
     opt.set_defaults(handler=_cmd_bench_optimizer)

@@ -4,14 +4,15 @@ Every solver minimises the same penalised objective over the same hard limits on
 chronological test split (last 15 %): the configured objective plus the soft output-limit
 penalty, subject to bounds, move limits and sums. OSQP and the interior-point solver (Clarabel,
 the paper's IPC) run every tick; SLSQP (the paper's SQP) a regular subsample; differential
-evolution (scipy), particle swarm and a genetic algorithm (pymoo) a few ticks each with a
-wall-clock budget per tick (the paper gave them the 432 s tick; that is hours here, so the budget
-is a parameter and the report states it). A heuristic counts as converged on a tick when it stopped
-by its own criterion before the budget and its answer meets the limits to 1e-6.
+evolution (scipy), particle swarm and a genetic algorithm (pymoo) the first tick(s) with a
+wall-clock budget per tick: by default the tick interval, as the paper gave them (432 s; the run
+then takes about 8 minutes). A heuristic counts as converged on a tick when it stopped by its own
+criterion before the budget and its answer meets the limits to 1e-6.
 """
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -183,10 +184,11 @@ def run(
     out: Path,
     *,
     slsqp_every: int = 20,
-    heuristic_ticks: int = 3,
-    heuristic_budget_s: float = 5.0,
+    heuristic_ticks: int = 1,
+    heuristic_budget_s: float | None = None,
 ) -> dict[str, Any]:
     _, _, test_rows = split_rows(history, [0.70, 0.15, 0.15])
+    budget_s = float(catalog.tick_s) if heuristic_budget_s is None else heuristic_budget_s  # the paper's
     predictor = OnlinePredictor(model, catalog, config.compensation_window)
     osqp_ctl = OsqpController(config, catalog, predictor.affine.gain, model.validity)
     builder = osqp_ctl.builder
@@ -199,7 +201,7 @@ def run(
     target_cols = catalog.columns(catalog.targets)
 
     records: dict[str, dict[str, list[float]]] = {
-        name: {"time": [], "objective": [], "converged": [], "tick": []}
+        name: {"time": [], "objective": [], "converged": [], "tick": [], "hit_budget": []}
         for name in ("osqp", "ipc_clarabel", "slsqp", "de", "pso", "ga")
     }
     gaps: list[float] = []
@@ -247,20 +249,26 @@ def run(
             )
         if tick < heuristic_ticks:
             for name in ("de", "pso", "ga"):
+                print(
+                    f"bench optimizer: {_LABELS[name]} on tick {tick + 1} of {heuristic_ticks}, budget {budget_s:g} s",
+                    file=sys.stderr,
+                    flush=True,
+                )
                 if name == "de":
-                    u, t, ok = _differential_evolution(builder, problem, limits, heuristic_budget_s)
+                    u, t, stopped = _differential_evolution(builder, problem, limits, budget_s)
                 else:
-                    u, t, ok = _pymoo(name, builder, problem, limits, heuristic_budget_s)
+                    u, t, stopped = _pymoo(name, builder, problem, limits, budget_s)
                 _record(
                     records[name],
                     tick,
                     t,
                     penalised_objective(builder, u, problem),
-                    ok and violation(builder, u, limits) < FEASIBLE_TOL,
+                    stopped and violation(builder, u, limits) < FEASIBLE_TOL,
                 )
+                records[name]["hit_budget"].append(float(not stopped))
         tick += 1
 
-    table = {name: _summary(rec) for name, rec in records.items() if rec["time"]}
+    table = {name: _summary(rec, records["osqp"]["objective"]) for name, rec in records.items() if rec["time"]}
     improvement = _improvement(np.array(optimised), np.array(recorded), zones, o2)
     osqp_p99 = table["osqp"]["p99_s"]
     slsqp_median = table.get("slsqp", {}).get("median_s", float("nan"))
@@ -281,7 +289,7 @@ def run(
         "settings": {
             "slsqp_every": slsqp_every,
             "heuristic_ticks": heuristic_ticks,
-            "heuristic_budget_s": heuristic_budget_s,
+            "heuristic_budget_s": budget_s,
         },
         "machine": machine_info(),
     }
@@ -298,16 +306,24 @@ def _record(rec: dict[str, list[float]], tick: int, seconds: float, objective: f
     rec["tick"].append(tick)
 
 
-def _summary(rec: dict[str, list[float]]) -> dict[str, float]:
+def _summary(rec: dict[str, list[float]], osqp_objective: list[float]) -> dict[str, float]:
+    """Table 3's columns, and, since the other solvers see a subset of the ticks, their mean
+    objective above OSQP's on the same ticks (positive: worse)."""
     objective = np.array(rec["objective"])
-    return {
+    summary = {
         **percentiles_s(rec["time"]),
         "objective_mean": float(objective.mean()),
         "objective_min": float(objective.min()),
         "objective_max": float(objective.max()),
         "objective_std": float(objective.std()),
         "converged_fraction": float(np.mean(rec["converged"])),
+        "objective_above_osqp_same_ticks": float(
+            np.mean(objective - np.array(osqp_objective)[np.array(rec["tick"], dtype=np.intp)])
+        ),
     }
+    if rec["hit_budget"]:
+        summary["hit_budget_fraction"] = float(np.mean(rec["hit_budget"]))
+    return summary
 
 
 def _improvement(optimised: np.ndarray, recorded: np.ndarray, zones: list[int], o2: list[int]) -> dict[str, Any]:
@@ -364,14 +380,17 @@ def _markdown(results: dict[str, Any]) -> str:
         f"{results['ticks']} ticks. Heuristics: {results['settings']['heuristic_ticks']} ticks, "
         f"{results['settings']['heuristic_budget_s']:g} s budget per tick; SLSQP every {results['settings']['slsqp_every']}th tick.",
         "",
-        "| solver | ticks | median time (s) | p99 time (s) | objective mean | min | max | std | converged | paper |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| solver | ticks | median time (s) | p99 time (s) | objective mean | min | max | std | above OSQP, same ticks | converged | paper |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, row in results["solvers"].items():
         conv = f"{row['converged_fraction']:.0%}" if row["converged_fraction"] > 0 else "N/C"
+        if row["converged_fraction"] == 0 and "hit_budget_fraction" in row:
+            conv += " (out of time)" if row["hit_budget_fraction"] > 0 else " (stopped, limits not met)"
         lines.append(
             f"| {_LABELS[name]} | {row['n']} | {row['median_s']:.3g} | {row['p99_s']:.3g} | {row['objective_mean']:.5g} | "
-            f"{row['objective_min']:.5g} | {row['objective_max']:.5g} | {row['objective_std']:.4g} | {conv} | {_PAPER.get(name, '')} |"
+            f"{row['objective_min']:.5g} | {row['objective_max']:.5g} | {row['objective_std']:.4g} | "
+            f"{row['objective_above_osqp_same_ticks']:+.3g} | {conv} | {_PAPER.get(name, '')} |"
         )
     lines += [
         "",
