@@ -9,12 +9,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from importlib.metadata import distribution
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-CONSOLE_SCRIPTS = ("boiler-ctrl", "sensor_replay", "predictor", "optimizer", "setpoint", "plant_sim", "dcs_bridge")
+CONSOLE_SCRIPTS = sorted(e.name for e in distribution("boiler_ctrl").entry_points if e.group == "console_scripts")
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,8 @@ def _in_install(install: Path, command: str, cwd: Path) -> subprocess.CompletedP
 
 def test_colcon_installs_every_console_script_where_ros2_run_looks(install_space):
     scripts = install_space / "boiler_ctrl" / "lib" / "boiler_ctrl"
-    assert sorted(p.name for p in scripts.iterdir()) == sorted(CONSOLE_SCRIPTS)
+    assert "boiler-ctrl" in CONSOLE_SCRIPTS  # the metadata was found
+    assert sorted(p.name for p in scripts.iterdir()) == CONSOLE_SCRIPTS
     assert (install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "config" / "signals.yaml").is_file()
     assert (install_space / "boiler_ctrl_msgs" / "share" / "boiler_ctrl_msgs" / "msg" / "PlantFrame.msg").is_file()
 

@@ -1,7 +1,8 @@
 """Historian CSV export: a ``timestamp`` column (ISO 8601), then one column per signal.
 
 Reading accepts what real historians produce: rows out of order, gaps, extra columns (ignored),
-columns in any order. A missing catalog column, an unparsable time or value is a clear error.
+columns in any order, cells marked bad (read as NaN, a bad value). A missing catalog column, a
+catalog column without a single number, or an unparsable time is a clear error.
 """
 
 from __future__ import annotations
