@@ -7,14 +7,12 @@ that unbalance the zones, and noise. Base control shares the fuel demand over th
 biases and a small excitation, and trims the dampers on mean O2. Nothing here is shared with
 ``boiler_ctrl.twin``: the controller must learn this plant from its historian alone.
 
-Run as a DCS-side process: ``python foreign_plant.py TICKS SEED TAG_MAP.yaml`` publishes every
-signal as std_msgs/Float64 on its own tag names and applies what arrives on the output tags.
+``test/nodes/dcs_plant.py TICKS SEED TAG_MAP.yaml`` runs it as a DCS-side process on its own tags.
 """
 
 from __future__ import annotations
 
 import csv
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +25,7 @@ DAMPERS = [f"sa_damper_{i}_pct" for i in range(1, 7)]
 MEASURED = ["unit_load_mw", "fuel_demand_tph", "furnace_draft_pa"]
 TICK_S = 432
 START_NS = 1_780_000_000 * 10**9
-SETTLE_TICKS = 10  # ticks the controller needs to fill its lag window and make its first moves
+SETTLE_TICKS = 10  # ticks a controller needs to fill its lag window and make its first moves
 
 
 def catalog_document() -> dict[str, Any]:
@@ -191,62 +189,3 @@ def write_historian_csv(path: Path, ticks: int, seed: int) -> None:
         writer = csv.writer(handle)
         writer.writerow(["timestamp", *names(), "historian_quality"])
         writer.writerows(rows[i] for i in order)
-
-
-def main() -> int:
-    import rclpy
-    import yaml
-    from rclpy.node import Node
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
-    from std_msgs.msg import Float64
-
-    ticks, seed, tag_map = int(sys.argv[1]), int(sys.argv[2]), yaml.safe_load(Path(sys.argv[3]).read_text())
-    plant = ForeignPlant(seed)
-    rclpy.init()
-    node = Node("foreign_dcs_plant")
-    qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
-    tags = {n: node.create_publisher(Float64, tag_map["in"][n], qos) for n in names()}
-    clock = node.create_publisher(Clock, "/clock", QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
-    controllables = MILLS + DAMPERS
-    received: dict[str, float] = {}
-    for n in controllables:
-        node.create_subscription(Float64, tag_map["out"][n], lambda m, n=n: received.__setitem__(n, m.data), qos)
-    import time
-
-    deadline = time.monotonic() + 20
-    while tags[ZONES[0]].get_subscription_count() == 0 and time.monotonic() < deadline:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    command = None
-    spreads = []
-    commanded = 0
-    for _ in range(ticks):
-        stamp, frame = plant.step(command)
-        spreads.append(float(np.std(frame[: len(ZONES)])))
-        clock.publish(Clock(clock=_time(stamp)))
-        received.clear()
-        for n, value in zip(names(), frame, strict=True):
-            tags[n].publish(Float64(data=float(value)))
-        wait_until = time.monotonic() + 1.0
-        while len(received) < len(controllables) and time.monotonic() < wait_until:
-            rclpy.spin_once(node, timeout_sec=0.01)
-        if len(received) == len(controllables):
-            command = np.array([received[n] for n in controllables])
-            commanded += 1
-        else:
-            command = None  # no supervisory command this tick: base control keeps the plant
-    node.destroy_node()
-    rclpy.try_shutdown()
-    # ticks commanded, and the mean zone spread after the first SETTLE_TICKS (degC)
-    print(commanded, float(np.mean(spreads[SETTLE_TICKS:])))
-    return 0
-
-
-def _time(stamp_ns: int) -> Any:
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

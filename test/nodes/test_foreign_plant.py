@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -46,7 +47,13 @@ def test_a_foreign_plant_is_learned_from_its_historian_and_balanced_through_its_
     assert trained == 0
 
     plant = subprocess.Popen(
-        [sys.executable, str(Path(foreign_plant.__file__)), str(TICKS), str(SEED), str(tmp_path / "tags.yaml")],
+        [
+            sys.executable,
+            str(Path(__file__).with_name("dcs_plant.py")),
+            str(TICKS),
+            str(SEED),
+            str(tmp_path / "tags.yaml"),
+        ],
         stdout=subprocess.PIPE,
         text=True,
     )
@@ -66,7 +73,8 @@ def test_a_foreign_plant_is_learned_from_its_historian_and_balanced_through_its_
         )
     finally:
         out, _ = plant.communicate(timeout=120)
-    commanded, spread_controlled = (float(v) for v in out.split())
+    served = json.loads(out.splitlines()[-1])
+    commanded, spread_controlled = served["commanded"], served["zone_spread_after_settling"]
 
     baseline = foreign_plant.ForeignPlant(SEED)
     spreads = [float(np.std(baseline.step()[1][: len(foreign_plant.ZONES)])) for _ in range(TICKS)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -90,7 +91,7 @@ def test_an_external_dcs_drives_the_graph_through_float64_tags(catalog, model_fi
     record = read_run(tmp_path / "run", catalog)
     assert len(record.frames) >= 35
     assert len(record.commands) >= 30
-    assert int(out.split()[-1]) >= 30  # heartbeats the DCS side saw
+    assert json.loads(out.splitlines()[-1])["heartbeats"] >= 30  # heartbeats the DCS side saw
     n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
     assert outside == 0 and n_commands >= 30
 
