@@ -26,6 +26,7 @@ from boiler_ctrl.recording import recording_files
 
 START = 60  # tick at which faults begin: the lag window is full and the loop has settled
 DAYS = 0.8  # 160 ticks per scenario
+KILL_WINDOW_TICKS = 20  # a killed node is back within this many ticks of START (restart ~2-5 s)
 
 
 @dataclass(frozen=True)
@@ -104,10 +105,16 @@ def run_scenario(scenario: Scenario, models: Path, work: Path, seed: int) -> dic
     tick_of = list(range(len(order)))
     published = [len(d.values) > 0 for _, d in order]
     reasons = [d.reason for _, d in order]
+    # a kill happens once the source passed START; its interruption is the first tick without a
+    # command near there (a restart can also cost none). Searching the whole run instead once
+    # took an unrelated tick near the end for it, leaving no room to see the recovery.
     start = (
         START
         if not scenario.kill
-        else next((t for t, p in zip(tick_of, published, strict=True) if t > 5 and not p), START)
+        else next(
+            (t for t, p in zip(tick_of, published, strict=True) if abs(t - START) <= KILL_WINDOW_TICKS and not p),
+            START,
+        )
     )
     end = start + scenario.ticks
     detected_at = next(
