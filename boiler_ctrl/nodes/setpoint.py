@@ -152,8 +152,9 @@ class SetpointNode(LifecycleNode):
             frame = msg_to_frame(self.catalog, msg)
         except BoilerCtrlError:
             return
-        self.latest_frame_ns = max(self.latest_frame_ns, frame.stamp_ns)
-        self.u_now = frame.values[self.u_cols]
+        if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
+            self.latest_frame_ns = frame.stamp_ns
+            self.u_now = frame.values[self.u_cols]
 
     def on_watchdog(self) -> None:
         """The heartbeat only counts published commands, so it has stopped already when solutions
