@@ -94,6 +94,7 @@ class TickBounds:
     box_hi: np.ndarray
     sum_lo: np.ndarray
     sum_hi: np.ndarray
+    sum_reach: tuple[tuple[float, float], ...]  # per sum row, the lowest and highest sum the box allows
     notes: tuple[str, ...]
 
 
@@ -253,7 +254,7 @@ class QPBuilder:
         """The box, and per sum row the allowed ``[low, high]`` brought inside what the box can reach."""
         box_lo, box_hi = self.box(problem.u_now)
         sums = zip(*(np.array((box_lo, box_hi, problem.u_now)) @ self.sum_matrix.T).tolist(), strict=True)
-        sum_lo, sum_hi, notes = [], [], []
+        sum_lo, sum_hi, reach, notes = [], [], [], []
         # a handful of rows: plain floats are faster than numpy calls here
         for row, (signal_col, band, (valid_lo, valid_hi)), (reach_lo, reach_hi, current) in zip(
             self.sum_rows, self._sum_rules, sums, strict=True
@@ -271,7 +272,8 @@ class QPBuilder:
                 )
             sum_lo.append(clipped_lo)
             sum_hi.append(clipped_hi)
-        return TickBounds(box_lo, box_hi, np.array(sum_lo), np.array(sum_hi), tuple(notes))
+            reach.append((reach_lo, reach_hi))
+        return TickBounds(box_lo, box_hi, np.array(sum_lo), np.array(sum_hi), tuple(reach), tuple(notes))
 
     def vectors(self, problem: TickProblem, limits: TickBounds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``q``, ``l``, ``u`` of this tick in the normalised variables (fresh arrays)."""
@@ -285,10 +287,9 @@ class QPBuilder:
         lo[self._lower_rows] = room[self._lower_out]
         hi[self._upper_rows] = room[self._upper_out]
         sums_now = tick[n_u + n_out :].tolist()
-        reach = zip(*(np.array((limits.box_lo, limits.box_hi)) @ self.sum_matrix.T).tolist(), strict=True)
         first = n_u + n_s
         for i, (low, high, now, (reach_lo, reach_hi)) in enumerate(
-            zip(limits.sum_lo.tolist(), limits.sum_hi.tolist(), sums_now, reach, strict=True)
+            zip(limits.sum_lo.tolist(), limits.sum_hi.tolist(), sums_now, limits.sum_reach, strict=True)
         ):
             # a side the box alone enforces is left out: a redundant active row is a degenerate one
             tol = CHECK_TOL * max(1.0, abs(high))
@@ -377,7 +378,8 @@ _OSQP_STATUS = {
     7: SolveStatus.MAX_ITER,
     8: SolveStatus.TIME_LIMIT,
 }
-_REFINABLE = (1, 2, 7)  # solved, solved inaccurately, out of iterations: more ADMM can help
+_SOLVED = (1, 2)  # solved, solved inaccurately
+_REFINABLE = (*_SOLVED, 7)  # and out of iterations: more ADMM can help
 
 
 class OsqpController:
@@ -434,7 +436,7 @@ class OsqpController:
         optimum in objective units), else inf. OSQP reports these for the polished point itself."""
         info = result.info
         if not (
-            int(info.status_val) in (1, 2)
+            int(info.status_val) in _SOLVED
             and int(info.status_polish) == 1
             and info.prim_res <= CERT_RESIDUAL
             and info.dual_res <= CERT_RESIDUAL
@@ -459,7 +461,7 @@ class OsqpController:
         finally:
             solver.update_settings(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel)
         iterations += int(refined.info.iter)
-        if int(refined.info.status_val) in (1, 2) or int(result.info.status_val) not in (1, 2):
+        if int(refined.info.status_val) in _SOLVED or int(result.info.status_val) not in _SOLVED:
             return refined, iterations, self._certified_gap(refined, settings.optimality_tol)
         return result, iterations, gap  # the refinement did not finish: the first pass stands
 

@@ -59,6 +59,12 @@ def _random_problem(catalog, rng, gain_scale=1.0):  # type: ignore[no-untyped-de
     return gain, TickProblem(offset, u_now, frame)
 
 
+def _interior_point_objective(b, problem):  # type: ignore[no-untyped-def]
+    """Clarabel's optimum of the same tick, as the objective every solver is judged by, and its status."""
+    u_ipc, _, status = _clarabel(b, problem, b.bounds(problem))
+    return penalised_objective(b, u_ipc, problem), status
+
+
 def test_small_qp_with_a_known_solution(plant):
     catalog, _ = plant
     document = copy.deepcopy(BASE_CONFIG)
@@ -103,9 +109,9 @@ def test_random_instances_respect_every_limit_and_agree_with_the_interior_point_
             np.testing.assert_array_equal(u, problem.u_now)
             continue
         solved += 1
-        u_ipc, _, status = _clarabel(b, problem, limits)
+        j_ipc, status = _interior_point_objective(b, problem)
         assert status == "Solved"
-        j_osqp, j_ipc = penalised_objective(b, u, problem), penalised_objective(b, u_ipc, problem)
+        j_osqp = penalised_objective(b, u, problem)
         assert abs(j_osqp - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
     assert solved >= 55
 
@@ -188,9 +194,9 @@ def test_a_certified_gap_bounds_the_distance_to_the_interior_point_optimum(plant
         certified += 1
         assert 0 <= solution.optimality_gap <= config.solver.optimality_tol
         b = controller.builder
-        u_ipc, _, status = _clarabel(b, problem, b.bounds(problem))
+        j_ipc, status = _interior_point_objective(b, problem)
         assert status == "Solved"
-        j_osqp, j_ipc = penalised_objective(b, solution.values, problem), penalised_objective(b, u_ipc, problem)
+        j_osqp = penalised_objective(b, solution.values, problem)
         # Clarabel itself is accurate to about 1e-8; the gap covers the rest
         assert j_osqp - j_ipc <= solution.optimality_gap + 1e-7 * max(1.0, abs(j_ipc))
     assert certified >= 20
@@ -214,8 +220,7 @@ def test_an_uncertified_first_pass_is_refined_and_still_agrees_with_the_interior
         assert refined.accepted, refined.reason
         assert refined.optimality_gap == math.inf
         assert refined.iterations > first_iterations  # the second pass ran
-        u_ipc, _, _ = _clarabel(b, problem, b.bounds(problem))
-        j_ipc = penalised_objective(b, u_ipc, problem)
+        j_ipc, _ = _interior_point_objective(b, problem)
         assert abs(penalised_objective(b, refined.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
 
 
@@ -304,6 +309,5 @@ def test_other_constraint_sets_solve_inside_every_limit(plant, constraints):
         assert solution.accepted, solution.reason
         b = controller.builder
         assert b.verify(solution.values, problem, b.bounds(problem)) == ""
-        u_ipc, _, _ = _clarabel(b, problem, b.bounds(problem))
-        j_ipc = penalised_objective(b, u_ipc, problem)
+        j_ipc, _ = _interior_point_objective(b, problem)
         assert abs(penalised_objective(b, solution.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
