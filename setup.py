@@ -24,7 +24,7 @@ setup(
     python_requires=">=3.11",
     entry_points={
         "console_scripts": [
-            "boiler-ctrl = boiler_ctrl.cli:main",
+            "boiler-ctrl = boiler_ctrl.commands.cli:main",
             "sensor_replay = boiler_ctrl.nodes.sensor_replay:main",
             "predictor = boiler_ctrl.nodes.predictor:main",
             "optimizer = boiler_ctrl.nodes.optimizer:main",

@@ -12,7 +12,7 @@ import yaml
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
 
-from boiler_ctrl.catalog import Catalog, catalog_from_document, load_catalog
+from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
 
 
 @pytest.fixture(scope="session")
@@ -88,9 +88,9 @@ def write_yaml(tmp_path: Path):  # type: ignore[no-untyped-def]
 @pytest.fixture(scope="session")
 def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A model trained on 10 days of the twin (type C, 2 lags), written as a model file."""
-    from boiler_ctrl.features import DataType
-    from boiler_ctrl.model import save_model
-    from boiler_ctrl.training import fit_models, grid_search, split_rows
+    from boiler_ctrl.core.features import DataType
+    from boiler_ctrl.core.model import save_model
+    from boiler_ctrl.core.training import fit_models, grid_search, split_rows
     from boiler_ctrl.twin.simulate import simulate_history
 
     catalog = load_catalog()

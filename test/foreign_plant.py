@@ -177,7 +177,7 @@ def names() -> list[str]:
 
 def write_historian_csv(path: Path, ticks: int, seed: int) -> None:
     """Base-control history as a historian exports it: shuffled rows, an extra column."""
-    from boiler_ctrl.io.historian_csv import iso_from_ns
+    from boiler_ctrl.core.history import iso_from_ns
 
     plant = ForeignPlant(seed)
     rows = []

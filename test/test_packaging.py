@@ -67,7 +67,7 @@ def test_colcon_installs_every_console_script_where_ros2_run_looks(install_space
 def test_the_install_space_replays_a_bag_and_audits_its_recording(install_space, model_file, tmp_path):
     where = _in_install(
         install_space,
-        f"{sys.executable} -c 'import boiler_ctrl, boiler_ctrl_msgs, boiler_ctrl.paths as p; "
+        f"{sys.executable} -c 'import boiler_ctrl, boiler_ctrl_msgs, boiler_ctrl.core.paths as p; "
         "print(boiler_ctrl.__file__); print(boiler_ctrl_msgs.__file__); print(p.config_dir())'",
         tmp_path,  # outside the checkout, so nothing resolves to the source tree by accident
     )

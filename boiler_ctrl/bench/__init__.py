@@ -1,4 +1,8 @@
-"""Benchmarks (``boiler-ctrl bench ...``): each reports what it measured, as JSON and Markdown."""
+"""Benchmarks (``boiler-ctrl bench ...``): each reports what it measured, as JSON and Markdown.
+
+Speed targets are measured here, never in timed tests. Imports ``core``, ``io``, ``twin``, ``audit``
+and ``nodes`` (the graph benchmarks run the launcher).
+"""
 
 from __future__ import annotations
 

@@ -21,12 +21,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from boiler_ctrl.bench import machine_info, percentiles_s, write_results
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.config import ControllerConfig
-from boiler_ctrl.history import PlantHistory
-from boiler_ctrl.model import LinearModelSet
-from boiler_ctrl.predictor import OnlinePredictor
-from boiler_ctrl.qp import (
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.config import ControllerConfig
+from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.model import LinearModelSet
+from boiler_ctrl.core.predictor import OnlinePredictor
+from boiler_ctrl.core.qp import (
     SLACK_LINEAR,
     SLACK_QUADRATIC,
     OsqpController,
@@ -35,7 +35,7 @@ from boiler_ctrl.qp import (
     TickProblem,
     objective_value,
 )
-from boiler_ctrl.training import split_rows
+from boiler_ctrl.core.training import split_rows
 
 FEASIBLE_TOL = 1e-6
 

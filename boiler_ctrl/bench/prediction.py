@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.bench import machine_info, write_results
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.features import DataType, TrainingSet, training_set
-from boiler_ctrl.history import PlantHistory
-from boiler_ctrl.model import mape_pct
-from boiler_ctrl.training import Standardiser, fit_models, grid_search, split_rows
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.features import DataType, TrainingSet, training_set
+from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.model import mape_pct
+from boiler_ctrl.core.training import Standardiser, fit_models, grid_search, split_rows
 
 WINDOW_SIZES = (1, 2, 3, 5, 10, 20, 30, 50, 75, 100, 150, 200, 300, 500)
 RBF_TRAIN_ROWS = 3000  # exact kernel SVR is O(n^2) in memory and time: the most recent rows only
@@ -118,7 +118,7 @@ def _sequences(history: PlantHistory, catalog: Catalog, rows: np.ndarray) -> tup
     """Type B input as a sequence: for each target row r, frames r-L..r-1 (all signals) with the
     controllables of r appended to the last step; the targets of r. Rows whose window crosses a
     gap or a bad row are left out, as for the other models."""
-    from boiler_ctrl.features import usable_rows
+    from boiler_ctrl.core.features import usable_rows
 
     ok = usable_rows(history, catalog)
     segment = history.segment_ids(catalog.tick_s) * (len(history) + 1) + np.cumsum(~ok)

@@ -11,11 +11,11 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.bench import machine_info, percentiles_s, write_results
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.features import DataType
-from boiler_ctrl.history import PlantHistory
-from boiler_ctrl.predictor import OnlinePredictor
-from boiler_ctrl.training import fit_models, grid_search, split_rows
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.features import DataType
+from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.predictor import OnlinePredictor
+from boiler_ctrl.core.training import fit_models, grid_search, split_rows
 
 TRAIN_TARGET_S, PREDICT_TARGET_S = 60.0, 1e-3
 

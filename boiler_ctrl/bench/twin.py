@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from boiler_ctrl.bench import machine_info, write_results
-from boiler_ctrl.catalog import Catalog
+from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.twin.simulate import simulate_history
 
 TARGET_S = 10.0

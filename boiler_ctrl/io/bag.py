@@ -2,48 +2,21 @@
 
 from __future__ import annotations
 
-import shutil
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import DataError, RecordingError
-from boiler_ctrl.history import NS_PER_S, PlantHistory
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import DataError, RecordingError
+from boiler_ctrl.core.history import NS_PER_S, PlantHistory
+from boiler_ctrl.core.topics import PLANT_FRAME, PLANT_FRAME_TYPE
 from boiler_ctrl.io.msgtypes import typestore
-from boiler_ctrl.topics import PLANT_FRAME, PLANT_FRAME_TYPE
+from boiler_ctrl.io.staging import complete_or_nothing
 
 QUALITY_GOOD = 0
-
-
-@contextmanager
-def complete_or_nothing(out: Path) -> Iterator[Path]:
-    """Yield a path of the same name inside a hidden staging folder beside ``out``; move it to
-    ``out`` only if the block finishes.
-
-    So an interrupted or failed write never leaves something at ``out`` that looks complete, and
-    what is written inside (a bag names its MCAP file after its folder) already has its final name.
-    Raises RecordingError if ``out`` exists or its folder is not writable.
-    """
-    out = Path(out)
-    if out.exists():
-        raise RecordingError(f"{out}: exists already; choose a new output path")
-    staging = out.with_name(f".{out.name}.partial")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir()
-    except OSError as err:
-        raise RecordingError(f"{out.parent}: cannot write here: {err.strerror or err}") from err
-    try:
-        yield staging / out.name
-        (staging / out.name).rename(out)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
 
 
 def frame_message(names: list[str], stamp_ns: int, sequence: int, values: np.ndarray) -> object:

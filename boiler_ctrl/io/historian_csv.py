@@ -10,32 +10,16 @@ from __future__ import annotations
 import csv
 import math
 from collections.abc import Callable
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import DataError, RecordingError
-from boiler_ctrl.history import NS_PER_S, PlantHistory
-from boiler_ctrl.io.bag import complete_or_nothing
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import DataError, RecordingError
+from boiler_ctrl.core.history import PlantHistory, iso_from_ns, ns_from_iso
+from boiler_ctrl.io.staging import complete_or_nothing
 
 TIMESTAMP_COLUMN = "timestamp"
-
-
-def iso_from_ns(stamp_ns: int) -> str:
-    seconds, nanos = divmod(int(stamp_ns), NS_PER_S)
-    base = datetime.fromtimestamp(seconds, tz=UTC).strftime("%Y-%m-%dT%H:%M:%S")
-    return f"{base}.{nanos // 1000:06d}Z" if nanos else f"{base}Z"
-
-
-def ns_from_iso(text: str) -> int:
-    """Parse ISO 8601 (``Z`` or an offset; naive means UTC) to integer ns. Raises ValueError."""
-    parsed = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
-    if parsed.tzinfo is None:
-        parsed = parsed.replace(tzinfo=UTC)
-    whole = int(parsed.replace(microsecond=0).timestamp())
-    return whole * NS_PER_S + parsed.microsecond * 1000
 
 
 def write_history_csv(out: Path, history: PlantHistory, progress: Callable[[int], None] | None = None) -> Path:

@@ -7,9 +7,9 @@ from typing import Any
 
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from boiler_ctrl.errors import RecordingError
-from boiler_ctrl.paths import msg_defs_dirs
-from boiler_ctrl.topics import MSG_PACKAGE
+from boiler_ctrl.core.errors import RecordingError
+from boiler_ctrl.core.paths import msg_defs_dirs
+from boiler_ctrl.core.topics import MSG_PACKAGE
 
 
 @lru_cache(maxsize=1)

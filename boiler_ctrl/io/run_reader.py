@@ -10,10 +10,10 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.errors import ReaderError
 
-from boiler_ctrl import topics
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import RecordingError
-from boiler_ctrl.history import NS_PER_S
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import RecordingError
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.io.msgtypes import typestore
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import DataError
-from boiler_ctrl.history import PlantHistory
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.history import PlantHistory
 
 
 def load_history(catalog: Catalog, bag: str | Path | None = None, csv: str | Path | None = None) -> PlantHistory:

@@ -1,1 +1,4 @@
-"""The ROS 2 shell: one node per module, each a thin layer over the pure core."""
+"""The ROS 2 shell: one node per file, each with a ``main()`` and a console script, plus the
+launcher. Each callback is message -> core record -> pure function -> message. Imports ``core``,
+``io`` and ``twin``; the only layer below the command line that imports rclpy.
+"""

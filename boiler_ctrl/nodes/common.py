@@ -13,7 +13,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.core.errors import BoilerCtrlError
 
 # Frames, predictions, solutions and commands: reliable, a short queue (a late tick is useless).
 TICK_QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)

@@ -8,12 +8,12 @@ import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, Prediction, SetpointCommand, Solution
 from builtin_interfaces.msg import Time
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import DataError
-from boiler_ctrl.history import NS_PER_S
-from boiler_ctrl.predictor import AffinePrediction
-from boiler_ctrl.qp import QPSolution
-from boiler_ctrl.setpoint import Decision
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.gate import Decision
+from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.predictor import AffinePrediction
+from boiler_ctrl.core.qp import QPSolution
 
 QUALITY_GOOD = PlantFrame.QUALITY_GOOD
 

@@ -24,10 +24,10 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.nodes.common import EXIT_REFUSED
 from boiler_ctrl.nodes.source import FrameSource
-from boiler_ctrl.paths import config_dir
 
 
 @dataclass(frozen=True)

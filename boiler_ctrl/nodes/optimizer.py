@@ -12,15 +12,15 @@ import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, Prediction, Solution
 from rclpy.node import Node
 
-from boiler_ctrl import topics
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.config import load_config
-from boiler_ctrl.errors import BoilerCtrlError
-from boiler_ctrl.model import load_model
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.model import load_model
+from boiler_ctrl.core.predictor import AffineModel
+from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 from boiler_ctrl.nodes.common import TICK_QOS, declare, now_ns, run
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns
-from boiler_ctrl.predictor import AffineModel
-from boiler_ctrl.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 
 FRAMES_KEPT = 8
 

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from boiler_ctrl_msgs.msg import SetpointCommand
 
-from boiler_ctrl import topics
+from boiler_ctrl.core import topics
 from boiler_ctrl.nodes.common import TICK_QOS, declare, run
 from boiler_ctrl.nodes.source import FrameSource
 from boiler_ctrl.twin.plant import BoilerTwin

@@ -16,18 +16,19 @@ import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo
 from rclpy.node import Node
 
-from boiler_ctrl import __version__, topics
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.compensator import ErrorCompensator, load_state, save_state
-from boiler_ctrl.config import load_config
-from boiler_ctrl.errors import BoilerCtrlError, ModelError
-from boiler_ctrl.features import usable_mask
-from boiler_ctrl.hashing import canonical_json
-from boiler_ctrl.model import model_from_json_text
+from boiler_ctrl import __version__
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.compensator import ErrorCompensator, load_state, save_state
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.errors import BoilerCtrlError, ModelError
+from boiler_ctrl.core.features import usable_mask
+from boiler_ctrl.core.hashing import canonical_json
+from boiler_ctrl.core.model import model_from_json_text
+from boiler_ctrl.core.predictor import OnlinePredictor
+from boiler_ctrl.core.validation import FrameValidator, InputState, ValidatedFrame
 from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
 from boiler_ctrl.nodes.convert import prediction_to_msg, stamp_ns, time_msg
-from boiler_ctrl.predictor import OnlinePredictor
-from boiler_ctrl.validation import FrameValidator, InputState, ValidatedFrame
 
 
 class PredictorNode(Node):

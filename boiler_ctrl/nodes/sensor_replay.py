@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.io.source import load_history
 from boiler_ctrl.nodes.common import declare, run
 from boiler_ctrl.nodes.source import FrameSource

@@ -18,14 +18,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import String
 
-from boiler_ctrl import topics
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.config import load_config
-from boiler_ctrl.errors import BoilerCtrlError
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.io.recording import Recorder, run_attachments
 from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
 from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, stamp_ns, time_msg
-from boiler_ctrl.recording import Recorder, run_attachments
-from boiler_ctrl.setpoint import Mode, SetpointGate
 
 # Every topic of the graph, recorded as received.
 RECORDED = (

@@ -22,9 +22,9 @@ from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from boiler_ctrl import topics
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, declare
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 

@@ -1,1 +1,3 @@
-"""The digital-twin boiler: a simulated coal-fired unit under its base control."""
+"""The digital-twin boiler (a simulated coal-fired unit under its base control), its history, and
+the ROS-free closed loop of the core controller around it. Imports ``core`` only.
+"""

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import ConfigError
-from boiler_ctrl.history import NS_PER_S
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.history import NS_PER_S
 
 ZONE_KIND, O2_KIND, FEED_KIND, THROTTLE_KIND = "zone_temperature", "flue_o2", "coal_feed", "air_throttle"
 AIR_PER_COAL_STOICH = 7.6  # t of air per t of coal at lambda = 1

@@ -6,9 +6,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from boiler_ctrl.catalog import Catalog
-from boiler_ctrl.errors import ConfigError
-from boiler_ctrl.history import PlantHistory
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 
 

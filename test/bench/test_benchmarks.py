@@ -7,9 +7,9 @@ import json
 import numpy as np
 
 from boiler_ctrl.bench import optimizer, prediction
-from boiler_ctrl.config import load_config
-from boiler_ctrl.features import DataType
-from boiler_ctrl.training import fit_models, grid_search, split_rows
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.features import DataType
+from boiler_ctrl.core.training import fit_models, grid_search, split_rows
 from boiler_ctrl.twin.simulate import simulate_history
 
 

@@ -8,10 +8,10 @@ import pytest
 from mcap.reader import make_reader
 from rosbags.rosbag2 import Reader
 
-from boiler_ctrl.errors import DataError, RecordingError
+from boiler_ctrl.core.errors import DataError, RecordingError
+from boiler_ctrl.core.topics import PLANT_FRAME, PLANT_FRAME_TYPE
 from boiler_ctrl.io.bag import read_history_bag, write_history_bag
 from boiler_ctrl.io.msgtypes import typestore
-from boiler_ctrl.topics import PLANT_FRAME, PLANT_FRAME_TYPE
 from boiler_ctrl.twin.simulate import simulate_history
 
 

@@ -5,8 +5,9 @@ import csv
 import numpy as np
 import pytest
 
-from boiler_ctrl.errors import DataError
-from boiler_ctrl.io.historian_csv import iso_from_ns, ns_from_iso, read_history_csv, write_history_csv
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.history import iso_from_ns, ns_from_iso
+from boiler_ctrl.io.historian_csv import read_history_csv, write_history_csv
 from boiler_ctrl.twin.simulate import simulate_history
 
 
@@ -57,7 +58,7 @@ def test_bad_timestamp_and_value_name_the_line(catalog, tmp_path):
 
 
 def test_historian_bad_value_markers_become_bad_values_and_leave_only_their_rows_out(catalog, tmp_path):
-    from boiler_ctrl.features import usable_mask
+    from boiler_ctrl.core.features import usable_mask
 
     history = simulate_history(catalog, 0.5, seed=4)
     path = write_history_csv(tmp_path / "h.csv", history)

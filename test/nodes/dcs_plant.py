@@ -26,8 +26,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.history import NS_PER_S
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.twin.plant import BoilerTwin
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for test.foreign_plant

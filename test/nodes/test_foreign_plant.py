@@ -11,10 +11,10 @@ import numpy as np
 import yaml
 
 from boiler_ctrl.audit import EXIT_VERIFIED, audit_run
-from boiler_ctrl.catalog import load_catalog
-from boiler_ctrl.cli import main as cli
-from boiler_ctrl.config import load_config
-from boiler_ctrl.demo import commands_outside_limits
+from boiler_ctrl.commands.cli import main as cli
+from boiler_ctrl.commands.demo import commands_outside_limits
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.config import load_config
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 from test import foreign_plant

@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from boiler_ctrl import topics
-from boiler_ctrl.config import load_config
-from boiler_ctrl.demo import commands_outside_limits
+from boiler_ctrl.commands.demo import commands_outside_limits
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.config import load_config
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 
@@ -101,7 +101,7 @@ def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
     command = [
         sys.executable,
         "-m",
-        "boiler_ctrl.cli",
+        "boiler_ctrl.commands.cli",
         "run",
         "--source",
         "sim",

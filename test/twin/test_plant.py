@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from boiler_ctrl.catalog import catalog_from_document
-from boiler_ctrl.errors import ConfigError
+from boiler_ctrl.core.catalog import catalog_from_document
+from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 from boiler_ctrl.twin.simulate import simulate_history
 from test.conftest import small_catalog_document

@@ -1,0 +1,58 @@
+"""``boiler-ctrl audit RUN_DIR``: prove every setpoint of a recording from the recording alone.
+
+A pipeline of named steps, each in its own module:
+
+1. ``scan``: every file of the run, every message decoded (a crash-cut MCAP is read directly, up
+   to its last complete message); restarts of the recorder and how the recording ended;
+2. ``identity``: catalog, configuration and model from the attachments, checked against what the
+   running controller announced on /controller/run_info;
+3. and 4. ``replay``: the recorded frames through a fresh predictor (re-derive predictions), each
+   recorded prediction through a fresh OSQP controller (re-solve);
+5. ``commands``: every decision follows from its solution and mode; every command inside bounds,
+   move limits and sums of the frame it answers, equal to its solution;
+6. ``completeness``: where the frames skip ticks;
+7. ``report``: verdict, KPIs and the series for ``html``'s pictures.
+
+Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from boiler_ctrl.audit.commands import CommandCheck
+from boiler_ctrl.audit.completeness import check_completeness, frame_gaps
+from boiler_ctrl.audit.html import write_html
+from boiler_ctrl.audit.identity import check_announcements, load_identity
+from boiler_ctrl.audit.replay import Replay
+from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
+from boiler_ctrl.audit.scan import scan_recording
+from boiler_ctrl.audit.ticks import group_ticks
+from boiler_ctrl.core.features import usable_mask
+from boiler_ctrl.core.kpis import plant_kpis
+
+__all__ = ["EXIT_FAILED", "EXIT_GAPS", "EXIT_VERIFIED", "AuditReport", "audit_run", "write_html"]
+
+
+def audit_run(run_dir: Path) -> AuditReport:
+    """Audit one recording. Raises RecordingError only when there is no MCAP to read at all."""
+    run_dir = Path(run_dir)
+    report = AuditReport(run_dir=str(run_dir))
+    recording = scan_recording(report, run_dir)
+    identity = load_identity(report, recording.attachments)
+    if identity is None:
+        return report
+    check_announcements(report, recording.messages, identity)
+    ticks = group_ticks(recording.messages)
+    gaps = frame_gaps(ticks, identity.catalog.tick_s)
+    replay = Replay(report, identity, gaps)
+    replay.run(ticks)
+    commands = CommandCheck(report, identity, replay.builder, replay.frame_values)
+    commands.run(ticks)
+    check_completeness(report, gaps)
+    running = [v for v in replay.frame_values.values() if usable_mask(v, identity.catalog)[0]]
+    report.kpis = plant_kpis(identity.catalog, np.array(running)) if running else {}
+    report.series = {"catalog": identity.catalog, **replay.series, **commands.series}
+    return report

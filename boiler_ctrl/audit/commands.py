@@ -1,0 +1,116 @@
+"""Step 5, check commands: every tick's decision follows from its recorded solution and mode, and
+every published command lies inside bounds, move limits and sums of the frame it answers, was
+published in mode ON and equals the solution it came from. A tick that published nothing must
+say why."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.audit.identity import Identity
+from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.ticks import Key, Tick
+from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.qp import QPBuilder, TickProblem
+
+BOUND_TOL = 1e-9
+
+
+class CommandCheck:
+    """Goes through the ticks in order (mode changes are read off the decisions as they come)."""
+
+    def __init__(
+        self, report: AuditReport, identity: Identity, builder: QPBuilder, frame_values: Mapping[Key, np.ndarray]
+    ) -> None:
+        self.report, self.identity, self.builder, self.frame_values = report, identity, builder, frame_values
+        catalog = identity.catalog
+        self.u_cols = catalog.columns(catalog.controllables)
+        self.gate = SetpointGate(catalog, identity.config.max_move_per_tick, Mode.ON)
+        self.last_mode: int | None = None
+        self.series: dict[str, list[Any]] = {"command_stamps": [], "commands": []}
+
+    def run(self, ticks: Iterable[Tick]) -> None:
+        for tick in ticks:
+            if tick.decision is not None:
+                self._decision(tick)
+            if tick.command is not None:
+                self._command(tick)
+
+    def _decision(self, tick: Tick) -> None:
+        msg, report, where = tick.decision, self.report, iso_from_ns(tick.stamp_ns)
+        if self.last_mode is not None and msg.mode != self.last_mode:
+            report.mode_changes.append(f"{where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
+        self.last_mode = int(msg.mode)
+        published = len(msg.values) > 0
+        label = "published" if published else (msg.reason.split(":")[0] or "no reason")
+        report.status_counts[label] = report.status_counts.get(label, 0) + 1
+        if not published and not msg.reason:
+            report.failures.append(f"tick {where}: nothing published and no reason recorded")
+        solution, answered = tick.solution, self.frame_values.get(tick.key)
+        if solution is None or answered is None:
+            if published:
+                (report.gaps if report.interrupted else report.failures).append(
+                    f"tick {where}: a command whose solution or frame is not in the recording"
+                )
+            return
+        self.gate.mode = Mode(msg.mode)
+        expected = self.gate.decide(
+            np.asarray(solution.values),
+            bool(solution.accepted),
+            solution.reason,
+            tick.stamp_ns,
+            tick.stamp_ns,
+            answered[self.u_cols],
+        )
+        if expected.publish != published:
+            what = (
+                f"decision published={published} ({msg.reason}), the gate on the recorded solution says "
+                f"{expected.publish} ({expected.reason})"
+            )
+            if not published and report.interrupted:
+                report.gaps.append(f"tick {where}: {what}; a restarted node refuses until it has seen a frame")
+            else:
+                report.differ(tick.stamp_ns, what)
+
+    def _command(self, tick: Tick) -> None:
+        self.report.commands += 1
+        check_command(self.report, tick.command, tick.stamp_ns, self.frame_values.get(tick.key), tick.solution, self)
+        self.series["command_stamps"].append(tick.stamp_ns)
+        self.series["commands"].append(np.asarray(tick.command.values, dtype=float))
+
+
+def check_command(
+    report: AuditReport, msg: Any, source: int, frame: np.ndarray | None, solution: Any, check: CommandCheck
+) -> None:
+    """Mode ON, catalog names, inside bounds always; with its frame, inside move limits and sums
+    too, and equal to its solution. A command whose frame was lost in a crash is a gap (it cannot
+    be fully checked), anywhere else a failure."""
+    catalog, builder = check.identity.catalog, check.builder
+    where = f"command at {iso_from_ns(source)}"
+    values = np.asarray(msg.values, dtype=float)
+    if msg.mode != Mode.ON:
+        report.failures.append(f"{where}: published in mode {Mode(msg.mode).name}, only ON may command")
+    if tuple(msg.names) != catalog.controllables or values.shape != (len(catalog.controllables),):
+        report.failures.append(f"{where}: names or length differ from the catalog's controllables")
+        return
+    outside = np.flatnonzero(
+        (values < catalog.controllable_lower - BOUND_TOL) | (values > catalog.controllable_upper + BOUND_TOL)
+    )
+    if outside.size:
+        k = int(outside[0])
+        report.failures.append(f"{where}: outside limits: {catalog.controllables[k]} = {values[k]:.6g} outside bounds")
+    if frame is None:
+        (report.gaps if report.interrupted else report.failures).append(f"{where}: answers no recorded frame")
+        return
+    # the limits depend on the frame alone (current values, the signals sums follow), not on the
+    # prediction, so a command is checked in full even when its prediction is not in the recording
+    problem = TickProblem(np.zeros(len(catalog.targets)), frame[check.u_cols], frame)
+    why = builder.verify(values, problem, builder.bounds(problem))
+    if why and not outside.size:
+        report.failures.append(f"{where}: outside limits: {why}")
+    if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
+        report.failures.append(f"{where}: differs from the solution it answers")

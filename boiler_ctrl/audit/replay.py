@@ -1,0 +1,198 @@
+"""Steps 3 and 4: re-derive every prediction and re-solve every tick, each stage from the recorded
+input of that stage.
+
+The recorded frames go, in recorded order, through a fresh input validator, predictor and
+compensator built from the recorded model and configuration (the recorder's clock standing for
+"now"); each recorded prediction must match to ``PREDICTION_TOL`` (relative). Each recorded
+solution is re-solved by a fresh OSQP controller from the recorded prediction and frame: its values
+must match to ``SOLUTION_TOL_MOVES`` of a move limit, or be feasible and as good to
+``OBJECTIVE_TOL`` (flat optima exist, and warm starts differ after a restart).
+
+After a predictor restart the compensation came from a state file the recording does not hold,
+so from there on only the model part of each prediction is re-derived.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Iterable
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.audit.identity import Identity
+from boiler_ctrl.audit.report import OBJECTIVE_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
+from boiler_ctrl.audit.ticks import Key, Tick
+from boiler_ctrl.core.features import usable_mask
+from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor
+from boiler_ctrl.core.qp import OsqpController, TickProblem, objective_value
+from boiler_ctrl.core.validation import FrameValidator, InputState
+
+# solver statuses of a recorded fallback that a replay may well solve: holding is always allowed
+SOLVER_GAVE_UP = ("max_iter", "time_limit", "solver_error")
+
+
+class Replay:
+    """Feeds the ticks through the controller's core once; :attr:`frame_values` and the series are
+    what the later steps read.
+
+    Args:
+        gaps_before: ticks whose frame follows a gap in the frames the predictor saw.
+    """
+
+    def __init__(self, report: AuditReport, identity: Identity, gaps_before: Collection[Key]) -> None:
+        catalog, config, model = identity.catalog, identity.config, identity.model
+        self.report, self.identity, self.gaps_before = report, identity, gaps_before
+        self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
+        self.controller = OsqpController(config, catalog, self.predictor.affine.gain, model.validity)
+        self.builder = self.controller.builder
+        self.validator = FrameValidator(catalog, config.inputs)
+        self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+        self.frame_values: dict[Key, np.ndarray] = {}  # validated values as the controller used them
+        self.series: dict[str, list[Any]] = {"stamps": [], "predicted": [], "actual": [], "objective": []}
+        self._recomputed: dict[Key, AffinePrediction | None] = {}
+        self._problems: dict[Key, TickProblem] = {}
+        self._pending_offset: np.ndarray | None = None
+        self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
+        self._after_restart = False
+
+    def run(self, ticks: Iterable[Tick]) -> None:
+        for tick in ticks:
+            if tick.frame is not None:
+                self._frame(tick) if tick.seen_by_predictor else self._unseen_frame(tick)
+            if tick.prediction is not None:
+                self._prediction(tick)
+            if tick.solution is not None:
+                self._solution(tick)
+
+    def _frame(self, tick: Tick) -> None:
+        msg = tick.frame
+        quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
+        # the same validation the predictor ran, with the recorder's clock as "now"
+        checked = self.validator.check(
+            tuple(msg.names), np.asarray(msg.values, dtype=float), quality, tick.stamp_ns, tick.frame_log_ns
+        )
+        values = checked.values
+        if tick.key in self.gaps_before and self.report.restarts:
+            # frames lost while the recorder restarted: the predictor saw them, the replay cannot
+            self._after_restart = True
+        self.frame_values[tick.key] = values
+        if self._pending_offset is not None and np.isfinite(values).all():
+            self.series["stamps"].append(tick.stamp_ns)
+            self.series["predicted"].append(self.predictor.affine.gain @ values[self.u_cols] + self._pending_offset)
+            self.series["actual"].append(values[self.y_cols])
+        usable = checked.state is InputState.GOOD and bool(usable_mask(values, self.identity.catalog)[0])
+        prediction = self.predictor.observe(tick.stamp_ns, values, usable)
+        self._recomputed[tick.key] = prediction
+        self._pending_offset = prediction.offset if prediction is not None else None
+        self.report.ticks += 1
+
+    def _unseen_frame(self, tick: Tick) -> None:
+        """A frame the predictor never saw: the replay must not see it either, exactly as the
+        predictor did not; its values still count for the command checks and the KPIs."""
+        self.frame_values[tick.key] = np.asarray(tick.frame.values, dtype=float)
+        self.report.ticks += 1
+
+    def _restarted(self, node: str, instance: str) -> bool:
+        """Whether a message from ``node`` comes from a new instance (a restarted node)."""
+        previous, self._instances[node] = self._instances[node], instance
+        return previous is not None and previous != instance
+
+    def _prediction(self, tick: Tick) -> None:
+        msg, report = tick.prediction, self.report
+        if self._restarted("predictor", msg.header.frame_id):
+            self._after_restart = True
+            report.restarts.append(
+                f"predictor restarted ({msg.header.frame_id}); compensation taken as recorded from there on"
+            )
+        if tick.key not in self._recomputed:
+            if report.interrupted:
+                report.gaps.append(f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut")
+            else:
+                report.differ(tick.stamp_ns, "prediction for a frame that is not in the recording")
+            return
+        ours = self._recomputed[tick.key]
+        recorded_offset = np.asarray(msg.offset, dtype=float)
+        if ours is None:
+            if msg.valid and not self._after_restart:
+                report.differ(
+                    tick.stamp_ns, "recorded a prediction where the replay has none (window or unusable frame)"
+                )
+        elif not msg.valid:
+            if not self._after_restart:
+                report.differ(tick.stamp_ns, f"recorded no prediction ({msg.reason}) where the replay has one")
+        else:
+            self._compare_prediction(tick, ours, recorded_offset)
+        if msg.valid:
+            frame = self.frame_values[tick.key]
+            # each stage is re-derived from the recorded input of that stage
+            self._problems[tick.key] = TickProblem(recorded_offset, frame[self.u_cols], frame)
+
+    def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
+        compensation = np.asarray(tick.prediction.compensation)
+        if self._after_restart:
+            recorded, replay = recorded_offset - compensation, ours.model_offset
+            same = _close(recorded, replay, PREDICTION_TOL)
+        else:
+            recorded, replay = recorded_offset, ours.offset
+            same = _close(recorded, replay, PREDICTION_TOL) and _close(compensation, ours.compensation, PREDICTION_TOL)
+        if not same:
+            worst = int(np.argmax(np.abs(recorded - replay)))
+            self.report.differ(
+                tick.stamp_ns,
+                f"prediction of {self.identity.catalog.targets[worst]}: recorded offset {recorded[worst]:.9g}, "
+                f"replay {replay[worst]:.9g}",
+            )
+
+    def _solution(self, tick: Tick) -> None:
+        msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
+        if self._restarted("optimizer", msg.header.frame_id):
+            report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
+        problem = self._problems.get(tick.key)
+        if problem is None:
+            if msg.accepted and tick.prediction is None:
+                # the recorder missed the prediction (a node restarting and DDS matching anew):
+                # this tick cannot be re-derived, but its command is still checked
+                report.gaps.append(f"solution at {where} whose prediction is not in the recording")
+            elif msg.accepted and report.restarts:
+                report.gaps.append(f"solution at {where} whose prediction was lost in a restart")
+            elif msg.accepted:
+                report.differ(tick.stamp_ns, "an accepted solution without a valid prediction")
+            return
+        ours = self.controller.solve(problem)
+        if bool(msg.accepted) != ours.accepted:
+            if ours.accepted and msg.status in SOLVER_GAVE_UP:
+                report.gaps.append(f"solver fallback at {where} ({msg.reason}) where a replay solves")
+            else:
+                report.differ(
+                    tick.stamp_ns,
+                    f"solution accepted={msg.accepted} ({msg.reason}), replay accepted={ours.accepted} ({ours.reason})",
+                )
+        elif ours.accepted:
+            self._compare_solution(tick, problem, ours.values, ours.objective)
+            self.series["objective"].append((tick.stamp_ns, float(msg.objective)))
+
+    def _compare_solution(self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float) -> None:
+        msg, builder, config = tick.solution, self.builder, self.identity.config
+        recorded_u = np.asarray(msg.values, dtype=float)
+        moves = np.abs(recorded_u - values) / np.maximum(config.max_move_per_tick, 1e-12)
+        recorded_objective = objective_value(
+            config, builder.gain @ recorded_u + problem.offset, recorded_u, problem.u_now
+        )
+        feasible = builder.verify(recorded_u, problem, builder.bounds(problem)) == ""
+        as_good = feasible and abs(recorded_objective - objective) <= OBJECTIVE_TOL * max(1.0, abs(objective))
+        if moves.max() > SOLUTION_TOL_MOVES and not as_good:
+            j = int(np.argmax(moves))
+            self.report.differ(
+                tick.stamp_ns,
+                f"solution {self.identity.catalog.controllables[j]}: recorded {msg.values[j]:.9g}, replay {values[j]:.9g}",
+            )
+        elif abs(msg.objective - recorded_objective) > OBJECTIVE_TOL * max(1.0, abs(recorded_objective)):
+            self.report.differ(
+                tick.stamp_ns,
+                f"objective recorded {msg.objective:.9g}, the recorded values give {recorded_objective:.9g}",
+            )
+
+
+def _close(a: np.ndarray, b: np.ndarray, rel: float) -> bool:
+    return bool(np.all(np.abs(a - b) <= rel * np.maximum(1.0, np.abs(b))))

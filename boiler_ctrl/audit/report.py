@@ -1,0 +1,77 @@
+"""The audit's report: what each step found, the verdict and exit status, the series for pictures."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from boiler_ctrl.core.history import iso_from_ns
+
+PREDICTION_TOL = 1e-9  # relative, per value
+SOLUTION_TOL_MOVES = 1e-3  # in units of each controllable's move limit
+OBJECTIVE_TOL = 1e-4  # relative to the objective (at least 1)
+EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
+
+
+@dataclass
+class AuditReport:
+    run_dir: str
+    ending: str = ""
+    complete: bool = False
+    failures: list[str] = field(default_factory=list)
+    gaps: list[str] = field(default_factory=list)
+    mode_changes: list[str] = field(default_factory=list)
+    restarts: list[str] = field(default_factory=list)
+    first_difference: str = ""
+    ticks: int = 0
+    commands: int = 0
+    status_counts: dict[str, int] = field(default_factory=dict)
+    kpis: dict[str, float] = field(default_factory=dict)
+    tolerances: dict[str, float] = field(
+        default_factory=lambda: {
+            "prediction_relative": PREDICTION_TOL,
+            "solution_moves": SOLUTION_TOL_MOVES,
+            "objective_relative": OBJECTIVE_TOL,
+        }
+    )
+    series: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    @property
+    def interrupted(self) -> bool:
+        """A node restarted or the recording was cut: some ticks cannot be proven in full."""
+        return bool(self.restarts) or not self.complete
+
+    def differ(self, stamp_ns: int, what: str) -> None:
+        """The re-decision disagrees with the recording at this tick (the first one is kept apart)."""
+        if not self.first_difference:
+            self.first_difference = f"tick {iso_from_ns(stamp_ns)}: {what}"
+        self.failures.append(f"re-decision differs at {iso_from_ns(stamp_ns)}: {what}")
+
+    @property
+    def verdict(self) -> str:
+        if self.failures:
+            return "FAILED"
+        return "VERIFIED_WITH_GAPS" if (self.gaps or self.restarts or not self.complete) else "VERIFIED"
+
+    @property
+    def exit_code(self) -> int:
+        return {"VERIFIED": EXIT_VERIFIED, "VERIFIED_WITH_GAPS": EXIT_GAPS}.get(self.verdict, EXIT_FAILED)
+
+    def document(self) -> dict[str, Any]:
+        return {
+            "run_dir": self.run_dir,
+            "verdict": self.verdict,
+            "exit_code": self.exit_code,
+            "recording_ending": self.ending,
+            "recording_complete": self.complete,
+            "failures": self.failures,
+            "first_difference": self.first_difference,
+            "gaps": self.gaps,
+            "mode_changes": self.mode_changes,
+            "restarts": self.restarts,
+            "ticks": self.ticks,
+            "commands": self.commands,
+            "ticks_per_status": self.status_counts,
+            "kpis": self.kpis,
+            "tolerances": self.tolerances,
+        }

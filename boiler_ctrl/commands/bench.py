@@ -1,0 +1,126 @@
+"""``boiler-ctrl bench ...``: each benchmark writes results.json and results.md to --out and shows them."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from boiler_ctrl.commands.common import add_history_source, show_results
+from boiler_ctrl.commands.progress import progress_bar
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.model import load_model
+from boiler_ctrl.io.source import load_history
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    bench = sub.add_parser("bench", help="benchmarks: each writes results.json and results.md to --out")
+    bench_sub = bench.add_subparsers(dest="bench", required=True, metavar="BENCH")
+    twin = bench_sub.add_parser("twin", help="time a 65-day twin simulation (target: under 10 s)")
+    twin.add_argument("--out", required=True, help="folder for results.json and results.md")
+    twin.add_argument("--days", type=float, default=65.0)
+    twin.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    twin.set_defaults(handler=_twin)
+    pred = bench_sub.add_parser(
+        "prediction", help="the paper's Table 2 (model x data type), the compensation window study, zone-1 plot"
+    )
+    add_history_source(pred)
+    pred.add_argument("--out", required=True, help="folder for results.json, results.md and the pictures")
+    pred.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    pred.set_defaults(handler=_prediction)
+    opt = bench_sub.add_parser("optimizer", help="the paper's Table 3: OSQP against IPC, SQP, DE, PSO and GA per tick")
+    add_history_source(opt)
+    opt.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    opt.add_argument("--out", required=True, help="folder for results.json, results.md and the picture")
+    opt.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    opt.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
+    opt.add_argument("--heuristic-ticks", type=int, default=1, help="ticks given to DE, PSO and GA (default 1)")
+    opt.add_argument(
+        "--heuristic-budget-s",
+        type=float,
+        help="wall-clock budget per heuristic tick (default: the tick interval, as in the paper; 5 for a quick run)",
+    )
+    opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
+    opt.set_defaults(handler=_optimizer)
+    bench_train = bench_sub.add_parser("training", help="time training (search included) and one run-time prediction")
+    add_history_source(bench_train)
+    bench_train.add_argument("--out", required=True, help="folder for results.json and results.md")
+    bench_train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    bench_train.set_defaults(handler=_training)
+    graph = bench_sub.add_parser("graph", help="graph latency, ticks per second (one process and per node), memory")
+    graph.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    graph.add_argument("--out", required=True, help="folder for results.json and results.md")
+    graph.add_argument("--days", type=float, default=7.0, help="plant days for the as-fast-as-possible run")
+    graph.set_defaults(handler=_graph)
+    bench_audit = bench_sub.add_parser(
+        "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
+    )
+    bench_audit.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    bench_audit.add_argument("--out", required=True, help="folder for results.json and results.md")
+    bench_audit.add_argument("--days", type=float, default=65.0)
+    bench_audit.set_defaults(handler=_audit)
+
+
+def _twin(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import twin
+
+    results = twin.run(load_catalog(args.catalog), Path(args.out), days=args.days)
+    show_results(args.out)
+    return 0 if results["meets_target"] else 1
+
+
+def _prediction(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import prediction
+
+    catalog = load_catalog(args.catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    with progress_bar(11, "models") as advance:
+        prediction.run(history, catalog, Path(args.out), progress=advance)
+    show_results(args.out)
+    return 0
+
+
+def _optimizer(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import optimizer
+
+    catalog = load_catalog(args.catalog)
+    config = load_config(catalog, args.config)
+    model = load_model(Path(args.models), catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    results = optimizer.run(
+        history,
+        catalog,
+        config,
+        model,
+        Path(args.out),
+        slsqp_every=args.slsqp_every,
+        heuristic_ticks=args.heuristic_ticks,
+        heuristic_budget_s=args.heuristic_budget_s,
+    )
+    show_results(args.out)
+    return 0 if all(results["targets"].values()) else 1
+
+
+def _training(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import training
+
+    catalog = load_catalog(args.catalog)
+    results = training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
+    show_results(args.out)
+    return 0 if all(results["targets"].values()) else 1
+
+
+def _graph(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import graph
+
+    results = graph.run(Path(args.models), Path(args.out), days=args.days)
+    show_results(args.out)
+    return 0 if all(results["targets"].values()) else 1
+
+
+def _audit(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import audit
+
+    results = audit.run(Path(args.models), Path(args.out), days=args.days)
+    show_results(args.out)
+    return 0 if results["meets_target"] else 1

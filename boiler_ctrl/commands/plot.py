@@ -1,0 +1,76 @@
+"""``boiler-ctrl plot``: pictures of plant history (matplotlib, Agg backend: no screen needed)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog, load_catalog
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.history import NS_PER_S, PlantHistory
+from boiler_ctrl.io.source import load_history
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    plot = sub.add_parser("plot", help="draw signals of a bag or CSV over time as a PNG")
+    plot.add_argument("bag", nargs="?", help="bag directory")
+    plot.add_argument("--csv", help="historian CSV instead of a bag")
+    plot.add_argument("--out", required=True, help="PNG file to write")
+    plot.add_argument(
+        "--signals",
+        action="append",
+        help="comma-separated signals for one panel (repeatable); default: zone temperatures, O2, load",
+    )
+    plot.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    plot.set_defaults(handler=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    catalog = load_catalog(args.catalog)
+    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    panels = [tuple(p.split(",")) for p in args.signals] if args.signals else default_plot_groups(catalog)
+    print(plot_history(history, catalog, args.out, panels))
+    return 0
+
+
+def default_plot_groups(catalog: Catalog) -> list[tuple[str, ...]]:
+    """Zone temperatures, O2 sides and load, when the catalog has them."""
+    groups = [catalog.groups[g].members for g in ("zone_temperatures", "flue_o2") if g in catalog.groups]
+    load = catalog.of_kind("load")
+    if load:
+        groups.append(load)
+    return groups or [catalog.targets]
+
+
+def plot_history(history: PlantHistory, catalog: Catalog, out: Path, panels: Sequence[Sequence[str]]) -> Path:
+    """One panel per group of signals, against plant time in days. Raises DataError on unknown names."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    unknown = [n for panel in panels for n in panel if n not in catalog.index]
+    if unknown:
+        raise DataError(f"unknown signals {unknown} (catalog {catalog.source})")
+    days = (history.stamps_ns - history.stamps_ns[0]) / (86_400 * NS_PER_S)
+    segments = history.segment_ids(catalog.tick_s)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(12, 2.6 * len(panels)), sharex=True, squeeze=False)
+    for ax, panel in zip(axes[:, 0], panels, strict=True):
+        for name in panel:
+            # a gap (outage, missing rows) is drawn as a break, not a straight line across it
+            y = history.column(name).astype(float).copy()
+            y[np.concatenate([np.diff(segments) > 0, [False]])] = np.nan
+            ax.plot(days, y, lw=0.7, label=name)
+        ax.set_ylabel(catalog.signal(panel[0]).unit)
+        ax.legend(loc="upper right", fontsize=7, ncol=min(len(panel), 6))
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("plant time (days)")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,138 @@
+"""Run-time prediction: from the latest frames, the next tick's targets as an affine map of the
+controllables (the paper's "symbolic expression"), with error compensation. numpy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.compensator import DEFAULT_WINDOW, ErrorCompensator
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.model import LinearModelSet
+
+
+@dataclass(frozen=True)
+class AffinePrediction:
+    """``targets(u) = gain @ u + offset`` for the next tick; ``offset`` includes ``compensation``.
+
+    ``predicted`` is that map at ``u_now`` (holding the current controllables).
+    Shapes: gain (targets, controllables), the rest (targets,) except u_now (controllables,).
+    """
+
+    source_stamp_ns: int
+    gain: np.ndarray
+    offset: np.ndarray
+    compensation: np.ndarray
+    u_now: np.ndarray
+
+    @property
+    def predicted(self) -> np.ndarray:
+        return np.asarray(self.gain @ self.u_now + self.offset)
+
+    @property
+    def model_offset(self) -> np.ndarray:
+        return np.asarray(self.offset - self.compensation)
+
+
+class AffineModel:
+    """A model's weights split into the controllable part (constant gain) and the rest."""
+
+    def __init__(self, model: LinearModelSet, catalog: Catalog) -> None:
+        model.check_catalog(catalog)
+        n_u = len(model.layout.controllables)
+        self.model = model
+        self.window = model.layout.window
+        self.gain = np.ascontiguousarray(model.weights[:, :n_u])
+        self.gain.setflags(write=False)
+        self._rest = np.ascontiguousarray(model.weights[:, n_u:])
+        self._rows, self._cols = model.layout.lag_columns(catalog)
+        self.u_cols = catalog.columns(catalog.controllables)
+        self.target_cols = catalog.columns(catalog.targets)
+
+    def offset(self, frames: np.ndarray) -> np.ndarray:
+        """``frames``: (window, signals), oldest first, catalog order -> model offset (targets,)."""
+        return np.asarray(self._rest @ frames[self._rows, self._cols] + self.model.intercepts)
+
+
+class OnlinePredictor:
+    """Feeds frames one at a time; keeps the lag window, the compensator and the pending prediction.
+
+    The compensator is reset when frames stop being consecutive (a gap of more than
+    ``max_gap_ticks`` ticks, a stamp going backwards) or when the caller marks a frame unusable
+    (a trip, bad data): in both cases the old bias no longer applies and the window restarts.
+    """
+
+    def __init__(
+        self,
+        model: LinearModelSet,
+        catalog: Catalog,
+        compensation_window: int = DEFAULT_WINDOW,
+        max_gap_ticks: float = 1.5,
+        compensator: ErrorCompensator | None = None,
+    ) -> None:
+        self.affine = AffineModel(model, catalog)
+        self.catalog = catalog
+        self.compensator = compensator or ErrorCompensator(len(catalog.targets), compensation_window)
+        self._frames = np.zeros((self.affine.window, len(catalog.signals)))
+        self._filled = 0
+        self._last_stamp_ns: int | None = None
+        self._pending_model_offset: np.ndarray | None = None
+        self._max_gap_ns = max_gap_ticks * catalog.tick_s * NS_PER_S
+        self.last_error: np.ndarray | None = None
+
+    @property
+    def last_stamp_ns(self) -> int | None:
+        return self._last_stamp_ns
+
+    def break_window(self, reason: str) -> None:
+        """Forget the lag window, the pending prediction and the compensation."""
+        self._filled = 0
+        self._pending_model_offset = None
+        self.compensator.reset(reason)
+
+    def observe(self, stamp_ns: int, frame: np.ndarray, usable: bool = True) -> AffinePrediction | None:
+        """Take frame ``t`` (catalog order); return the prediction for ``t+1``, or None while the
+        window is still filling. Raises DataError on a frame of the wrong length.
+        """
+        frame = np.asarray(frame, dtype=float)
+        if frame.shape != (len(self.catalog.signals),):
+            raise DataError(
+                f"frame has {frame.shape[0]} values, catalog {self.catalog.source} has {len(self.catalog.signals)}"
+            )
+        if not usable:
+            self.break_window("unusable frame")
+            self._last_stamp_ns = stamp_ns
+            return None
+        if self._last_stamp_ns is not None:
+            step = stamp_ns - self._last_stamp_ns
+            if step <= 0:
+                self.break_window("stamp did not advance")
+            elif step > self._max_gap_ns:
+                self.break_window(f"gap of {step / NS_PER_S:.0f} s")
+        if self._pending_model_offset is not None:
+            # error of last tick's (uncompensated) model at the controllables really applied
+            actual_u = frame[self.affine.u_cols]
+            predicted = self.affine.gain @ actual_u + self._pending_model_offset
+            self.last_error = frame[self.affine.target_cols] - predicted
+            self.compensator.update(self.last_error)
+        self._last_stamp_ns = stamp_ns
+        self._frames = np.roll(self._frames, -1, axis=0)
+        self._frames[-1] = frame
+        self._filled = min(self._filled + 1, self.affine.window)
+        if self._filled < self.affine.window:
+            self._pending_model_offset = None
+            return None
+        model_offset = self.affine.offset(self._frames)
+        self._pending_model_offset = model_offset
+        compensation = self.compensator.compensation()
+        return AffinePrediction(
+            source_stamp_ns=stamp_ns,
+            gain=self.affine.gain,
+            offset=model_offset + compensation,
+            compensation=compensation,
+            u_now=frame[self.affine.u_cols],
+        )

@@ -1,0 +1,157 @@
+"""Input validation per frame and per signal, Profit-style: count consecutive bad reads per signal,
+shed to HOLD when a critical signal stays bad, resume only after a run of good frames.
+
+Frame-level faults (mismatched lengths, duplicate names, a stamp repeated, going backwards or too
+old) refuse the whole frame, which counts as a bad read of every critical signal. Signal-level
+faults: not finite, outside the catalog's valid range, flagged bad or stale by the source,
+missing from the frame, stuck (the same value for ``stuck_ticks`` frames; targets and measured
+signals only, since a setpoint may rightly stay put). Non-critical signals that are bad are held
+at their last good value, or drop the tick, as configured.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.config import InputPolicy
+from boiler_ctrl.core.history import NS_PER_S
+
+
+class InputState(enum.IntEnum):
+    """Numbers match ``Prediction.INPUT_*``."""
+
+    GOOD = 0  # use the frame
+    DEGRADED = 1  # drop this tick (no command), do not shed
+    SHED = 2  # critical input bad for too long: HOLD
+
+
+@dataclass(frozen=True)
+class ValidatedFrame:
+    values: np.ndarray  # catalog order, non-critical bad signals replaced by their last good value
+    state: InputState
+    reason: str  # empty when GOOD
+    bad: tuple[str, ...]  # signals bad in this frame
+
+
+class FrameValidator:
+    def __init__(self, catalog: Catalog, policy: InputPolicy) -> None:
+        self.catalog, self.policy = catalog, policy
+        n = len(catalog.names)
+        self.critical = np.zeros(n, dtype=bool)
+        self.critical[list(policy.critical)] = True
+        self.stuck_checked = np.array([s.role is not Role.CONTROLLABLE for s in catalog.signals])
+        self.bad_reads = np.zeros(n, dtype=np.int64)
+        self.same_count = np.zeros(n, dtype=np.int64)
+        self.previous = np.full(n, np.nan)
+        self.last_good = np.full(n, np.nan)
+        self.last_stamp_ns: int | None = None
+        self.shed = False
+        self.good_streak = 0
+
+    def check(
+        self,
+        names: tuple[str, ...],
+        values: np.ndarray,
+        quality: np.ndarray | None,
+        stamp_ns: int,
+        now_ns: int | None = None,
+    ) -> ValidatedFrame:
+        """Validate one frame as received (names and values in the sender's order)."""
+        catalog, n = self.catalog, len(self.catalog.names)
+        frame_fault = ""
+        if len(names) != len(values) or (quality is not None and len(quality) not in (0, len(names))):
+            frame_fault = f"mismatched lengths: {len(names)} names, {len(values)} values"
+        elif len(set(names)) != len(names):
+            frame_fault = "a signal name appears twice"
+        elif self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
+            frame_fault = "stamp repeated"
+        elif self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+            frame_fault = "stamp went backwards"
+        elif now_ns is not None and now_ns - stamp_ns > self.policy.max_age_s * NS_PER_S:
+            frame_fault = f"frame {(now_ns - stamp_ns) / NS_PER_S:.0f} s old (limit {self.policy.max_age_s:g} s)"
+        if frame_fault:
+            bad = self.critical.copy()
+            ordered = np.full(n, np.nan)
+            kinds = dict.fromkeys(np.flatnonzero(bad).tolist(), frame_fault)
+        else:
+            self.last_stamp_ns = stamp_ns
+            index = catalog.index
+            ordered = np.full(n, np.nan)
+            flags = np.zeros(n, dtype=np.uint8)
+            present = np.zeros(n, dtype=bool)
+            for k, name in enumerate(names):
+                i = index.get(name)
+                if i is not None:
+                    ordered[i] = float(values[k])
+                    present[i] = True
+                    if quality is not None and len(quality):
+                        flags[i] = quality[k]
+            kinds = {}
+            with np.errstate(invalid="ignore"):
+                finite = np.isfinite(ordered)
+                in_range = (ordered >= catalog.valid_min) & (ordered <= catalog.valid_max)
+            same = finite & (ordered == self.previous)
+            self.same_count = np.where(same, self.same_count + 1, 0)
+            self.previous = ordered.copy()
+            for i in range(n):
+                if not present[i]:
+                    kinds[i] = "missing from the frame"
+                elif not finite[i]:
+                    kinds[i] = "not a finite number"
+                elif not in_range[i]:
+                    kinds[i] = (
+                        f"{ordered[i]:.6g} outside the valid range [{catalog.valid_min[i]:g}, {catalog.valid_max[i]:g}]"
+                    )
+                elif flags[i]:
+                    kinds[i] = f"flagged by the source (quality {int(flags[i])})"
+                elif self.stuck_checked[i] and self.same_count[i] >= self.policy.stuck_ticks:
+                    kinds[i] = f"stuck at {ordered[i]:.6g} for {int(self.same_count[i]) + 1} frames"
+            bad = np.zeros(n, dtype=bool)
+            bad[list(kinds)] = True
+        self.bad_reads = np.where(bad, self.bad_reads + 1, 0)
+        good = ~bad
+        self.last_good[good] = ordered[good]
+        names_bad = tuple(catalog.names[i] for i in np.flatnonzero(bad))
+        critical_bad = np.flatnonzero(bad & self.critical)
+        over = [int(i) for i in critical_bad if self.bad_reads[i] > self.policy.max_bad_reads]
+        if over:
+            worst = max(over, key=lambda i: self.bad_reads[i])
+            self.shed, self.good_streak = True, 0
+            reason = f"{catalog.names[worst]} bad for {int(self.bad_reads[worst])} reads ({kinds[worst]})"
+            return ValidatedFrame(ordered, InputState.SHED, reason, names_bad)
+        if critical_bad.size:
+            i = int(critical_bad[0])
+            self.good_streak = 0
+            state = InputState.SHED if self.shed else InputState.DEGRADED
+            return ValidatedFrame(
+                ordered,
+                state,
+                f"{catalog.names[i]} bad ({kinds[i]}), read {int(self.bad_reads[i])} of {self.policy.max_bad_reads} allowed",
+                names_bad,
+            )
+        noncritical_bad = np.flatnonzero(bad & ~self.critical)
+        if noncritical_bad.size:
+            i = int(noncritical_bad[0])
+            if self.policy.noncritical_hold and np.isfinite(self.last_good[noncritical_bad]).all():
+                ordered = ordered.copy()
+                ordered[noncritical_bad] = self.last_good[noncritical_bad]
+            else:
+                self.good_streak = 0
+                return ValidatedFrame(
+                    ordered, InputState.DEGRADED, f"{catalog.names[i]} bad ({kinds[i]}); tick dropped", names_bad
+                )
+        if self.shed:
+            self.good_streak += 1
+            if self.good_streak < self.policy.resume_after_good_ticks:
+                return ValidatedFrame(
+                    ordered,
+                    InputState.SHED,
+                    f"recovering: {self.good_streak} of {self.policy.resume_after_good_ticks} good frames",
+                    names_bad,
+                )
+            self.shed = False
+        return ValidatedFrame(ordered, InputState.GOOD, "", names_bad)

@@ -1,0 +1,313 @@
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from boiler_ctrl.bench.optimizer import _clarabel, penalised_objective
+from boiler_ctrl.core.catalog import catalog_from_document
+from boiler_ctrl.core.config import config_from_document
+from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.model import ValidityRegion
+from boiler_ctrl.core.qp import CHECK_TOL, OsqpController, QPBuilder, SolveStatus, TickProblem, objective_value
+from test.conftest import small_catalog_document
+
+BASE_CONFIG: dict[str, Any] = {
+    "schema": "boiler_ctrl.controller/1",
+    "compensation_window": 10,
+    "objective": {
+        "balance": [
+            {"group": "zone_temperatures", "weight": 1.0, "scale_per_unit": 10.0},
+            {"group": "flue_o2", "weight": 1.0, "scale_per_unit": 0.1},
+        ],
+        "level": [
+            {"group": "zone_temperatures", "direction": "maximize", "weight": 1.0, "scale_per_unit": 10.0},
+            {"group": "flue_o2", "direction": "minimize", "weight": 1.0, "scale_per_unit": 0.1},
+        ],
+        "move_suppression": 0.05,
+    },
+    "constraints": {
+        "sums": [
+            {"group": "coal_feeders", "equals_signal": "coal_dem"},
+            {"group": "air_throttles", "band_fraction_of_current": 0.05},
+        ],
+        "outputs": [{"group": "flue_o2", "min": 2.0}],
+    },
+    "solver": {"eps_abs": 1e-4, "eps_rel": 1e-4},
+}
+
+
+@pytest.fixture
+def plant():  # type: ignore[no-untyped-def]
+    catalog = catalog_from_document(small_catalog_document())
+    return catalog, config_from_document(copy.deepcopy(BASE_CONFIG), catalog)
+
+
+def _random_problem(catalog, rng, gain_scale=1.0):  # type: ignore[no-untyped-def]
+    n_y, n_u = len(catalog.targets), len(catalog.controllables)
+    gain = rng.normal(0, gain_scale, (n_y, n_u))
+    gain[4:] *= 0.01  # O2 rows: small gains, as O2 is in percent
+    u_now = rng.uniform(catalog.controllable_lower + 2, catalog.controllable_upper - 2)
+    frame = (catalog.valid_min + catalog.valid_max) / 2
+    feeders = [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
+    frame[catalog.index["coal_dem"]] = u_now[feeders].sum() + rng.uniform(-5, 5)
+    predicted_now = np.concatenate([rng.normal(1200, 20, 4), rng.normal(3.5, 0.3, 2)])
+    offset = predicted_now - gain @ u_now
+    return gain, TickProblem(offset, u_now, frame)
+
+
+def _interior_point_objective(b, problem):  # type: ignore[no-untyped-def]
+    """Clarabel's optimum of the same tick, as the objective every solver is judged by, and its status."""
+    u_ipc, _, status = _clarabel(b, problem, b.bounds(problem))
+    return penalised_objective(b, u_ipc, problem), status
+
+
+def test_small_qp_with_a_known_solution(plant):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["objective"] = {
+        "level": [{"group": "flue_o2", "direction": "minimize", "weight": 1.0, "scale_per_unit": 1.0}],
+        "move_suppression": 2.0,
+    }
+    document["constraints"] = {"sums": [], "outputs": []}
+    document["solver"] = {"eps_abs": 1e-10, "eps_rel": 1e-10}  # interior optimum: no active set to polish
+    config = config_from_document(document, catalog)
+    gain = np.zeros((len(catalog.targets), len(catalog.controllables)))
+    damper = catalog.controllables.index("damper_0")
+    gain[4:, damper] = 0.5  # both O2 sides rise 0.5 % per % of damper 0
+    u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    problem = TickProblem(np.full(len(catalog.targets), 3.0), u_now, (catalog.valid_min + catalog.valid_max) / 2)
+    solution = OsqpController(config, catalog, gain).solve(problem)
+    # minimise 2 (du / 4)^2 + 0.5 du  ->  du* = -0.5 * 16 / 4 = -2 (inside the move limit of 4)
+    expected = u_now.copy()
+    expected[damper] -= 2.0
+    assert solution.accepted, solution.reason
+    np.testing.assert_allclose(solution.values, expected, atol=1e-7)
+
+
+def test_random_instances_respect_every_limit_and_agree_with_the_interior_point_solver(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(7)
+    solved = 0
+    for _ in range(60):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        u = solution.values
+        b = controller.builder
+        limits = b.bounds(problem)
+        assert np.all(u >= catalog.controllable_lower - CHECK_TOL) and np.all(
+            u <= catalog.controllable_upper + CHECK_TOL
+        )
+        assert np.all(np.abs(u - problem.u_now) <= config.max_move_per_tick + CHECK_TOL)
+        for row, low, high in zip(b.sum_matrix, limits.sum_lo, limits.sum_hi, strict=True):
+            assert low - CHECK_TOL * max(1, abs(low)) <= row @ u <= high + CHECK_TOL * max(1, abs(high))
+        if not solution.accepted:
+            np.testing.assert_array_equal(u, problem.u_now)
+            continue
+        solved += 1
+        j_ipc, status = _interior_point_objective(b, problem)
+        assert status == "Solved"
+        j_osqp = penalised_objective(b, u, problem)
+        assert abs(j_osqp - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
+    assert solved >= 55
+
+
+def test_infeasible_configurations_are_refused_in_words(plant):
+    catalog, _ = plant
+    frozen = copy.deepcopy(BASE_CONFIG)
+    frozen["constraints"]["move_limits"] = {f"feeder_{i}": 0 for i in range(8)}
+    with pytest.raises(ConfigError, match="every member of group 'coal_feeders' has a move limit of 0"):
+        config_from_document(frozen, catalog)
+    document = small_catalog_document()
+    for s in document["signals"]:
+        if s["name"] == "coal_dem":
+            s["valid"] = [0, 20]  # eight feeders of at least 4 t/h can never sum below 32
+    tight = catalog_from_document(document)
+    with pytest.raises(ConfigError, match=r"never meets what the bounds allow \[32, 320\]"):
+        config_from_document(copy.deepcopy(BASE_CONFIG), tight)
+    unknown = copy.deepcopy(BASE_CONFIG)
+    unknown["constraints"]["sums"][0]["group"] = "mills"
+    with pytest.raises(ConfigError, match="unknown group 'mills'"):
+        config_from_document(unknown, catalog)
+
+
+def test_forced_solver_failures_fall_back_to_holding(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(3)
+    gain, problem = _random_problem(catalog, rng)
+    controller = OsqpController(config, catalog, gain)
+    controller.update_settings(max_iter=1, polishing=False)
+    solution = controller.solve(problem)
+    assert not solution.accepted and solution.status is SolveStatus.MAX_ITER
+    assert "maximum iterations" in solution.reason.lower() or "max" in solution.reason.lower()
+    np.testing.assert_array_equal(solution.values, problem.u_now)
+
+    broken = TickProblem(
+        np.where(np.arange(len(problem.offset)) == 0, np.nan, problem.offset), problem.u_now, problem.frame
+    )
+    solution = OsqpController(config, catalog, gain).solve(broken)
+    assert not solution.accepted and solution.status is SolveStatus.INVALID_INPUT
+    assert "non-finite" in solution.reason
+
+
+def test_current_values_outside_bounds_beyond_one_move_hold(plant):
+    catalog, config = plant
+    gain, problem = _random_problem(catalog, np.random.default_rng(4))
+    u_now = problem.u_now.copy()
+    u_now[0] = catalog.controllable_lower[0] - 3 * config.max_move_per_tick[0]
+    solution = OsqpController(config, catalog, gain).solve(TickProblem(problem.offset, u_now, problem.frame))
+    assert not solution.accepted and solution.status is SolveStatus.INFEASIBLE
+    assert "feeder_0" in solution.reason
+
+
+def test_warm_start_reduces_iterations_on_consecutive_ticks(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(11)
+    gain, problem = _random_problem(catalog, rng)
+    ticks = []
+    offset = problem.offset.copy()
+    for _ in range(30):
+        offset = offset + rng.normal(0, 0.02, offset.shape)  # slowly drifting plant
+        ticks.append(TickProblem(offset.copy(), problem.u_now, problem.frame))
+    totals = {}
+    for warm in (True, False):
+        controller = OsqpController(config, catalog, gain, warm_start=warm)
+        totals[warm] = sum(controller.solve(t).iterations for t in ticks)
+    assert totals[True] < totals[False]
+
+
+def test_a_certified_gap_bounds_the_distance_to_the_interior_point_optimum(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(21)
+    certified = 0
+    for _ in range(30):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        if solution.optimality_gap == math.inf:
+            continue
+        certified += 1
+        assert 0 <= solution.optimality_gap <= config.solver.optimality_tol
+        b = controller.builder
+        j_ipc, status = _interior_point_objective(b, problem)
+        assert status == "Solved"
+        j_osqp = penalised_objective(b, solution.values, problem)
+        # Clarabel itself is accurate to about 1e-8; the gap covers the rest
+        assert j_osqp - j_ipc <= solution.optimality_gap + 1e-7 * max(1.0, abs(j_ipc))
+    assert certified >= 20
+
+
+def test_an_uncertified_first_pass_is_refined_and_still_agrees_with_the_interior_point_solver(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(5)
+    for _ in range(10):
+        gain, problem = _random_problem(catalog, rng)
+        # without polishing an ADMM point is never stationary to 1e-7, so it cannot be certified
+        first_pass = OsqpController(config, catalog, gain)
+        first_pass.update_settings(polishing=False)
+        b = first_pass.builder
+        q, lo, hi = b.vectors(problem, b.bounds(problem))
+        first_pass._solver.update(q=q, l=lo, u=hi)
+        first_iterations = first_pass._solver.solve(raise_error=False).info.iter
+        controller = OsqpController(config, catalog, gain)
+        controller.update_settings(polishing=False)
+        refined = controller.solve(problem)
+        assert refined.accepted, refined.reason
+        assert refined.optimality_gap == math.inf
+        assert refined.iterations > first_iterations  # the second pass ran
+        j_ipc, _ = _interior_point_objective(b, problem)
+        assert abs(penalised_objective(b, refined.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
+
+
+def test_one_sum_row_per_group_and_no_side_the_box_already_enforces(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(9)
+    gain, problem = _random_problem(catalog, rng)
+    n_u = len(catalog.controllables)
+    dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
+    validity = ValidityRegion(
+        catalog.controllable_lower.copy(),
+        catalog.controllable_upper.copy(),
+        {"air_throttles": (0.0, float(problem.u_now[dampers].sum()) * 1.02)},
+    )
+    b = QPBuilder(config, catalog, gain, validity)
+    assert [r.group for r in b.sum_rows] == ["coal_feeders", "air_throttles"]
+    limits = b.bounds(problem)
+    current = problem.u_now[dampers].sum()
+    # band of 5 % from the configuration, upper end cut to 2 % by the validity range
+    assert limits.sum_lo[1] == pytest.approx(max(current * 0.95, b.sum_matrix[1] @ limits.box_lo))
+    assert limits.sum_hi[1] == pytest.approx(min(current * 1.02, b.sum_matrix[1] @ limits.box_hi))
+    _, lo, hi = b.vectors(problem, limits)
+    row = n_u + b.n_s + 1
+    reach_lo = b.sum_matrix[1] @ limits.box_lo
+    assert (lo[row] == -math.inf) == (limits.sum_lo[1] <= reach_lo + 1e-9)
+    assert hi[row] == pytest.approx(limits.sum_hi[1] - current)
+    # only finite output limits have rows: the O2 minimum gives one row per O2 side
+    assert b.A.shape[0] == n_u + b.n_s + len(b.sum_rows) + 2
+
+
+def test_the_matrix_form_of_the_objective_equals_the_configured_terms(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(13)
+    gain, problem = _random_problem(catalog, rng)
+    b = QPBuilder(config, catalog, gain)
+    for _ in range(20):
+        u = problem.u_now + rng.uniform(-1, 1, b.n_u) * b.moves
+        predicted = gain @ u + problem.offset
+        assert b.objective(predicted, u, problem.u_now) == pytest.approx(
+            objective_value(config, predicted, u, problem.u_now), rel=1e-12, abs=1e-12
+        )
+
+
+def test_unknown_or_mistyped_solver_settings_are_refused(plant):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["solver"]["polish"] = True
+    with pytest.raises(ConfigError, match=r"solver: unknown keys \['polish'\]"):
+        config_from_document(document, catalog)
+    document = copy.deepcopy(BASE_CONFIG)
+    document["solver"]["check_dualgap"] = "yes"
+    with pytest.raises(ConfigError, match=r"solver\.check_dualgap must be true or false"):
+        config_from_document(document, catalog)
+
+
+def test_a_group_with_two_sum_constraints_is_refused(plant):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"]["sums"].append({"group": "air_throttles", "band_fraction_of_current": 0.2})
+    with pytest.raises(ConfigError, match="group 'air_throttles' already has a sum constraint"):
+        config_from_document(document, catalog)
+
+
+@pytest.mark.parametrize(
+    "constraints",
+    [
+        {"sums": [], "outputs": []},
+        {"sums": [], "outputs": [{"group": "zone_temperatures", "min": 1100.0, "max": 1300.0}]},
+        {
+            "sums": [{"group": "air_throttles", "band_fraction_of_current": 0.05}],
+            "outputs": [{"signal": "o2_a", "min": 2.0}],
+        },
+    ],
+    ids=["nothing", "two-sided outputs only", "one band, one output"],
+)
+def test_other_constraint_sets_solve_inside_every_limit(plant, constraints):
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"] = constraints
+    config = config_from_document(document, catalog)
+    rng = np.random.default_rng(17)
+    for _ in range(10):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        b = controller.builder
+        assert b.verify(solution.values, problem, b.bounds(problem)) == ""
+        j_ipc, _ = _interior_point_objective(b, problem)
+        assert abs(penalised_objective(b, solution.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))

@@ -1,0 +1,147 @@
+"""Every kind of bad input is detected, named, counted, and sheds or holds as configured."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import yaml
+
+from boiler_ctrl.core.config import DEFAULT_CONFIG_PATH, config_from_document
+from boiler_ctrl.core.validation import FrameValidator, InputState
+
+TICK_NS = 432 * 10**9
+
+
+@pytest.fixture
+def setup(catalog):  # type: ignore[no-untyped-def]
+    config = config_from_document(yaml.safe_load(DEFAULT_CONFIG_PATH.read_text()), catalog)
+    rng = np.random.default_rng(0)
+    base = (catalog.valid_min + catalog.valid_max) / 2
+    u = catalog.columns(catalog.controllables)
+    base[u] = (catalog.controllable_lower + catalog.controllable_upper) / 2
+
+    def frame() -> np.ndarray:
+        return base + rng.normal(0, 0.01, base.size)
+
+    return FrameValidator(catalog, config.inputs), frame, config
+
+
+def _feed(validator, catalog, values, stamp, names=None, quality=None, now=None):  # type: ignore[no-untyped-def]
+    return validator.check(tuple(names or catalog.names), values, quality, stamp, now)
+
+
+def _warm(validator, catalog, frame, n=3):  # type: ignore[no-untyped-def]
+    for i in range(n):
+        assert _feed(validator, catalog, frame(), i * TICK_NS).state is InputState.GOOD
+    return n * TICK_NS
+
+
+@pytest.mark.parametrize(
+    ("corrupt", "expected"),
+    [
+        (lambda v: v.__setitem__(0, np.nan), "zone1_temp_degc bad (not a finite number)"),
+        (lambda v: v.__setitem__(0, np.inf), "zone1_temp_degc bad (not a finite number)"),
+        (lambda v: v.__setitem__(6, 35.0), "o2_left_pct bad (35 outside the valid range [0, 21])"),
+        (lambda v: v.__setitem__(11, -1.0), "coal_feed_01_tph bad (-1 outside the valid range"),
+    ],
+)
+def test_bad_values_of_a_critical_signal_drop_the_tick_then_shed(setup, catalog, corrupt, expected):
+    validator, frame, config = setup
+    t = _warm(validator, catalog, frame)
+    results = []
+    for i in range(config.inputs.max_bad_reads + 1):
+        values = frame()
+        corrupt(values)
+        results.append(_feed(validator, catalog, values, t + i * TICK_NS))
+    assert [r.state for r in results[:-1]] == [InputState.DEGRADED] * config.inputs.max_bad_reads
+    assert expected in results[0].reason
+    assert results[-1].state is InputState.SHED and "bad for 3 reads" in results[-1].reason
+
+
+def test_shed_resumes_only_after_a_run_of_good_frames(setup, catalog):
+    validator, frame, config = setup
+    t = _warm(validator, catalog, frame)
+    for _ in range(3):
+        bad = frame()
+        bad[6] = np.nan
+        t += TICK_NS
+        last = _feed(validator, catalog, bad, t)
+    assert last.state is InputState.SHED
+    states = []
+    for _ in range(config.inputs.resume_after_good_ticks):
+        t += TICK_NS
+        states.append(_feed(validator, catalog, frame(), t))
+    assert [s.state for s in states[:-1]] == [InputState.SHED] * (config.inputs.resume_after_good_ticks - 1)
+    assert "recovering" in states[0].reason
+    assert states[-1].state is InputState.GOOD
+
+
+def test_missing_extra_and_duplicate_names(setup, catalog):
+    validator, frame, _ = setup
+    t = _warm(validator, catalog, frame)
+    names = list(catalog.names)
+    values = frame()
+    result = _feed(validator, catalog, values[1:], t + TICK_NS, names=names[1:])
+    assert result.state is InputState.DEGRADED and "zone1_temp_degc bad (missing from the frame)" in result.reason
+    extra = _feed(validator, catalog, np.append(frame(), 7.0), t + 2 * TICK_NS, names=[*names, "mystery_tag"])
+    assert extra.state is InputState.GOOD  # an unknown extra tag is ignored
+    dup = _feed(validator, catalog, frame(), t + 3 * TICK_NS, names=[names[1], *names[1:]])
+    assert dup.state is InputState.DEGRADED and "appears twice" in dup.reason
+
+
+def test_mismatched_lengths_and_bad_stamps_refuse_the_frame(setup, catalog):
+    validator, frame, _ = setup
+    t = _warm(validator, catalog, frame)
+    short = _feed(validator, catalog, frame()[:-3], t + TICK_NS)
+    assert "mismatched lengths: 49 names, 46 values" in short.reason
+    assert "stamp repeated" in _feed(validator, catalog, frame(), t - TICK_NS).reason
+    assert "stamp went backwards" in _feed(validator, catalog, frame(), t - 5 * TICK_NS).reason
+    old = _feed(validator, catalog, frame(), t + 2 * TICK_NS, now=t + 10 * TICK_NS)
+    assert "s old (limit 1296 s)" in old.reason
+
+
+def test_stuck_values_are_bad_but_constant_setpoints_are_not(setup, catalog):
+    validator, frame, config = setup
+    t = 0
+    stuck = frame()
+    result = None
+    for _ in range(config.inputs.stuck_ticks + 2):
+        values = frame()
+        values[0] = stuck[0]  # zone 1 thermocouple frozen
+        values[catalog.index["coal_feed_01_tph"]] = 20.0  # a feeder held at one setpoint: fine
+        t += TICK_NS
+        result = _feed(validator, catalog, values, t)
+    assert result is not None and "zone1_temp_degc bad (stuck at" in result.reason
+    assert "coal_feed_01_tph" not in result.bad
+
+
+def test_source_quality_flags_count_as_bad(setup, catalog):
+    validator, frame, _ = setup
+    t = _warm(validator, catalog, frame)
+    quality = np.zeros(len(catalog.names), dtype=np.uint8)
+    quality[1] = 1  # stale from the DCS bridge
+    result = _feed(validator, catalog, frame(), t + TICK_NS, quality=quality)
+    assert "zone2_temp_degc bad (flagged by the source (quality 1))" in result.reason
+
+
+def test_non_critical_signals_are_held_or_drop_the_tick(setup, catalog):
+    validator, frame, config = setup
+    t = _warm(validator, catalog, frame)
+    nox = catalog.index["nox_left_mgnm3"]
+    good = frame()
+    _feed(validator, catalog, good, t)
+    bad = frame()
+    bad[nox] = np.nan
+    held = _feed(validator, catalog, bad, t + TICK_NS)
+    assert held.state is InputState.GOOD and held.values[nox] == pytest.approx(good[nox])
+    document = copy.deepcopy(config.document)
+    document["inputs"]["noncritical_bad"] = "drop"
+    dropping = FrameValidator(catalog, config_from_document(document, catalog).inputs)
+    _feed(dropping, catalog, good, 0)
+    result = _feed(dropping, catalog, bad, TICK_NS)
+    assert (
+        result.state is InputState.DEGRADED
+        and "nox_left_mgnm3 bad (not a finite number); tick dropped" in result.reason
+    )
