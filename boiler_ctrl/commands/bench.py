@@ -1,4 +1,8 @@
-"""``boiler-ctrl bench ...``: each benchmark writes results.json and results.md to --out and shows them."""
+"""``boiler-ctrl bench ...``: each benchmark writes results.json and results.md to --out and shows them.
+
+A benchmark reports what it measured, target met or not, and exits 0; only a benchmark that could
+not measure (bad input, a run that failed) exits otherwise (2, through the usual error path).
+"""
 
 from __future__ import annotations
 
@@ -64,9 +68,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def _twin(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import twin
 
-    results = twin.run(load_catalog(args.catalog), Path(args.out), days=args.days)
+    twin.run(load_catalog(args.catalog), Path(args.out), days=args.days)
     show_results(args.out)
-    return 0 if results["meets_target"] else 1
+    return 0
 
 
 def _prediction(args: argparse.Namespace) -> int:
@@ -87,7 +91,7 @@ def _optimizer(args: argparse.Namespace) -> int:
     config = load_config(catalog, args.config)
     model = load_model(Path(args.models), catalog)
     history = load_history(catalog, bag=args.bag, csv=args.csv)
-    results = optimizer.run(
+    optimizer.run(
         history,
         catalog,
         config,
@@ -98,29 +102,29 @@ def _optimizer(args: argparse.Namespace) -> int:
         heuristic_budget_s=args.heuristic_budget_s,
     )
     show_results(args.out)
-    return 0 if all(results["targets"].values()) else 1
+    return 0
 
 
 def _training(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import training
 
     catalog = load_catalog(args.catalog)
-    results = training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
+    training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
     show_results(args.out)
-    return 0 if all(results["targets"].values()) else 1
+    return 0
 
 
 def _graph(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import graph
 
-    results = graph.run(Path(args.models), Path(args.out), days=args.days)
+    graph.run(Path(args.models), Path(args.out), days=args.days)
     show_results(args.out)
-    return 0 if all(results["targets"].values()) else 1
+    return 0
 
 
 def _audit(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import audit
 
-    results = audit.run(Path(args.models), Path(args.out), days=args.days)
+    audit.run(Path(args.models), Path(args.out), days=args.days)
     show_results(args.out)
-    return 0 if results["meets_target"] else 1
+    return 0
