@@ -1,5 +1,5 @@
 # Controller configuration: objective, constraints, compensation and solver.
-# Schema: boiler_ctrl/config.py. Group and signal names refer to config/signals.yaml.
+# Schema: boiler_ctrl/core/config.py. Group and signal names refer to config/signals.yaml.
 schema: boiler_ctrl.controller/1
 
 # Error compensation: mean of the last S prediction errors (paper: S = 50).
@@ -35,7 +35,7 @@ constraints:
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
   move_limits: {}
 
-# Bad input (boiler_ctrl/validation.py). A critical signal bad for more than max_bad_reads
+# Bad input (boiler_ctrl/core/validation.py). A critical signal bad for more than max_bad_reads
 # consecutive frames sheds the controller to HOLD (no commands; the DCS keeps its base control);
 # it resumes after resume_after_good_ticks good frames, from the plant's current values.
 # Default critical set: targets, controllables, and the signals sums follow. Non-critical bad

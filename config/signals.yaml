@@ -1,5 +1,5 @@
 # Signal catalog of the paper's boiler (a 600 MW tangentially fired coal unit): 49 signals.
-# The one source of truth for names, units, roles and limits; see boiler_ctrl/catalog.py for the schema.
+# The one source of truth for names, units, roles and limits; see boiler_ctrl/core/catalog.py for the schema.
 # valid: physically possible range (outside = bad data). Controllables also take operating
 # bounds and max_move_per_tick (largest change the controller may command in one tick).
 # kind: what the digital twin simulates for the signal; the controller never reads it.

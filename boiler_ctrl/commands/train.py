@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train = sub.add_parser(
         "train",
         help="fit one linear epsilon-SVR per target from a bag or historian CSV; write MODEL.json",
-        description="Chronological split (last 15%% for validation), grid search over lags, C and epsilon, "
+        description="Chronological split (last 15% for validation), grid search over lags, C and epsilon, "
         "then a refit on all the history with the chosen hyperparameters. Prints per-target validation MSE/MAPE.",
     )
     add_history_source(train)
