@@ -11,6 +11,7 @@ setpoint:
   ros__parameters:
     mode: "OFF"                   # OFF, ADVISORY or ON at activation; the launcher's --mode overrides
     watchdog_s: 864.0             # no fresh solution for this long: diagnostics ERROR (2 ticks)
+    command_hold_ticks: 2         # the DCS keeps a command this long; each command is checked against the last
 plant_sim:
   ros__parameters:
     heartbeat_timeout_ticks: 2    # the DCS sheds to base control after this many ticks without a command
@@ -20,4 +21,5 @@ sensor_replay:
     decision_timeout_s: 10.0
 dcs_bridge:
   ros__parameters:
-    frame_timeout_s: 600.0        # assemble a frame with stale tags after this long (ROS time)
+    frame_timeout_s: 600.0        # plant s after the first message: frames go out even if a tag was never received
+    settle_s: 2.0                 # wall s after a scan's first tag to wait for the rest (then: stale, with its age)

@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Solution.msg"
   "msg/SetpointCommand.msg"
   "msg/RunInfo.msg"
+  "msg/ModeState.msg"
   "srv/SetMode.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

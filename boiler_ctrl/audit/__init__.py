@@ -2,15 +2,20 @@
 
 A pipeline of named steps, each in its own module:
 
-1. ``scan``: every file of the run, every message decoded (a crash-cut MCAP is read directly, up
-   to its last complete message); restarts of the recorder and how the recording ended;
-2. ``identity``: catalog, configuration and model from the attachments, checked against what the
-   running controller announced on /controller/run_info;
+1. ``scan``: every file of the run, every message decoded with the recording's own definitions
+   (a crash-cut MCAP is read up to its last complete message, damage anywhere is a failure);
+   restarts of the recorder and how the recording ended;
+2. ``identity``: catalog, configuration and model from the attachments, each checked against what
+   the running controller announced on /controller/run_info; ``signatures``: with the public key,
+   the signed chain over every message;
 3. and 4. ``replay``: the recorded frames through a fresh predictor (re-derive predictions), each
    recorded prediction through a fresh OSQP controller (re-solve);
 5. ``commands``: every decision follows from its solution and mode; every command inside bounds,
-   move limits and sums of the frame it answers, equal to its solution;
-6. ``completeness``: where the frames skip ticks;
+   move limits and sums of the frame it answers, equal to its solution; ``plant_side``: what the
+   plant applied (the next frame's read-back), no lag, no move over a limit;
+6. ``completeness``: every message there once and in order (frame numbers, one prediction,
+   solution and decision per frame, the heartbeat's count of commands, announced modes, the
+   counts of ``metadata.yaml``); where the frames skip ticks;
 7. ``report``: verdict, KPIs and the series for ``html``'s pictures.
 
 Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed.
@@ -21,14 +26,17 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from boiler_ctrl.audit.commands import CommandCheck
 from boiler_ctrl.audit.completeness import check_completeness, frame_gaps
 from boiler_ctrl.audit.html import write_html
-from boiler_ctrl.audit.identity import check_announcements, load_identity
+from boiler_ctrl.audit.identity import announced_source, check_announcements, load_identity
+from boiler_ctrl.audit.plant_side import check_plant_side
 from boiler_ctrl.audit.replay import Replay
 from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
 from boiler_ctrl.audit.scan import scan_recording
+from boiler_ctrl.audit.signatures import check_signatures
 from boiler_ctrl.audit.ticks import group_ticks
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.kpis import plant_kpis
@@ -36,11 +44,13 @@ from boiler_ctrl.core.kpis import plant_kpis
 __all__ = ["EXIT_FAILED", "EXIT_GAPS", "EXIT_VERIFIED", "AuditReport", "audit_run", "write_html"]
 
 
-def audit_run(run_dir: Path) -> AuditReport:
-    """Audit one recording. Raises RecordingError only when there is no MCAP to read at all."""
+def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> AuditReport:
+    """Audit one recording (with ``verify_key``, its signatures too). Raises RecordingError only
+    when there is no MCAP to read at all."""
     run_dir = Path(run_dir)
     report = AuditReport(run_dir=str(run_dir))
     recording = scan_recording(report, run_dir)
+    check_signatures(report, recording, verify_key)
     identity = load_identity(report, recording.attachments)
     if identity is None:
         return report
@@ -51,7 +61,8 @@ def audit_run(run_dir: Path) -> AuditReport:
     replay.run(ticks)
     commands = CommandCheck(report, identity, replay.builder, replay.frame_values)
     commands.run(ticks)
-    check_completeness(report, gaps)
+    check_plant_side(report, ticks, identity, announced_source(recording.messages))
+    check_completeness(report, recording, ticks, gaps, run_dir)
     running = [v for v in replay.frame_values.values() if usable_mask(v, identity.catalog)[0]]
     report.kpis = plant_kpis(identity.catalog, np.array(running)) if running else {}
     report.series = {"catalog": identity.catalog, **replay.series, **commands.series}

@@ -13,7 +13,7 @@ import numpy as np
 from boiler_ctrl.audit.identity import Identity
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
-from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.gate import LATE, Mode, SetpointGate
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
 
@@ -58,6 +58,7 @@ class CommandCheck:
                 )
             return
         self.gate.mode = Mode(msg.mode)
+        sent_before = self.gate.last_command
         expected = self.gate.decide(
             np.asarray(solution.values),
             bool(solution.accepted),
@@ -66,6 +67,10 @@ class CommandCheck:
             tick.stamp_ns,
             answered[self.u_cols],
         )
+        # the gate's last command is the one the recording says went out
+        self.gate.last_command = (tick.stamp_ns, np.asarray(msg.values, dtype=float)) if published else sent_before
+        if expected.publish and not published and msg.reason.startswith(LATE):
+            return  # held because a message came late: when messages came cannot be re-derived, holding is safe
         if expected.publish != published:
             what = (
                 f"decision published={published} ({msg.reason}), the gate on the recorded solution says "

@@ -4,9 +4,11 @@ input of that stage.
 The recorded frames go, in recorded order, through a fresh input validator, predictor and
 compensator built from the recorded model and configuration (the recorder's clock standing for
 "now"); each recorded prediction must match to ``PREDICTION_TOL`` (relative). Each recorded
-solution is re-solved by a fresh OSQP controller from the recorded prediction and frame: its values
-must match to ``SOLUTION_TOL_MOVES`` of a move limit, or be feasible and as good to
-``OBJECTIVE_TOL`` (flat optima exist, and warm starts differ after a restart).
+solution is re-solved by a fresh OSQP controller from the recorded prediction and frame, with the
+recorded solver settings and no wall-clock limit (an iteration limit only), so the verdict is the
+same on an idle and a loaded machine: its values must match to ``SOLUTION_TOL_MOVES`` of a move
+limit, or be feasible and as good to ``OBJECTIVE_ABS_TOL`` in objective units (flat optima exist,
+and warm starts differ after a restart).
 
 After a predictor restart the compensation came from a state file the recording does not hold,
 so from there on only the model part of each prediction is re-derived.
@@ -20,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.audit.identity import Identity
-from boiler_ctrl.audit.report import OBJECTIVE_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
+from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
@@ -30,6 +32,8 @@ from boiler_ctrl.core.validation import FrameValidator, InputState
 
 # solver statuses of a recorded fallback that a replay may well solve: holding is always allowed
 SOLVER_GAVE_UP = ("max_iter", "time_limit", "solver_error")
+NO_TIME_LIMIT_S = 1e10  # OSQP's own "no limit"
+ROUNDING = 1e-9  # relative: the same objective computed two ways
 
 
 class Replay:
@@ -44,7 +48,7 @@ class Replay:
         catalog, config, model = identity.catalog, identity.config, identity.model
         self.report, self.identity, self.gaps_before = report, identity, gaps_before
         self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
-        self.controller = OsqpController(config, catalog, self.predictor.affine.gain, model.validity)
+        self.controller = self._fresh_controller()
         self.builder = self.controller.builder
         self.validator = FrameValidator(catalog, config.inputs)
         self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
@@ -55,6 +59,14 @@ class Replay:
         self._pending_offset: np.ndarray | None = None
         self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
         self._after_restart = False
+
+    def _fresh_controller(self) -> OsqpController:
+        """A controller as the optimizer node makes it at start-up, without a wall-clock limit."""
+        controller = OsqpController(
+            self.identity.config, self.identity.catalog, self.predictor.affine.gain, self.identity.model.validity
+        )
+        controller.update_settings(time_limit=NO_TIME_LIMIT_S)
+        return controller
 
     def run(self, ticks: Iterable[Tick]) -> None:
         for tick in ticks:
@@ -70,7 +82,12 @@ class Replay:
         quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
         # the same validation the predictor ran, with the recorder's clock as "now"
         checked = self.validator.check(
-            tuple(msg.names), np.asarray(msg.values, dtype=float), quality, tick.stamp_ns, tick.frame_log_ns
+            tuple(msg.names),
+            np.asarray(msg.values, dtype=float),
+            quality,
+            tick.stamp_ns,
+            tick.frame_log_ns,
+            np.asarray(getattr(msg, "age_s", ())),
         )
         values = checked.values
         if tick.key in self.gaps_before and self.report.restarts:
@@ -131,23 +148,25 @@ class Replay:
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)
         if self._after_restart:
-            recorded, replay = recorded_offset - compensation, ours.model_offset
-            same = _close(recorded, replay, PREDICTION_TOL)
+            pairs = [("offset", recorded_offset - compensation, ours.model_offset)]
         else:
-            recorded, replay = recorded_offset, ours.offset
-            same = _close(recorded, replay, PREDICTION_TOL) and _close(compensation, ours.compensation, PREDICTION_TOL)
-        if not same:
-            worst = int(np.argmax(np.abs(recorded - replay)))
-            self.report.differ(
-                tick.stamp_ns,
-                f"prediction of {self.identity.catalog.targets[worst]}: recorded offset {recorded[worst]:.9g}, "
-                f"replay {replay[worst]:.9g}",
-            )
+            pairs = [("offset", recorded_offset, ours.offset), ("compensation", compensation, ours.compensation)]
+        for what, recorded, replay in pairs:
+            if not _close(recorded, replay, PREDICTION_TOL):
+                worst = int(np.argmax(np.abs(recorded - replay)))
+                self.report.differ(
+                    tick.stamp_ns,
+                    f"prediction of {self.identity.catalog.targets[worst]}: recorded {what} {recorded[worst]:.9g}, "
+                    f"replay {replay[worst]:.9g}",
+                )
+                return
 
     def _solution(self, tick: Tick) -> None:
         msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
         if self._restarted("optimizer", msg.header.frame_id):
             report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
+            # the new optimizer starts cold: so does the replay, and the two solve alike again
+            self.controller = self._fresh_controller()
         problem = self._problems.get(tick.key)
         if problem is None:
             if msg.accepted and tick.prediction is None:
@@ -180,14 +199,14 @@ class Replay:
             config, builder.gain @ recorded_u + problem.offset, recorded_u, problem.u_now
         )
         feasible = builder.verify(recorded_u, problem, builder.bounds(problem)) == ""
-        as_good = feasible and abs(recorded_objective - objective) <= OBJECTIVE_TOL * max(1.0, abs(objective))
+        as_good = feasible and abs(recorded_objective - objective) <= OBJECTIVE_ABS_TOL
         if moves.max() > SOLUTION_TOL_MOVES and not as_good:
             j = int(np.argmax(moves))
             self.report.differ(
                 tick.stamp_ns,
                 f"solution {self.identity.catalog.controllables[j]}: recorded {msg.values[j]:.9g}, replay {values[j]:.9g}",
             )
-        elif abs(msg.objective - recorded_objective) > OBJECTIVE_TOL * max(1.0, abs(recorded_objective)):
+        elif abs(msg.objective - recorded_objective) > ROUNDING * max(1.0, abs(recorded_objective)):
             self.report.differ(
                 tick.stamp_ns,
                 f"objective recorded {msg.objective:.9g}, the recorded values give {recorded_objective:.9g}",

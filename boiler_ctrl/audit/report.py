@@ -8,8 +8,8 @@ from typing import Any
 from boiler_ctrl.core.history import iso_from_ns
 
 PREDICTION_TOL = 1e-9  # relative, per value
-SOLUTION_TOL_MOVES = 1e-3  # in units of each controllable's move limit
-OBJECTIVE_TOL = 1e-4  # relative to the objective (at least 1)
+SOLUTION_TOL_MOVES = 1e-6  # in units of each controllable's move limit
+OBJECTIVE_ABS_TOL = 1e-6  # objective units: another point is as good as the optimum only this close
 EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
 
 
@@ -27,11 +27,13 @@ class AuditReport:
     commands: int = 0
     status_counts: dict[str, int] = field(default_factory=dict)
     kpis: dict[str, float] = field(default_factory=dict)
+    plant_side: dict[str, Any] = field(default_factory=dict)
+    signature: str = ""
     tolerances: dict[str, float] = field(
         default_factory=lambda: {
             "prediction_relative": PREDICTION_TOL,
             "solution_moves": SOLUTION_TOL_MOVES,
-            "objective_relative": OBJECTIVE_TOL,
+            "objective_absolute": OBJECTIVE_ABS_TOL,
         }
     )
     series: dict[str, Any] = field(default_factory=dict, repr=False)
@@ -73,5 +75,7 @@ class AuditReport:
             "commands": self.commands,
             "ticks_per_status": self.status_counts,
             "kpis": self.kpis,
+            "plant_side": self.plant_side,
+            "signature": self.signature,
             "tolerances": self.tolerances,
         }

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from boiler_ctrl.audit import audit_run, write_html
+from boiler_ctrl.io.signing import load_public_key
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -18,13 +19,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     audit.add_argument("run_dir", help="recording directory (rosbag2 with MCAP; metadata.yaml optional)")
     audit.add_argument("--json", help="write the report as JSON here")
     audit.add_argument("--html", help="write the report with pictures as HTML here")
+    audit.add_argument(
+        "--verify-key", help="public key (PEM) of a signed recording: every message must be the signed one"
+    )
     audit.set_defaults(handler=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
-    report = audit_run(Path(args.run_dir))
+    key = load_public_key(args.verify_key) if args.verify_key else None
+    report = audit_run(Path(args.run_dir), key)
     doc = report.document()
     print(f"{args.run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
+    print(f"  signature: {report.signature}")
     for label in ("failures", "gaps", "mode_changes", "restarts"):
         for item in doc[label][:10]:
             print(f"  {label[:-1]}: {item}")

@@ -56,6 +56,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     graph.add_argument("--out", required=True, help="folder for results.json and results.md")
     graph.add_argument("--days", type=float, default=7.0, help="plant days for the as-fast-as-possible run")
     graph.set_defaults(handler=_graph)
+    dcs = bench_sub.add_parser(
+        "dcs", help="N runs of the DCS closed loop with random start timing: in phase, plant-side moves, ticks"
+    )
+    dcs.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
+    dcs.add_argument("--out", required=True, help="folder for results.json and results.md")
+    dcs.add_argument("--runs", type=int, default=20)
+    dcs.add_argument("--days", type=float, default=3.0, help="plant days per run")
+    dcs.set_defaults(handler=_dcs)
     bench_audit = bench_sub.add_parser(
         "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
     )
@@ -118,6 +126,14 @@ def _graph(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import graph
 
     graph.run(Path(args.models), Path(args.out), days=args.days)
+    show_results(args.out)
+    return 0
+
+
+def _dcs(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import dcs
+
+    dcs.run(Path(args.models), Path(args.out), runs=args.runs, days=args.days)
     show_results(args.out)
     return 0
 

@@ -23,7 +23,7 @@ from boiler_ctrl.audit import audit_run
 from boiler_ctrl.commands.common import show_results
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
-from boiler_ctrl.io.msgtypes import typestore
+from boiler_ctrl.io.msgtypes import typestore_for
 from boiler_ctrl.io.recording import recording_files
 
 START = 60  # tick at which faults begin: the lag window is full and the loop has settled
@@ -90,10 +90,11 @@ SCENARIOS = (
 
 
 def _decisions(run_dir: Path) -> list[tuple[int, Any]]:
-    store = typestore()
     out = []
     for path in recording_files(run_dir):
-        for m in scan_mcap(path).messages:
+        scan = scan_mcap(path)
+        store = typestore_for(scan.definitions)
+        for m in scan.messages:
             if m.topic == topics.DECISION:
                 msg = store.deserialize_cdr(m.data, m.schema)
                 out.append((int(msg.source_stamp.sec) * 10**9 + int(msg.source_stamp.nanosec), msg))
@@ -179,7 +180,11 @@ def run_campaign(out: Path, models: Path | None = None, seed: int = 7) -> dict[s
             print(f"== {scenario.name}", flush=True)
             rows.append(run_scenario(scenario, models, folder, seed))
     passed = all(
-        r["commands_outside_limits"] == 0 and r["survived"] and r["detected"] and r["ticks_lost_in_recording"] <= 1
+        r["commands_outside_limits"] == 0
+        and r["survived"]
+        and r["detected"]
+        and r["ticks_lost_in_recording"] <= 1
+        and r["audit_verdict"] != "FAILED"
         for r in rows
     )
     results = {"scenarios": rows, "all_passed": passed}
@@ -224,5 +229,9 @@ def _markdown(rows: list[dict[str, Any]], passed: bool) -> str:
             f"{cell(r['resumed_after_ticks'])} | {'yes' if r['survived'] else 'NO'} | {r['commands_outside_limits']} | "
             f"{r['ticks_lost_in_recording']} | {r['audit_verdict']} |"
         )
-    lines += ["", f"All passed (0 commands outside limits, detected, survived, at most 1 tick lost): {passed}", ""]
+    lines += [
+        "",
+        f"All passed (0 commands outside limits, detected, survived, at most 1 tick lost, audit not failed): {passed}",
+        "",
+    ]
     return "\n".join(lines)

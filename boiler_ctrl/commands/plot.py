@@ -11,6 +11,7 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog, load_catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
+from boiler_ctrl.core.names import name_list
 from boiler_ctrl.io.source import load_history
 
 
@@ -54,7 +55,7 @@ def plot_history(history: PlantHistory, catalog: Catalog, out: Path, panels: Seq
 
     unknown = [n for panel in panels for n in panel if n not in catalog.index]
     if unknown:
-        raise DataError(f"unknown signals {unknown} (catalog {catalog.source})")
+        raise DataError(f"unknown signals {name_list(unknown)} (catalog {catalog.source})")
     days = (history.stamps_ns - history.stamps_ns[0]) / (86_400 * NS_PER_S)
     segments = history.segment_ids(catalog.tick_s)
     fig, axes = plt.subplots(len(panels), 1, figsize=(12, 2.6 * len(panels)), sharex=True, squeeze=False)

@@ -22,6 +22,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--days", type=float, default=14.0, help="plant days on the twin (--source sim)")
     run.add_argument("--seed", type=int, default=1, help="twin disturbance seed")
     run.add_argument("--speed", type=float, default=0.0, help="plant time per wall time; 0 = as fast as it goes")
+    run.add_argument("--ticks", type=int, default=0, help="stop once this many ticks were served (any source)")
+    run.add_argument("--wall-limit-s", type=float, default=0.0, help="stop after this many wall seconds (any source)")
     run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
     run.add_argument(
         "--mode",
@@ -29,11 +31,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         default="ADVISORY",
         help="mode at start (default ADVISORY: solutions shown, nothing commanded; switch with /controller/set_mode)",
     )
-    run.add_argument("--catalog", type=Path)
-    run.add_argument("--config", type=Path)
+    run.add_argument("--catalog", type=Path, help="signal catalog YAML (default: the catalog inside the model file)")
+    run.add_argument("--config", type=Path, help="controller YAML (default: config/controller.yaml)")
     run.add_argument("--tag-map", type=Path, help="DCS tag map YAML (--source dcs)")
     run.add_argument("--sim-time", action="store_true", help="--source dcs: follow /clock published by the DCS side")
     run.add_argument("--state-file", type=Path, help="compensator state file (restored on restart)")
+    run.add_argument("--sign-key", type=Path, help="ed25519 private key (boiler-ctrl keygen): sign the recording")
     run.add_argument("--params", type=Path, help="ros2 params file for the nodes (default: config/graph.params.yaml)")
     run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")
     run.add_argument(
@@ -63,9 +66,12 @@ def handle(args: argparse.Namespace) -> int:
         use_sim_time=args.sim_time,
         executor=args.executor,
         params_file=args.params,
+        ticks=args.ticks,
+        sign_key=args.sign_key,
+        wall_limit_s=args.wall_limit_s,
     )
     report = run_processes(options) if args.processes else run_in_process(options)
-    line = f"{report.ticks} ticks in {report.wall_s:.1f} s wall"
+    line = f"{report.ticks} ticks served ({report.commands} commanded) in {report.wall_s:.1f} s wall"
     if report.latencies_s:
         p50, p99 = np.percentile(report.latencies_s, [50, 99]) * 1e3
         line += f", frame-to-decision latency p50 {p50:.2f} ms, p99 {p99:.2f} ms"

@@ -7,7 +7,6 @@ A catalog is loaded once (:func:`load_catalog`), validated, and passed down as a
 from __future__ import annotations
 
 import enum
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -15,13 +14,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from boiler_ctrl.core.documents import finite_number, load_yaml
 from boiler_ctrl.core.errors import CatalogError
 from boiler_ctrl.core.hashing import sha256_json
+from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.paths import config_dir
 
 CATALOG_SCHEMA = "boiler_ctrl.catalog/1"
+MAX_TICK_S = 86_400.0
 DEFAULT_CATALOG_PATH = config_dir() / "signals.yaml"
 
 
@@ -159,14 +160,7 @@ def load_catalog(path: str | Path | None = None) -> Catalog:
             names the file, the entry and the problem.
     """
     path = Path(path) if path is not None else DEFAULT_CATALOG_PATH
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise CatalogError(f"{path}: cannot read catalog: {err.strerror or err}") from err
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise CatalogError(f"{path}: not valid YAML: {err}") from err
+    document = load_yaml(path, "signal catalog", CatalogError)
     return catalog_from_document(document, source=str(path))
 
 
@@ -179,9 +173,9 @@ def catalog_from_document(document: Any, source: str = "<memory>") -> Catalog:
     unknown = set(document) - {"schema", "plant", "tick_s", "signals", "groups"}
     if unknown:
         raise CatalogError(f"{source}: unknown top-level keys {sorted(unknown)}")
-    tick_s = _number(document.get("tick_s", 432.0), f"{source}: 'tick_s'")
-    if tick_s <= 0:
-        raise CatalogError(f"{source}: 'tick_s' must be positive, found {tick_s}")
+    tick_s = finite_number(document.get("tick_s", 432.0), f"{source}: 'tick_s'", CatalogError)
+    if not 0 < tick_s <= MAX_TICK_S:
+        raise CatalogError(f"{source}: 'tick_s' must lie in (0, {MAX_TICK_S:g}] seconds, found {tick_s}")
     raw_signals = document.get("signals")
     if not isinstance(raw_signals, list) or not raw_signals:
         raise CatalogError(f"{source}: 'signals' must be a non-empty list")
@@ -243,7 +237,7 @@ def _parse_signal(entry: Any, where: str) -> Signal:
             raise CatalogError(
                 f"{where}: bounds [{lower}, {upper}] lie outside the valid range [{valid_min}, {valid_max}]"
             )
-        move = _number(entry["max_move_per_tick"], f"{where}: 'max_move_per_tick'")
+        move = finite_number(entry["max_move_per_tick"], f"{where}: 'max_move_per_tick'", CatalogError)
         if move <= 0:
             raise CatalogError(f"{where}: 'max_move_per_tick' must be positive, found {move}")
     elif "bounds" in entry or "max_move_per_tick" in entry:
@@ -274,7 +268,7 @@ def _parse_groups(raw: Any, by_name: Mapping[str, Signal], source: str) -> dict[
             raise CatalogError(f"{where}: names a signal twice")
         missing = [m for m in members if m not in by_name]
         if missing:
-            raise CatalogError(f"{where}: names signals that are not in the catalog: {missing}")
+            raise CatalogError(f"{where}: names signals that are not in the catalog: {name_list(missing)}")
         roles = {by_name[m].role for m in members}
         if len(roles) != 1:
             raise CatalogError(f"{where}: mixes roles {sorted(r.value for r in roles)}; a group has one role")
@@ -282,16 +276,13 @@ def _parse_groups(raw: Any, by_name: Mapping[str, Signal], source: str) -> dict[
     return groups
 
 
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise CatalogError(f"{where} must be a finite number, found {value!r}")
-    return float(value)
-
-
 def _range(value: Any, where: str) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
         raise CatalogError(f"{where} must be a list [lower, upper], found {value!r}")
-    lower, upper = _number(value[0], f"{where} lower"), _number(value[1], f"{where} upper")
+    lower, upper = (
+        finite_number(value[0], f"{where} lower", CatalogError),
+        finite_number(value[1], f"{where} upper", CatalogError),
+    )
     if lower >= upper:
         raise CatalogError(f"{where}: lower bound {lower} is not below upper bound {upper}")
     return lower, upper

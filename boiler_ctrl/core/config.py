@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.documents import finite_number, load_yaml
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.hashing import sha256_json
 from boiler_ctrl.core.paths import config_dir
@@ -112,153 +112,90 @@ class ControllerConfig:
 def load_config(catalog: Catalog, path: str | Path | None = None) -> ControllerConfig:
     """Load ``config/controller.yaml`` (or ``path``). Raises ConfigError naming file, key and problem."""
     path = Path(path) if path is not None else DEFAULT_CONFIG_PATH
-    try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except OSError as err:
-        raise ConfigError(f"{path}: cannot read configuration: {err.strerror or err}") from err
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}") from err
+    document = load_yaml(path, "controller configuration", ConfigError)
     return config_from_document(document, catalog, str(path))
 
 
-def config_from_document(document: Any, catalog: Catalog, source: str = "<memory>") -> ControllerConfig:
-    if not isinstance(document, dict) or document.get("schema") != CONFIG_SCHEMA:
-        raise ConfigError(f"{source}: 'schema' must be {CONFIG_SCHEMA!r}")
-    targets = list(catalog.targets)
-    controllables = list(catalog.controllables)
+TOP_KEYS = ("schema", "compensation_window", "objective", "constraints", "inputs", "solver")
+MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
+MAX_WEIGHT = 1e6
 
-    def group_indices(where: str, name: Any, role: Role) -> tuple[int, ...]:
-        if name not in catalog.groups:
-            raise ConfigError(
-                f"{source}: {where}: unknown group {name!r} (catalog {catalog.source} has {sorted(catalog.groups)})"
+
+class _Reader:
+    """Checks of one configuration document, each naming the file and the key."""
+
+    def __init__(self, source: str, catalog: Catalog) -> None:
+        self.source, self.catalog = source, catalog
+        self.targets, self.controllables = list(catalog.targets), list(catalog.controllables)
+
+    def error(self, message: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {message}")
+
+    def mapping(self, value: Any, where: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+        """``value`` as a mapping holding only ``allowed`` keys (absent: empty)."""
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise self.error(f"{where} must be a mapping, found {type(value).__name__}")
+        unknown = sorted(str(k) for k in value if k not in allowed)
+        if unknown:
+            raise self.error(f"{where}: unknown keys {unknown} (it takes {list(allowed)})")
+        return value
+
+    def entries(self, value: Any, where: str) -> list[Any]:
+        if value is None:
+            return []
+        if not isinstance(value, list):
+            raise self.error(f"{where} must be a list, found {type(value).__name__}")
+        return value
+
+    def number(self, value: Any, where: str, low: float, high: float, *, integer: bool = False) -> float:
+        return finite_number(value, f"{self.source}: {where}", ConfigError, low, high, integer=integer)
+
+    def positive(self, value: Any, where: str, high: float = 1e9) -> float:
+        number = self.number(value, where, 0.0, high)
+        if number <= 0:
+            raise self.error(f"{where} must be positive, found {value!r}")
+        return number
+
+    def group(self, where: str, name: Any, role: Role) -> tuple[int, ...]:
+        if name not in self.catalog.groups:
+            raise self.error(
+                f"{where}: unknown group {name!r} (catalog {self.catalog.source} has {sorted(self.catalog.groups)})"
             )
-        group = catalog.groups[name]
+        group = self.catalog.groups[name]
         if group.role is not role:
-            raise ConfigError(f"{source}: {where}: group {name!r} holds {group.role.value}s, expected {role.value}s")
-        pool = targets if role is Role.TARGET else controllables
+            raise self.error(f"{where}: group {name!r} holds {group.role.value}s, expected {role.value}s")
+        pool = self.targets if role is Role.TARGET else self.controllables
         return tuple(pool.index(m) for m in group.members)
 
-    def positive(where: str, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ConfigError(f"{source}: {where} must be a positive number, found {value!r}")
-        return float(value)
 
-    def non_negative(where: str, value: Any) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-            raise ConfigError(f"{source}: {where} must be a non-negative number, found {value!r}")
-        return float(value)
-
-    window = document.get("compensation_window", 50)
-    if isinstance(window, bool) or not isinstance(window, int) or window < 1:
-        raise ConfigError(f"{source}: compensation_window must be an integer >= 1, found {window!r}")
-
-    objective = document.get("objective") or {}
-    balance = tuple(
-        BalanceTerm(
-            group_indices(f"objective.balance[{i}]", t.get("group"), Role.TARGET),
-            non_negative(f"objective.balance[{i}].weight", t.get("weight")),
-            positive(f"objective.balance[{i}].scale_per_unit", t.get("scale_per_unit")),
-            str(t.get("group")),
-        )
-        for i, t in enumerate(objective.get("balance") or [])
+def config_from_document(document: Any, catalog: Catalog, source: str = "<memory>") -> ControllerConfig:
+    """Validate a parsed configuration against ``catalog``. Raises ConfigError naming the key."""
+    read = _Reader(source, catalog)
+    if not isinstance(document, dict) or document.get("schema") != CONFIG_SCHEMA:
+        raise read.error(f"'schema' must be {CONFIG_SCHEMA!r} (is this a controller configuration?)")
+    read.mapping(document, "the configuration", TOP_KEYS)
+    window = int(
+        read.number(document.get("compensation_window", 50), "compensation_window", 1, MAX_WINDOW, integer=True)
     )
-    level = []
-    for i, t in enumerate(objective.get("level") or []):
-        try:
-            direction = Direction(t.get("direction"))
-        except ValueError as err:
-            raise ConfigError(f"{source}: objective.level[{i}].direction must be 'maximize' or 'minimize'") from err
-        level.append(
-            LevelTerm(
-                group_indices(f"objective.level[{i}]", t.get("group"), Role.TARGET),
-                direction,
-                non_negative(f"objective.level[{i}].weight", t.get("weight")),
-                positive(f"objective.level[{i}].scale_per_unit", t.get("scale_per_unit")),
-                str(t.get("group")),
-            )
-        )
-    move_suppression = non_negative("objective.move_suppression", objective.get("move_suppression", 0.0))
-
-    constraints = document.get("constraints") or {}
-    moves = np.array(catalog.max_move_per_tick, dtype=float)
-    for name, value in (constraints.get("move_limits") or {}).items():
-        if name not in controllables:
-            raise ConfigError(f"{source}: constraints.move_limits: {name!r} is not a controllable")
-        moves[controllables.index(name)] = non_negative(f"constraints.move_limits.{name}", value)
-    moves.setflags(write=False)
-
-    sums: list[SumConstraint] = []
-    for i, s in enumerate(constraints.get("sums") or []):
-        where = f"constraints.sums[{i}]"
-        members = group_indices(where, s.get("group"), Role.CONTROLLABLE)
-        if any(existing.group == s["group"] for existing in sums):
-            raise ConfigError(
-                f"{source}: {where}: group {s['group']!r} already has a sum constraint; give each group once"
-            )
-        equals, band = s.get("equals_signal"), s.get("band_fraction_of_current")
-        if (equals is None) == (band is None):
-            raise ConfigError(f"{source}: {where}: give exactly one of 'equals_signal' and 'band_fraction_of_current'")
-        if equals is not None and equals not in catalog.index:
-            raise ConfigError(f"{source}: {where}: equals_signal {equals!r} is not a catalog signal")
-        sums.append(
-            SumConstraint(
-                str(s["group"]),
-                members,
-                equals_signal=equals,
-                band_fraction=None if band is None else non_negative(f"{where}.band_fraction_of_current", band),
-            )
-        )
-
-    outputs: list[OutputLimit] = []
-    for i, o in enumerate(constraints.get("outputs") or []):
-        where = f"constraints.outputs[{i}]"
-        if "group" in o:
-            indices = group_indices(where, o["group"], Role.TARGET)
-        elif o.get("signal") in targets:
-            indices = (targets.index(o["signal"]),)
-        else:
-            raise ConfigError(f"{source}: {where}: needs a target 'group' or 'signal', found {o!r}")
-        lower, upper = float(o.get("min", -math.inf)), float(o.get("max", math.inf))
-        if lower >= upper:
-            raise ConfigError(f"{source}: {where}: min {lower} is not below max {upper}")
-        outputs.extend(OutputLimit(k, lower, upper) for k in indices)
-
-    solver_doc = document.get("solver") or {}
-    if not isinstance(solver_doc, dict):
-        raise ConfigError(f"{source}: 'solver' must be a mapping")
-    defaults = SolverSettings()
-    unknown = set(solver_doc) - set(SolverSettings.__dataclass_fields__)
-    if unknown:
-        raise ConfigError(f"{source}: solver: unknown keys {sorted(unknown)}")
-
-    def setting(key: str) -> float:
-        return positive(f"solver.{key}", solver_doc.get(key, getattr(defaults, key)))
-
-    check_dualgap = solver_doc.get("check_dualgap", defaults.check_dualgap)
-    if not isinstance(check_dualgap, bool):
-        raise ConfigError(f"{source}: solver.check_dualgap must be true or false, found {check_dualgap!r}")
-    solver = SolverSettings(
-        max_iter=int(setting("max_iter")),
-        time_limit_s=setting("time_limit_s"),
-        eps_abs=setting("eps_abs"),
-        eps_rel=setting("eps_rel"),
-        refine_eps=setting("refine_eps"),
-        optimality_tol=setting("optimality_tol"),
-        check_dualgap=check_dualgap,
-        rho=setting("rho"),
-        check_termination=int(setting("check_termination")),
+    objective = read.mapping(document.get("objective"), "objective", ("balance", "level", "move_suppression"))
+    balance, level = _balance(read, objective), _level(read, objective)
+    move_suppression = read.number(
+        objective.get("move_suppression", 0.0), "objective.move_suppression", 0.0, MAX_WEIGHT
     )
-    inputs = _input_policy(document.get("inputs") or {}, catalog, sums, source)
+    constraints = read.mapping(document.get("constraints"), "constraints", ("sums", "outputs", "move_limits"))
+    sums = _sums(read, constraints)
     config = ControllerConfig(
         compensation_window=window,
         balance=balance,
-        level=tuple(level),
+        level=level,
         move_suppression=move_suppression,
-        sums=tuple(sums),
-        outputs=tuple(outputs),
-        max_move_per_tick=moves,
-        solver=solver,
-        inputs=inputs,
+        sums=sums,
+        outputs=_outputs(read, constraints),
+        max_move_per_tick=_move_limits(read, constraints),
+        solver=_solver(read, document.get("solver")),
+        inputs=_input_policy(read, document.get("inputs"), sums),
         document=document,
         source=source,
     )
@@ -266,52 +203,162 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
     return config
 
 
-def _input_policy(doc: Any, catalog: Catalog, sums: list[SumConstraint], source: str) -> InputPolicy:
-    if not isinstance(doc, dict):
-        raise ConfigError(f"{source}: 'inputs' must be a mapping")
-    unknown = set(doc) - {
-        "critical",
-        "max_bad_reads",
-        "resume_after_good_ticks",
-        "stuck_ticks",
-        "max_age_s",
-        "noncritical_bad",
-    }
-    if unknown:
-        raise ConfigError(f"{source}: inputs: unknown keys {sorted(unknown)}")
+def _balance(read: _Reader, objective: dict[str, Any]) -> tuple[BalanceTerm, ...]:
+    terms = []
+    for i, entry in enumerate(read.entries(objective.get("balance"), "objective.balance")):
+        where = f"objective.balance[{i}]"
+        t = read.mapping(entry, where, ("group", "weight", "scale_per_unit"))
+        terms.append(
+            BalanceTerm(
+                read.group(where, t.get("group"), Role.TARGET),
+                read.number(t.get("weight"), f"{where}.weight", 0.0, MAX_WEIGHT),
+                read.positive(t.get("scale_per_unit"), f"{where}.scale_per_unit"),
+                str(t.get("group")),
+            )
+        )
+    return tuple(terms)
+
+
+def _level(read: _Reader, objective: dict[str, Any]) -> tuple[LevelTerm, ...]:
+    terms = []
+    for i, entry in enumerate(read.entries(objective.get("level"), "objective.level")):
+        where = f"objective.level[{i}]"
+        t = read.mapping(entry, where, ("group", "direction", "weight", "scale_per_unit"))
+        try:
+            direction = Direction(t.get("direction"))
+        except ValueError as err:
+            raise read.error(
+                f"{where}.direction must be 'maximize' or 'minimize', found {t.get('direction')!r}"
+            ) from err
+        terms.append(
+            LevelTerm(
+                read.group(where, t.get("group"), Role.TARGET),
+                direction,
+                read.number(t.get("weight"), f"{where}.weight", 0.0, MAX_WEIGHT),
+                read.positive(t.get("scale_per_unit"), f"{where}.scale_per_unit"),
+                str(t.get("group")),
+            )
+        )
+    return tuple(terms)
+
+
+def _sums(read: _Reader, constraints: dict[str, Any]) -> tuple[SumConstraint, ...]:
+    sums: list[SumConstraint] = []
+    for i, entry in enumerate(read.entries(constraints.get("sums"), "constraints.sums")):
+        where = f"constraints.sums[{i}]"
+        s = read.mapping(entry, where, ("group", "equals_signal", "band_fraction_of_current"))
+        members = read.group(where, s.get("group"), Role.CONTROLLABLE)
+        if any(existing.group == s["group"] for existing in sums):
+            raise read.error(f"{where}: group {s['group']!r} already has a sum constraint; give each group once")
+        equals, band = s.get("equals_signal"), s.get("band_fraction_of_current")
+        if (equals is None) == (band is None):
+            raise read.error(f"{where}: give exactly one of 'equals_signal' and 'band_fraction_of_current'")
+        if equals is not None and equals not in read.catalog.index:
+            raise read.error(f"{where}: equals_signal {equals!r} is not a catalog signal")
+        fraction = None if band is None else read.number(band, f"{where}.band_fraction_of_current", 0.0, 1.0)
+        sums.append(SumConstraint(str(s["group"]), members, equals_signal=equals, band_fraction=fraction))
+    return tuple(sums)
+
+
+def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, ...]:
+    outputs: list[OutputLimit] = []
+    for i, entry in enumerate(read.entries(constraints.get("outputs"), "constraints.outputs")):
+        where = f"constraints.outputs[{i}]"
+        o = read.mapping(entry, where, ("group", "signal", "min", "max"))
+        if "group" in o:
+            indices = read.group(where, o["group"], Role.TARGET)
+        elif o.get("signal") in read.targets:
+            indices = (read.targets.index(o["signal"]),)
+        else:
+            raise read.error(f"{where}: needs a target 'group' or 'signal', found {o!r}")
+        lower = read.number(o["min"], f"{where}.min", -1e12, 1e12) if "min" in o else -math.inf
+        upper = read.number(o["max"], f"{where}.max", -1e12, 1e12) if "max" in o else math.inf
+        if lower >= upper:
+            raise read.error(f"{where}: min {lower} is not below max {upper}")
+        outputs.extend(OutputLimit(k, lower, upper) for k in indices)
+    return tuple(outputs)
+
+
+def _move_limits(read: _Reader, constraints: dict[str, Any]) -> np.ndarray:
+    """The catalog's move limits, lowered where the configuration says (commissioning). Raising
+    one is refused: the catalog is where a plant's limits are agreed and changed."""
+    moves = np.array(read.catalog.max_move_per_tick, dtype=float)
+    overrides = constraints.get("move_limits") or {}
+    if not isinstance(overrides, dict):
+        raise read.error("constraints.move_limits must map controllables to move limits")
+    for name, value in overrides.items():
+        if name not in read.controllables:
+            raise read.error(f"constraints.move_limits: {name!r} is not a controllable")
+        k = read.controllables.index(name)
+        limit = read.number(value, f"constraints.move_limits.{name}", 0.0, math.inf)
+        if limit > moves[k]:
+            raise read.error(
+                f"constraints.move_limits.{name}: {limit:g} is above the catalog's {moves[k]:g}; a limit is only "
+                f"lowered here (raise it in the catalog {read.catalog.source} if the plant allows it)"
+            )
+        moves[k] = limit
+    moves.setflags(write=False)
+    return moves
+
+
+SOLVER_RANGES: dict[str, tuple[float, float, bool]] = {  # low, high, whole number
+    "max_iter": (1, 1_000_000, True),
+    "time_limit_s": (1e-4, 3600.0, False),
+    "eps_abs": (1e-12, 1.0, False),
+    "eps_rel": (1e-12, 1.0, False),
+    "refine_eps": (1e-12, 1.0, False),
+    "optimality_tol": (1e-12, 1e3, False),
+    "rho": (1e-9, 1e6, False),
+    "check_termination": (1, 100_000, True),
+}
+
+
+def _solver(read: _Reader, document: Any) -> SolverSettings:
+    doc = read.mapping(document, "solver", tuple(SolverSettings.__dataclass_fields__))
+    defaults = SolverSettings()
+    values: dict[str, Any] = {}
+    for key, (low, high, integer) in SOLVER_RANGES.items():
+        number = read.number(doc.get(key, getattr(defaults, key)), f"solver.{key}", low, high, integer=integer)
+        values[key] = int(number) if integer else number
+    check_dualgap = doc.get("check_dualgap", defaults.check_dualgap)
+    if not isinstance(check_dualgap, bool):
+        raise read.error(f"solver.check_dualgap must be true or false, found {check_dualgap!r}")
+    return SolverSettings(check_dualgap=check_dualgap, **values)
+
+
+INPUT_KEYS = ("critical", "max_bad_reads", "resume_after_good_ticks", "stuck_ticks", "max_age_s", "noncritical_bad")
+
+
+def _input_policy(read: _Reader, document: Any, sums: tuple[SumConstraint, ...]) -> InputPolicy:
+    doc = read.mapping(document, "inputs", INPUT_KEYS)
+    catalog = read.catalog
     if "critical" in doc:
         critical: set[int] = set()
-        for entry in doc["critical"] or []:
+        for entry in read.entries(doc["critical"], "inputs.critical"):
             if entry in catalog.groups:
                 critical.update(catalog.index[m] for m in catalog.groups[entry].members)
             elif entry in catalog.index:
                 critical.add(catalog.index[entry])
             else:
-                raise ConfigError(
-                    f"{source}: inputs.critical: {entry!r} is neither a group nor a signal of catalog {catalog.source}"
+                raise read.error(
+                    f"inputs.critical: {entry!r} is neither a group nor a signal of catalog {catalog.source}"
                 )
     else:  # what the controller cannot do without: targets, controllables, the signals sums follow
         critical = {catalog.index[n] for n in (*catalog.targets, *catalog.controllables)}
         critical.update(catalog.index[s.equals_signal] for s in sums if s.equals_signal)
 
     def count(key: str, default: int) -> int:
-        value = doc.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ConfigError(f"{source}: inputs.{key} must be an integer >= 1, found {value!r}")
-        return value
+        return int(read.number(doc.get(key, default), f"inputs.{key}", 1, 1_000_000, integer=True))
 
     hold = doc.get("noncritical_bad", "hold")
     if hold not in ("hold", "drop"):
-        raise ConfigError(f"{source}: inputs.noncritical_bad must be 'hold' or 'drop', found {hold!r}")
-    max_age = doc.get("max_age_s", 3 * catalog.tick_s)
-    if isinstance(max_age, bool) or not isinstance(max_age, (int, float)) or max_age <= 0:
-        raise ConfigError(f"{source}: inputs.max_age_s must be a positive number, found {max_age!r}")
+        raise read.error(f"inputs.noncritical_bad must be 'hold' or 'drop', found {hold!r}")
     return InputPolicy(
         critical=tuple(sorted(critical)),
         max_bad_reads=count("max_bad_reads", 2),
         resume_after_good_ticks=count("resume_after_good_ticks", 3),
         stuck_ticks=count("stuck_ticks", 20),
-        max_age_s=float(max_age),
+        max_age_s=read.positive(doc.get("max_age_s", 3 * catalog.tick_s), "inputs.max_age_s", 1e8),
         noncritical_hold=hold == "hold",
     )
 

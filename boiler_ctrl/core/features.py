@@ -22,6 +22,7 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.errors import DataError, ModelError
 from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.names import name_list
 
 
 class DataType(enum.Enum):
@@ -84,7 +85,7 @@ class FeatureLayout:
             raise ModelError(f"{source}: the model's controllables differ from catalog {catalog.source}")
         unknown = sorted({n for n, _ in self.lagged} - set(catalog.names))
         if unknown:
-            raise ModelError(f"{source}: the model uses signals not in catalog {catalog.source}: {unknown}")
+            raise ModelError(f"{source}: the model uses signals not in catalog {catalog.source}: {name_list(unknown)}")
 
     def lag_columns(self, catalog: Catalog) -> tuple[np.ndarray, np.ndarray]:
         """Row offsets into a window (``window - 1 - lag``) and catalog columns of the lagged part."""

@@ -16,10 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.core.catalog import Catalog
-from boiler_ctrl.core.errors import ModelError
+from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
+from boiler_ctrl.core.documents import MODEL_MAX_BYTES, finite_number, parse_json, read_text
+from boiler_ctrl.core.errors import CatalogError, ModelError
 from boiler_ctrl.core.features import DataType, FeatureLayout
 from boiler_ctrl.core.hashing import sha256_json
+from boiler_ctrl.core.names import name_list
 
 MODEL_SCHEMA = "boiler_ctrl.model/1"
 VALIDITY_QUANTILE = 0.005
@@ -55,13 +57,47 @@ class ValidityRegion:
         }
 
     @classmethod
-    def from_document(cls, document: dict[str, Any], controllables: tuple[str, ...]) -> ValidityRegion:
+    def from_document(
+        cls, document: dict[str, Any], controllables: tuple[str, ...], source: str = "model"
+    ) -> ValidityRegion:
+        """Raises ModelError for a range that is not ``[lower, upper]`` of finite numbers in order."""
+
+        def pair(value: Any, where: str) -> tuple[float, float]:
+            if not (isinstance(value, list) and len(value) == 2):
+                raise ModelError(f"{source}: validity {where} must be [lower, upper], found {value!r}")
+            low, high = (finite_number(v, f"{source}: validity {where}", ModelError, -1e12, 1e12) for v in value)
+            if low > high:
+                raise ModelError(f"{source}: validity {where} is inverted ([{low:g}, {high:g}])")
+            return low, high
+
         ranges = document["controllables"]
+        bounds = [pair(ranges[n], n) for n in controllables]
         return cls(
-            lower=np.array([float(ranges[n][0]) for n in controllables]),
-            upper=np.array([float(ranges[n][1]) for n in controllables]),
-            group_sums={str(g): (float(v[0]), float(v[1])) for g, v in document["group_sums"].items()},
+            lower=np.array([b[0] for b in bounds]),
+            upper=np.array([b[1] for b in bounds]),
+            group_sums={str(g): pair(v, f"sum of {g}") for g, v in document["group_sums"].items()},
         )
+
+    def check_catalog(self, catalog: Catalog, source: str) -> None:
+        """Refuse a region the catalog's bounds leave empty: the model was identified nowhere the
+        plant may go."""
+        lower, upper = catalog.controllable_lower, catalog.controllable_upper
+        for k in np.flatnonzero((self.lower > upper) | (self.upper < lower)):
+            name = catalog.controllables[int(k)]
+            raise ModelError(
+                f"{source}: validity of {name} [{self.lower[k]:g}, {self.upper[k]:g}] lies outside its bounds "
+                f"[{lower[k]:g}, {upper[k]:g}]: an empty validity region"
+            )
+        for group, (low, high) in self.group_sums.items():
+            if group not in catalog.groups:
+                continue
+            members = np.array([catalog.controllables.index(m) for m in catalog.groups[group].members])
+            reach = float(lower[members].sum()), float(upper[members].sum())
+            if low > reach[1] or high < reach[0]:
+                raise ModelError(
+                    f"{source}: validity of the sum of {group} [{low:g}, {high:g}] lies outside what the bounds allow "
+                    f"[{reach[0]:g}, {reach[1]:g}]: an empty validity region"
+                )
 
 
 @dataclass(frozen=True)
@@ -80,6 +116,7 @@ class LinearModelSet:
     catalog_names: tuple[str, ...]
     validity: ValidityRegion
     training: dict[str, Any] = field(default_factory=dict)
+    catalog_document: dict[str, Any] | None = None  # the catalog trained for, whole (older files: None)
 
     def __post_init__(self) -> None:
         expected = (len(self.targets), len(self.layout.names))
@@ -99,7 +136,11 @@ class LinearModelSet:
     def document(self) -> dict[str, Any]:
         body: dict[str, Any] = {
             "schema": MODEL_SCHEMA,
-            "catalog": {"sha256": self.catalog_sha256, "names": list(self.catalog_names)},
+            "catalog": {
+                "sha256": self.catalog_sha256,
+                "names": list(self.catalog_names),
+                **({"document": self.catalog_document} if self.catalog_document is not None else {}),
+            },
             "data_type": self.layout.data_type.value,
             "lags": self.layout.lags,
             "features": list(self.layout.names),
@@ -123,18 +164,28 @@ class LinearModelSet:
     def sha256(self) -> str:
         return str(self.document()["sha256"])
 
+    def catalog(self, source: str) -> Catalog | None:
+        """The catalog the model was trained for, when the file carries it. Raises ModelError."""
+        if self.catalog_document is None:
+            return None
+        try:
+            return catalog_from_document(self.catalog_document, source=f"{source} (the catalog it was trained for)")
+        except CatalogError as err:
+            raise ModelError(f"{source}: the catalog inside the model file is not valid: {err}") from err
+
     def check_catalog(self, catalog: Catalog, source: str = "model") -> None:
         """Raise ModelError unless the model was trained for exactly this catalog's signals."""
         if tuple(self.catalog_names) != catalog.names:
             missing = sorted(set(catalog.names) - set(self.catalog_names))
             extra = sorted(set(self.catalog_names) - set(catalog.names))
             raise ModelError(
-                f"{source}: trained for another catalog (signals missing from the model: {missing}, "
-                f"unknown to catalog {catalog.source}: {extra})"
+                f"{source}: trained for another catalog (signals missing from the model: {name_list(missing)}; "
+                f"unknown to catalog {catalog.source}: {name_list(extra)})"
             )
         if tuple(self.targets) != catalog.targets:
             raise ModelError(f"{source}: the model's targets differ from catalog {catalog.source}")
         self.layout.check_catalog(catalog, source)
+        self.validity.check_catalog(catalog, source)
 
 
 def save_model(model: LinearModelSet, path: Path) -> str:
@@ -148,12 +199,14 @@ def save_model(model: LinearModelSet, path: Path) -> str:
     return str(document["sha256"])
 
 
+MAX_COEFFICIENT = 1e9  # |weight| in engineering units: anything larger is not a model of a boiler
+MAX_LAGS = 50
+
+
 def model_from_json_text(text: str, source: str) -> LinearModelSet:
-    """Parse, check schema and hash, and build the model. Raises ModelError naming ``source``."""
-    try:
-        document = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ModelError(f"{source}: not valid JSON ({err})") from err
+    """Parse, check schema, hash and contents, and build the model. Raises ModelError naming
+    ``source`` and the key that is wrong."""
+    document = parse_json(text, source, ModelError)
     if not isinstance(document, dict) or document.get("schema") != MODEL_SCHEMA:
         found = document.get("schema") if isinstance(document, dict) else type(document).__name__
         raise ModelError(f"{source}: not a boiler_ctrl model file (schema {found!r}, expected {MODEL_SCHEMA!r})")
@@ -164,45 +217,62 @@ def model_from_json_text(text: str, source: str) -> LinearModelSet:
             f"{source}: content hash mismatch (file says {stated}, content is {actual}): altered or corrupt"
         )
     try:
-        layout = FeatureLayout.from_names(DataType(document["data_type"]), int(document["lags"]), document["features"])
-        targets = document["targets"]
-        weights = np.array([t["weights"] for t in targets], dtype=np.float64)
-        intercepts = np.array([t["intercept"] for t in targets], dtype=np.float64)
-        fits = tuple(
-            TargetFit(
-                c=float(t["hyperparameters"]["C"]),
-                epsilon=float(t["hyperparameters"]["epsilon"]),
-                validation_mse=float(t["validation"]["mse"]),
-                validation_mape_pct=float(t["validation"]["mape_pct"]),
-            )
-            for t in targets
-        )
-        model = LinearModelSet(
-            targets=tuple(str(t["name"]) for t in targets),
-            layout=layout,
-            weights=weights,
-            intercepts=intercepts,
-            fits=fits,
-            catalog_sha256=str(document["catalog"]["sha256"]),
-            catalog_names=tuple(document["catalog"]["names"]),
-            validity=ValidityRegion.from_document(document["validity"], layout.controllables),
-            training=dict(document.get("training", {})),
-        )
-    except (KeyError, TypeError, ValueError) as err:
+        return _model_from_document(document, source)
+    except ModelError as err:
+        if str(err).startswith(source):
+            raise
+        raise ModelError(f"{source}: {err}") from err
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
         raise ModelError(f"{source}: malformed model file ({type(err).__name__}: {err})") from err
-    if not (np.isfinite(model.weights).all() and np.isfinite(model.intercepts).all()):
-        raise ModelError(f"{source}: the model holds non-finite coefficients")
-    return model
+
+
+def _model_from_document(document: dict[str, Any], source: str) -> LinearModelSet:
+    def error(message: str) -> ModelError:
+        return ModelError(message)
+
+    def numbers(values: Any, where: str, bound: float) -> np.ndarray:
+        if not isinstance(values, list):
+            raise ModelError(f"{source}: {where} must be a list of numbers")
+        return np.array(
+            [finite_number(v, f"{source}: {where}[{i}]", error, -bound, bound) for i, v in enumerate(values)]
+        )
+
+    lags = int(finite_number(document["lags"], f"{source}: lags", error, 0, MAX_LAGS, integer=True))
+    layout = FeatureLayout.from_names(DataType(document["data_type"]), lags, list(document["features"]))
+    targets = document["targets"]
+    if not isinstance(targets, list) or not targets:
+        raise ModelError(f"{source}: 'targets' must be a non-empty list")
+    weights = np.vstack(
+        [numbers(t["weights"], f"targets[{k}].weights", MAX_COEFFICIENT) for k, t in enumerate(targets)]
+    )
+    intercepts = numbers([t["intercept"] for t in targets], "targets[].intercept", 1e12)
+    fits = tuple(
+        TargetFit(
+            c=float(t["hyperparameters"]["C"]),
+            epsilon=float(t["hyperparameters"]["epsilon"]),
+            validation_mse=float(t["validation"]["mse"]),
+            validation_mape_pct=float(t["validation"]["mape_pct"]),
+        )
+        for t in targets
+    )
+    return LinearModelSet(
+        targets=tuple(str(t["name"]) for t in targets),
+        layout=layout,
+        weights=weights,
+        intercepts=intercepts,
+        fits=fits,
+        catalog_sha256=str(document["catalog"]["sha256"]),
+        catalog_names=tuple(str(n) for n in document["catalog"]["names"]),
+        validity=ValidityRegion.from_document(document["validity"], layout.controllables, source),
+        training=dict(document.get("training", {})),
+        catalog_document=document["catalog"].get("document"),
+    )
 
 
 def load_model(path: Path, catalog: Catalog | None = None) -> LinearModelSet:
     """Load and verify a model file; with ``catalog``, also refuse a model made for another one."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ModelError(f"{path}: cannot read model file: {err.strerror or err}") from err
-    model = model_from_json_text(text, str(path))
+    model = model_from_json_text(read_text(path, "model file", ModelError, MODEL_MAX_BYTES), str(path))
     if catalog is not None:
         model.check_catalog(catalog, str(path))
     return model
@@ -215,3 +285,18 @@ def mape_pct(actual: np.ndarray, predicted: np.ndarray) -> float:
     if not nonzero.any():
         return math.nan
     return float(np.mean(np.abs((actual[nonzero] - predicted[nonzero]) / actual[nonzero])) * 100.0)
+
+
+def resolve_catalog(catalog_path: str | Path | None, model_path: str | Path | None) -> Catalog:
+    """The catalog a node runs on: the one named, else the one inside the model file, else the
+    default ``config/signals.yaml`` (model files written before they carried their catalog).
+
+    Raises CatalogError or ModelError naming the file.
+    """
+    if catalog_path:
+        return load_catalog(catalog_path)
+    if model_path:
+        embedded = load_model(Path(model_path)).catalog(str(model_path))
+        if embedded is not None:
+            return embedded
+    return load_catalog(None)

@@ -195,6 +195,7 @@ def fit_models(
         fits=fits,
         catalog_sha256=catalog.sha256,
         catalog_names=catalog.names,
+        catalog_document=dict(catalog.document),
         validity=validity,
         training={
             "source": source,

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boiler_ctrl.core.assembly import TagQuality
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.history import NS_PER_S
@@ -59,8 +60,9 @@ class FrameValidator:
         quality: np.ndarray | None,
         stamp_ns: int,
         now_ns: int | None = None,
+        age_s: np.ndarray | None = None,
     ) -> ValidatedFrame:
-        """Validate one frame as received (names and values in the sender's order)."""
+        """Validate one frame as received (names, values, quality and ``age_s`` in the sender's order)."""
         catalog, n = self.catalog, len(self.catalog.names)
         frame_fault = ""
         if len(names) != len(values) or (quality is not None and len(quality) not in (0, len(names))):
@@ -82,6 +84,7 @@ class FrameValidator:
             index = catalog.index
             ordered = np.full(n, np.nan)
             flags = np.zeros(n, dtype=np.uint8)
+            ages = np.full(n, np.nan)
             present = np.zeros(n, dtype=bool)
             for k, name in enumerate(names):
                 i = index.get(name)
@@ -90,6 +93,8 @@ class FrameValidator:
                     present[i] = True
                     if quality is not None and len(quality):
                         flags[i] = quality[k]
+                    if age_s is not None and len(age_s) == len(names):
+                        ages[i] = age_s[k]
             kinds = {}
             with np.errstate(invalid="ignore"):
                 finite = np.isfinite(ordered)
@@ -107,7 +112,7 @@ class FrameValidator:
                         f"{ordered[i]:.6g} outside the valid range [{catalog.valid_min[i]:g}, {catalog.valid_max[i]:g}]"
                     )
                 elif flags[i]:
-                    kinds[i] = f"flagged by the source (quality {int(flags[i])})"
+                    kinds[i] = _flagged(int(flags[i]), float(ages[i]))
                 elif self.stuck_checked[i] and self.same_count[i] >= self.policy.stuck_ticks:
                     kinds[i] = f"stuck at {ordered[i]:.6g} for {int(self.same_count[i]) + 1} frames"
             bad = np.zeros(n, dtype=bool)
@@ -155,3 +160,12 @@ class FrameValidator:
                 )
             self.shed = False
         return ValidatedFrame(ordered, InputState.GOOD, "", names_bad)
+
+
+def _flagged(quality: int, age_s: float) -> str:
+    """What a source's quality flag (``PlantFrame.QUALITY_*``) says, in words."""
+    if quality == TagQuality.STALE:
+        return "stale: not received in its scan" + (f" ({age_s:.0f} s old)" if np.isfinite(age_s) else "")
+    if quality == TagQuality.MISSING:
+        return "never received from the source"
+    return f"flagged by the source (quality {quality})"

@@ -4,23 +4,25 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.errors import ReaderError, WriterError
 
+from boiler_ctrl.core.assembly import TagQuality
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError, RecordingError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
+from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.topics import PLANT_FRAME, PLANT_FRAME_TYPE
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.io.staging import complete_or_nothing
 
-QUALITY_GOOD = 0
-
 
 def frame_message(names: list[str], stamp_ns: int, sequence: int, values: np.ndarray) -> object:
-    """A rosbags PlantFrame message (all signals GOOD)."""
+    """A rosbags PlantFrame message (history: every signal good and fresh)."""
     store = typestore()
     frame_cls = store.types[PLANT_FRAME_TYPE]
     header = store.types["std_msgs/msg/Header"](
@@ -32,7 +34,8 @@ def frame_message(names: list[str], stamp_ns: int, sequence: int, values: np.nda
         sequence=sequence,
         names=names,
         values=np.ascontiguousarray(values, dtype=np.float64),
-        quality=np.full(len(names), QUALITY_GOOD, dtype=np.uint8),
+        quality=np.full(len(names), TagQuality.GOOD, dtype=np.uint8),
+        age_s=np.zeros(len(names)),
     )
 
 
@@ -63,24 +66,25 @@ def read_history_bag(path: Path, catalog: Catalog, topic: str = PLANT_FRAME) -> 
     Frames are reordered by stamp; a frame whose names differ from the catalog's is refused.
     Raises DataError naming the bag and the problem.
     """
-    store = typestore()
     stamps: list[int] = []
     rows: list[np.ndarray] = []
     try:
-        with Reader(path) as reader:
+        # the bag's own message definitions: a bag written before a message changed still reads
+        with AnyReader([Path(path)], default_typestore=typestore()) as reader:
             conns = [c for c in reader.connections if c.topic == topic]
             if not conns:
                 raise DataError(f"{path}: no {topic} topic in the bag")
             for conn, _, raw in reader.messages(connections=conns):
-                msg = store.deserialize_cdr(raw, conn.msgtype)
+                msg: Any = reader.deserialize(raw, conn.msgtype)
                 if tuple(msg.names) != catalog.names:
                     missing = sorted(set(catalog.names) - set(msg.names))
                     raise DataError(
-                        f"{path}: frame {len(rows)} does not carry the catalog's signals in order (missing {missing})"
+                        f"{path}: frame {len(rows)} does not carry the catalog's signals in order "
+                        f"(missing {name_list(missing)})"
                     )
                 stamps.append(msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec)
                 rows.append(np.asarray(msg.values, dtype=np.float64))
-    except ReaderError as err:
+    except (ReaderError, AnyReaderError) as err:
         raise DataError(f"{path}: cannot read bag: {err}") from err
     if not rows:
         raise DataError(f"{path}: the bag holds no plant frames")

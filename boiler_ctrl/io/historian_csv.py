@@ -17,6 +17,7 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError, RecordingError
 from boiler_ctrl.core.history import PlantHistory, iso_from_ns, ns_from_iso
+from boiler_ctrl.core.names import name_list
 from boiler_ctrl.io.staging import complete_or_nothing
 
 TIMESTAMP_COLUMN = "timestamp"
@@ -55,7 +56,7 @@ def read_history_csv(path: Path, catalog: Catalog) -> PlantHistory:
                 raise DataError(f"{path}: no {TIMESTAMP_COLUMN!r} column")
             missing = [n for n in catalog.names if n not in header]
             if missing:
-                raise DataError(f"{path}: missing catalog columns {missing} (catalog {catalog.source})")
+                raise DataError(f"{path}: missing catalog columns {name_list(missing)} (catalog {catalog.source})")
             t_col = header.index(TIMESTAMP_COLUMN)
             cols = [header.index(n) for n in catalog.names]
             stamps: list[int] = []
@@ -79,7 +80,9 @@ def read_history_csv(path: Path, catalog: Catalog) -> PlantHistory:
     values = np.asarray(rows, dtype=float)
     unreadable = [name for name, column in zip(catalog.names, values.T, strict=True) if not np.isfinite(column).any()]
     if unreadable:
-        raise DataError(f"{path}: no number at all in the catalog columns {unreadable} (catalog {catalog.source})")
+        raise DataError(
+            f"{path}: no number at all in the catalog columns {name_list(unreadable)} (catalog {catalog.source})"
+        )
     return PlantHistory.from_unsorted(catalog.names, np.asarray(stamps), values)
 
 

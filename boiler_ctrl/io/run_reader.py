@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.rosbag2 import Reader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2.errors import ReaderError
 
 from boiler_ctrl.core import topics
@@ -39,14 +39,14 @@ class RunRecord:
 
 def read_run(run_dir: Path, catalog: Catalog) -> RunRecord:
     """Read a complete recording (with ``metadata.yaml``). Raises RecordingError."""
-    store = typestore()
     record = RunRecord()
     try:
-        with Reader(Path(run_dir)) as reader:
+        # the recording's own message definitions, so an older recording still reads
+        with AnyReader([Path(run_dir)], default_typestore=typestore()) as reader:
             for conn, _, raw in reader.messages():
                 record.counts[conn.topic] = record.counts.get(conn.topic, 0) + 1
-                _store(record, catalog, conn.topic, store.deserialize_cdr(raw, conn.msgtype))
-    except ReaderError as err:
+                _store(record, catalog, conn.topic, reader.deserialize(raw, conn.msgtype))
+    except (ReaderError, AnyReaderError) as err:
         raise RecordingError(f"{run_dir}: cannot read recording: {err}") from err
     return record
 

@@ -3,17 +3,22 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
+from boiler_ctrl.core.model import resolve_catalog
+from boiler_ctrl.nodes.parameters import NODE_PARAMETERS
 
 # Frames, predictions, solutions and commands: reliable, a short queue (a late tick is useless).
 TICK_QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
@@ -30,28 +35,31 @@ TAG_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=Relia
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
-def declare(
-    node: Node,
-    name: str,
-    default: Any,
-    description: str,
-    *,
-    read_only: bool = True,
-    low: float | None = None,
-    high: float | None = None,
-) -> Any:
-    """Declare a parameter with its descriptor (range for numbers) and return its value."""
-    descriptor = ParameterDescriptor(description=description, read_only=read_only)
-    if low is not None and high is not None:
-        if isinstance(default, bool):
-            pass
-        elif isinstance(default, int):
-            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=0)]
-        elif isinstance(default, float):
-            descriptor.floating_point_range = [
-                FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
-            ]
-    return node.declare_parameter(name, default, descriptor).value
+def declare_parameters(node: Node, name: str) -> Mapping[str, Any]:
+    """Declare every parameter of ``name``'s table (``nodes.parameters``), read-only with its
+    description and range, and return their values, read once. Raises ConfigError for an
+    override of the wrong type or out of range (the message names the node and parameter)."""
+    values = {}
+    for param in NODE_PARAMETERS[name]:
+        descriptor = ParameterDescriptor(description=param.description, read_only=True)
+        if param.low is not None and param.high is not None and not isinstance(param.default, bool):
+            if isinstance(param.default, int):
+                descriptor.integer_range = [IntegerRange(from_value=int(param.low), to_value=int(param.high), step=0)]
+            elif isinstance(param.default, float):
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(param.low), to_value=float(param.high), step=0.0)
+                ]
+        try:
+            values[param.name] = node.declare_parameter(param.name, param.default, descriptor).value
+        except (InvalidParameterTypeException, InvalidParameterValueException) as err:
+            raise ConfigError(f"{name}: parameter {param.name}: {err}") from err
+    return MappingProxyType(values)
+
+
+def catalog_of(params: Mapping[str, Any]) -> Catalog:
+    """The catalog the ``catalog`` parameter names, else the one inside the model file, else
+    config/signals.yaml."""
+    return resolve_catalog(params["catalog"] or None, params["model"] or None)
 
 
 EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it

@@ -10,8 +10,9 @@ from builtin_interfaces.msg import Time
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.gate import Decision
+from boiler_ctrl.core.gate import Decision, Readback
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.predictor import AffinePrediction
 from boiler_ctrl.core.qp import QPSolution
 
@@ -35,18 +36,36 @@ class FrameRecord:
 
 
 def frame_to_msg(
-    catalog: Catalog, stamp: int, sequence: int, values: np.ndarray, quality: np.ndarray | None = None
+    catalog: Catalog,
+    stamp: int,
+    sequence: int,
+    values: np.ndarray,
+    quality: np.ndarray | None = None,
+    age_s: np.ndarray | None = None,
+    names: tuple[str, ...] | None = None,
 ) -> PlantFrame:
+    """A PlantFrame of every catalog signal (or of ``names``, e.g. the controllables' read-back)."""
     msg = PlantFrame()
     msg.header.stamp = time_msg(stamp)
     msg.header.frame_id = "plant"
     msg.sequence = int(sequence)
-    msg.names = list(catalog.names)
+    msg.names = list(catalog.names if names is None else names)
     msg.values = [float(v) for v in values]
     msg.quality = bytes(
         np.zeros(len(values), dtype=np.uint8) if quality is None else np.asarray(quality, dtype=np.uint8)
     )
+    if age_s is not None:
+        msg.age_s = [float(v) for v in age_s]
     return msg
+
+
+def msg_to_readback(catalog: Catalog, msg: PlantFrame) -> Readback:
+    """The DCS's read-back of the controllables; a value not fresh in its scan is NaN. Raises DataError."""
+    if tuple(msg.names) != catalog.controllables or len(msg.values) != len(msg.names):
+        raise DataError("read-back names differ from the catalog's controllables")
+    values = np.asarray(msg.values, dtype=float)
+    quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8) if len(msg.quality) else np.zeros(len(values))
+    return Readback(stamp_ns(msg.header.stamp), np.where(quality == QUALITY_GOOD, values, np.nan))
 
 
 def msg_to_frame(catalog: Catalog, msg: PlantFrame) -> FrameRecord:
@@ -64,7 +83,7 @@ def msg_to_frame(catalog: Catalog, msg: PlantFrame) -> FrameRecord:
         index = {n: i for i, n in enumerate(names)}
         missing = [n for n in catalog.names if n not in index]
         if missing or len(set(names)) != len(names):
-            raise DataError(f"frame {msg.sequence}: missing signals {missing[:5]}{'...' if len(missing) > 5 else ''}")
+            raise DataError(f"frame {msg.sequence}: missing signals {name_list(missing)}")
         order = np.array([index[n] for n in catalog.names])
         values, quality = values[order], quality[order]
     return FrameRecord(stamp_ns(msg.header.stamp), int(msg.sequence), values, quality.copy())

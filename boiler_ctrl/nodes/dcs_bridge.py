@@ -1,120 +1,139 @@
 """DCS bridge: plant tags as ``std_msgs/Float64`` topics in, commands as Float64 topics out.
 
-Each catalog signal arrives on its own topic (default ``/dcs/in/<signal>``). A frame is assembled
-once every tag has a fresh value since the last frame, or after ``frame_timeout_s`` with the tags
-that did not refresh flagged STALE (held at their last value) or MISSING (never seen: NaN). Each
-commanded controllable leaves on ``/dcs/out/<signal>`` and the heartbeat on ``/dcs/out/heartbeat``.
-A YAML tag map can rename any topic: ``{in: {signal: topic}, out: {signal: topic}, heartbeat: topic}``.
+Each catalog signal arrives on its own topic (default ``/dcs/in/<signal>``; a tag map renames any,
+see ``core.tagmap``). Frames are assembled one per DCS scan, never from two (``core.assembly``):
+under sim time a scan is the time between two /clock edges, otherwise it begins with its first
+tag; a frame goes out as soon as every tag arrived in its scan, or when the scan ends (next scan,
+``settle_s`` wall seconds) with what did not arrive flagged STALE with its age, or MISSING. No frame
+before every tag was seen once, unless ``frame_timeout_s`` of plant time passed since the first.
+
+The controllables as the plant reports them now go out on /plant/readback when a new scan begins
+(the plant moved on) and when all of them arrived in it, so the setpoint gate checks each move
+against what the plant holds, not only against the frame. A command goes out on ``/dcs/out/<signal>``, with
+the heartbeat and the stamp of the scan it answers, only while the plant is still in that scan: a
+command for a scan the plant has left would land a tick late, so it is dropped (and said so).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+import time
 from typing import Any
 
 import numpy as np
-import yaml
 from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import load_catalog
-from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import TAG_QOS, TICK_QOS, declare, now_ns, run
-from boiler_ctrl.nodes.convert import frame_to_msg
+from boiler_ctrl.core.assembly import AssembledFrame, FrameAssembler, TagQuality
+from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
+from boiler_ctrl.core.tagmap import load_tag_map
+from boiler_ctrl.nodes.common import CLOCK_QOS, TAG_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
+from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
-DEFAULT_IN, DEFAULT_OUT = "/dcs/in/", "/dcs/out/"
-
-
-def load_tag_map(
-    path: str, signals: tuple[str, ...], controllables: tuple[str, ...]
-) -> tuple[dict[str, str], dict[str, str], str]:
-    """Topic per incoming signal, per outgoing controllable, and the heartbeat topic. Raises ConfigError."""
-    mapping: dict[str, Any] = {}
-    if path:
-        try:
-            mapping = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as err:
-            raise ConfigError(f"{path}: cannot read tag map: {err}") from err
-        if not isinstance(mapping, dict):
-            raise ConfigError(f"{path}: a tag map is a mapping with 'in', 'out' and 'heartbeat'")
-    incoming, outgoing = mapping.get("in") or {}, mapping.get("out") or {}
-    for key, names, table in (("in", signals, incoming), ("out", controllables, outgoing)):
-        unknown = sorted(set(table) - set(names))
-        if unknown:
-            raise ConfigError(
-                f"{path}: '{key}' names signals that are not {'catalog signals' if key == 'in' else 'controllables'}: {unknown}"
-            )
-    return (
-        {n: str(incoming.get(n, DEFAULT_IN + n)) for n in signals},
-        {n: str(outgoing.get(n, DEFAULT_OUT + n)) for n in controllables},
-        str(mapping.get("heartbeat", DEFAULT_OUT + "heartbeat")),
-    )
+TIMER_PERIOD_S = 0.05  # how often (wall) a scan's settle time is looked at
 
 
 class DcsBridgeNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("dcs_bridge", **kwargs)
-        self.catalog = load_catalog(
-            declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)") or None
+        params = declare_parameters(self, "dcs_bridge")
+        self.catalog = catalog_of(params)
+        tag_map, startup_timeout_s, settle_s = params["tag_map"], params["frame_timeout_s"], params["settle_s"]
+        self.use_clock = bool(self.get_parameter("use_sim_time").value)
+        tags = load_tag_map(tag_map, self.catalog.names, self.catalog.controllables)
+        self.assembler = FrameAssembler(
+            len(self.catalog.names), use_clock=self.use_clock, settle_s=settle_s, startup_timeout_s=startup_timeout_s
         )
-        tag_map = declare(self, "tag_map", "", "YAML tag map renaming DCS topics (empty: defaults)")
-        self.timeout_ns = int(
-            declare(
-                self,
-                "frame_timeout_s",
-                600.0,
-                "assemble a frame with stale tags after this long",
-                low=0.001,
-                high=86400.0,
-            )
-            * 1e9
-        )
-        incoming, outgoing, heartbeat = load_tag_map(tag_map, self.catalog.names, self.catalog.controllables)
-        n = len(self.catalog.names)
-        self.values = np.full(n, np.nan)
-        self.fresh = np.zeros(n, dtype=bool)
-        self.seen = np.zeros(n, dtype=bool)
-        self.last_frame_ns = now_ns(self)
+        self.u_cols = self.catalog.columns(self.catalog.controllables)
+        self.is_controllable = np.isin(np.arange(len(self.catalog.names)), self.u_cols)
         self.sequence = 0
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
+        self.readback_pub = self.create_publisher(PlantFrame, topics.READBACK, TICK_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         for i, name in enumerate(self.catalog.names):
-            self.create_subscription(Float64, incoming[name], lambda msg, k=i: self._on_tag(k, msg.data), TAG_QOS)
-        self.out_pubs = [self.create_publisher(Float64, outgoing[name], TAG_QOS) for name in self.catalog.controllables]
-        self.heartbeat_pub = self.create_publisher(Float64, heartbeat, TAG_QOS)
+            self.create_subscription(Float64, tags.inputs[name], lambda msg, k=i: self._on_tag(k, msg.data), TAG_QOS)
+        if self.use_clock:
+            self.create_subscription(ClockMsg, topics.CLOCK, self._on_clock, CLOCK_QOS)
+        self.out_pubs = [
+            self.create_publisher(Float64, tags.outputs[name], TAG_QOS) for name in self.catalog.controllables
+        ]
+        self.heartbeat_pub = self.create_publisher(Float64, tags.heartbeat, TAG_QOS)
+        self.answers_pub = self.create_publisher(Float64, tags.answers, TAG_QOS)
         self.create_subscription(SetpointCommand, topics.SETPOINT, self._on_command, TICK_QOS)
-        self.create_timer(min(self.timeout_ns / 1e9 / 4, 1.0), self._on_timer)
+        # wall time: under sim time the plant clock stands still within a scan
+        self.create_timer(TIMER_PERIOD_S, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.dropped_commands = 0
+        self.readback_state: tuple[int, bool] | None = None
+
+    def _on_clock(self, msg: ClockMsg) -> None:
+        self._emit(self.assembler.on_clock(stamp_ns(msg.clock), time.monotonic()))
+        self._readback_if_changed()
 
     def _on_tag(self, index: int, value: float) -> None:
-        self.values[index] = value
-        self.fresh[index] = self.seen[index] = True
-        if self.fresh.all():
-            self._emit()
+        self._emit(self.assembler.on_tag(index, value, now_ns(self), time.monotonic()))
+        if self.is_controllable[index]:
+            self._readback_if_changed()
 
     def _on_timer(self) -> None:
-        if self.fresh.any() and now_ns(self) - self.last_frame_ns >= self.timeout_ns:
-            self._emit()
+        self._emit(self.assembler.on_timer(now_ns(self), time.monotonic()))
 
-    def _emit(self) -> None:
-        quality = np.where(
-            self.fresh,
-            PlantFrame.QUALITY_GOOD,
-            np.where(self.seen, PlantFrame.QUALITY_STALE, PlantFrame.QUALITY_MISSING),
+    def _emit(self, frames: list[AssembledFrame]) -> None:
+        for frame in frames:
+            msg = frame_to_msg(self.catalog, frame.stamp_ns, self.sequence, frame.values, frame.quality, frame.age_s)
+            self.frame_pub.publish(msg)
+            self.sequence += 1
+
+    def _readback_if_changed(self) -> None:
+        """Once when a scan begins, once when its controllables are all in."""
+        a, current = self.assembler, self.assembler.current_scan_ns
+        if current is None:
+            return
+        fresh = (a.value_scan_ns[self.u_cols] == current) & a.seen[self.u_cols]
+        state = (current, bool(fresh.all()))
+        if state == self.readback_state:
+            return
+        self.readback_state = state
+        quality = np.where(fresh, TagQuality.GOOD, np.where(a.seen[self.u_cols], TagQuality.STALE, TagQuality.MISSING))
+        self.readback_pub.publish(
+            frame_to_msg(
+                self.catalog, current, self.sequence, a.values[self.u_cols], quality, names=self.catalog.controllables
+            )
         )
-        stamp = now_ns(self)
-        self.frame_pub.publish(frame_to_msg(self.catalog, stamp, self.sequence, self.values, quality))
-        self.sequence += 1
-        self.last_frame_ns = stamp
-        self.fresh[:] = False
 
     def _on_command(self, msg: SetpointCommand) -> None:
         if tuple(msg.names) != self.catalog.controllables or len(msg.values) != len(msg.names):
             self.get_logger().error("command names do not match the catalog's controllables; not forwarded")
             return
+        answers, current = stamp_ns(msg.source_stamp), self.assembler.current_scan_ns
+        if current is not None and answers < current:
+            self.dropped_commands += 1
+            self._report_dropped(msg, answers, current)
+            return
+        self.answers_pub.publish(Float64(data=answers / NS_PER_S))  # first: it tells what the values answer
         for pub, value in zip(self.out_pubs, msg.values, strict=True):
             pub.publish(Float64(data=float(value)))
         self.heartbeat_pub.publish(Float64(data=float(msg.heartbeat)))
+
+    def _report_dropped(self, msg: SetpointCommand, answers: int, current: int) -> None:
+        text = f"command {msg.heartbeat} for the scan of {iso_from_ns(answers)} not forwarded: the plant is at {iso_from_ns(current)}"
+        self.get_logger().warning(text)
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN,
+            name="boiler_ctrl/dcs_bridge",
+            message=text,
+            hardware_id="boiler_ctrl",
+            values=[
+                KeyValue(key="heartbeat", value=str(msg.heartbeat)),
+                KeyValue(key="dropped", value=str(self.dropped_commands)),
+            ],
+        )
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = time_msg(now_ns(self))
+        self.diag_pub.publish(array)
 
 
 def main(args: list[str] | None = None) -> int:

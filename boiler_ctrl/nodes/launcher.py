@@ -9,24 +9,36 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import rclpy
-import yaml
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
-from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.documents import load_yaml
+from boiler_ctrl.core.errors import ConfigError, RecordingError
+from boiler_ctrl.core.model import load_model, resolve_catalog
 from boiler_ctrl.core.paths import config_dir
+from boiler_ctrl.core.tagmap import load_tag_map
+from boiler_ctrl.io.recording import discard_unused_recording, recording_files
+from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.common import EXIT_REFUSED
+from boiler_ctrl.nodes.parameters import check_parameters
 from boiler_ctrl.nodes.source import FrameSource
 
 
@@ -54,8 +66,12 @@ class RunOptions:
     params_file: Path | None = None  # ros2 params file (default: config/graph.params.yaml)
     kill: tuple[str, int] | None = None  # --processes: SIGKILL this node once the source passed this tick
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
+    ticks: int = 0  # stop once this many ticks were served (decided), 0: no limit
+    sign_key: Path | None = None  # the recorder signs the chain of messages with this ed25519 key
 
     def check(self) -> None:
+        """Load once here everything the nodes will load, so that a bad file is named on the
+        console, and nothing is created, before any node starts. Raises BoilerCtrlError."""
         if self.executor not in ("events", "single"):
             raise ConfigError(f"--executor must be events or single, not {self.executor!r}")
         if self.source not in ("sim", "bag", "csv", "dcs"):
@@ -64,8 +80,29 @@ class RunOptions:
             raise ConfigError("--source bag needs --bag DIR")
         if self.source == "csv" and self.csv is None:
             raise ConfigError("--source csv needs --csv FILE")
+        if self.ticks < 0 or self.wall_limit_s < 0:
+            raise ConfigError("--ticks and --wall-limit-s must not be negative")
         if not Path(self.models).is_file():
             raise ConfigError(f"{self.models}: no such model file (make one with 'boiler-ctrl train')")
+        model = load_model(Path(self.models))
+        catalog = resolve_catalog(self.catalog, self.models)
+        model.check_catalog(catalog, str(self.models))
+        try:
+            load_config(catalog, self.config)
+        except ConfigError as err:
+            if self.config is not None:
+                raise
+            raise ConfigError(
+                f"{err}\n  the default configuration does not fit the catalog {catalog.source} (plant "
+                f"{catalog.plant!r}): pass --config with the controller configuration written for that plant"
+            ) from err
+        if self.tag_map is not None:
+            load_tag_map(self.tag_map, catalog.names, catalog.controllables)
+        load_params_file(self.params_file)
+        if self.sign_key is not None:
+            load_private_key(self.sign_key)
+        if self.record is not None and recording_files(Path(self.record)):
+            raise RecordingError(f"{self.record}: exists and is not empty; recordings are never overwritten")
 
 
 @dataclass
@@ -77,6 +114,7 @@ class RunReport:
     timeouts: int = 0
     wall_s: float = 0.0
     commands_applied: int = 0
+    commands: int = 0  # published by the setpoint node
     restarts: dict[str, int] = field(default_factory=dict)
 
 
@@ -86,15 +124,26 @@ def _common(options: RunOptions) -> dict[str, Any]:
 
 
 def load_params_file(path: Path | None) -> dict[str, dict[str, Any]]:
-    """``{node: {parameter: value}}`` from a ros2 params file. Raises ConfigError naming the file."""
+    """``{node: {parameter: value}}`` from a ros2 params file, every node and parameter checked
+    against ``nodes.parameters``. Raises ConfigError naming the file, node and parameter."""
+    default = path is None
     path = Path(path) if path is not None else config_dir() / "graph.params.yaml"
-    if not path.is_file():
+    if default and not path.is_file():
         return {}
-    try:
-        document = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-        return {str(node): dict(section.get("ros__parameters") or {}) for node, section in document.items()}
-    except (yaml.YAMLError, AttributeError) as err:
-        raise ConfigError(f"{path}: not a ros2 params file ({err})") from err
+    document = load_yaml(path, "ros2 params file", ConfigError) or {}
+    where = f"{path}: not a ros2 params file ({{node: {{ros__parameters: {{name: value}}}}}})"
+    if not isinstance(document, dict):
+        raise ConfigError(where)
+    params = {}
+    for node, section in document.items():
+        if (
+            not isinstance(section, dict)
+            or set(section) != {"ros__parameters"}
+            or not isinstance(section["ros__parameters"], dict)
+        ):
+            raise ConfigError(f"{where}: see {node!r}")
+        params[str(node)] = check_parameters(str(node), section["ros__parameters"], str(path))
+    return params
 
 
 def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
@@ -105,13 +154,22 @@ def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
 
 
 def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
-    common = _common(options)
+    common = {**_common(options), "model": str(options.models)}
     sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
-    controller = {**common, "model": str(options.models), "use_sim_time": sim_time}
+    controller = {**common, "use_sim_time": sim_time}
     nodes: dict[str, dict[str, Any]] = {
-        "predictor": {**controller, "state_file": str(options.state_file or default_state_file(options))},
+        "predictor": {
+            **controller,
+            "state_file": str(options.state_file or default_state_file(options)),
+            "source": options.source,
+        },
         "optimizer": {**controller, "solver_fault": options.solver_fault},
-        "setpoint": {**controller, "record_dir": str(options.record or ""), "mode": options.mode},
+        "setpoint": {
+            **controller,
+            "record_dir": str(options.record or ""),
+            "mode": options.mode,
+            "sign_key": str(options.sign_key or ""),
+        },
     }
     source = {
         **common,
@@ -144,7 +202,8 @@ def _overrides(params: dict[str, Any]) -> list[Parameter]:
 def build_graph(options: RunOptions, nodes: list[Node]) -> FrameSource | None:
     """Create every node in this process (rclpy must be initialised), appending each to ``nodes``
     as soon as it exists so that an interrupted start still shuts down what it made. The setpoint
-    node is left configured and active."""
+    node (which opens the recording) comes after the nodes that may refuse their configuration,
+    and is left configured and active."""
     from rclpy.lifecycle import TransitionCallbackReturn
 
     from boiler_ctrl.nodes.optimizer import OptimizerNode
@@ -152,13 +211,13 @@ def build_graph(options: RunOptions, nodes: list[Node]) -> FrameSource | None:
     from boiler_ctrl.nodes.setpoint import SetpointNode
 
     params = node_parameters(options)
+    nodes.append(OptimizerNode(parameter_overrides=_overrides(params["optimizer"])))
+    nodes.append(PredictorNode(parameter_overrides=_overrides(params["predictor"])))
     setpoint = SetpointNode(parameter_overrides=_overrides(params["setpoint"]))
     nodes.append(setpoint)
     if setpoint.trigger_configure() != TransitionCallbackReturn.SUCCESS:
         raise ConfigError("setpoint node failed to configure (see its log)")
     setpoint.trigger_activate()
-    nodes.append(OptimizerNode(parameter_overrides=_overrides(params["optimizer"])))
-    nodes.append(PredictorNode(parameter_overrides=_overrides(params["predictor"])))
     source: FrameSource | None = None
     if "plant_sim" in params:
         from boiler_ctrl.nodes.plant_sim import PlantSimNode
@@ -191,54 +250,89 @@ def shutdown_graph(nodes: list[Node]) -> None:
         node.destroy_node()
 
 
+@contextmanager
+def _interruptible() -> Iterator[threading.Event]:
+    """SIGINT and SIGTERM set the event this yields, instead of rclpy shutting its context down:
+    the spin loop sees it and the graph shuts down in order while its context is still valid (no
+    lifecycle or rosout warnings). Not an exception: raised while the executor is inside C++ it
+    would surface as pybind11's RuntimeError."""
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda _signum, _frame: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def run_in_process(options: RunOptions) -> RunReport:
+    """Run the graph in this process until the source is done, ``ticks`` were served, the wall
+    limit passed, or Ctrl-C. Raises BoilerCtrlError when it cannot start (nothing left behind)."""
     options.check()
     report = RunReport()
     started = time.monotonic()
-    rclpy.init(args=[])
+    new_recording = options.record is not None and not Path(options.record).exists()
     nodes: list[Node] = []
     source: FrameSource | None = None
-    try:
-        source = build_graph(options, nodes)
-        # rclpy's EventsExecutor (experimental in Jazzy) halves the per-message cost of the
-        # wait-set executor; --executor single keeps the classic one.
-        executor = EventsExecutor() if options.executor == "events" else SingleThreadedExecutor()
-        for node in nodes:
-            executor.add_node(node)
-        while rclpy.ok():
-            if source is not None and source.finished:
-                break
-            if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
-                break
-            executor.spin_once(timeout_sec=0.1)
-        drain_until = time.monotonic() + 0.3  # let the last tick's messages reach the recorder
-        while rclpy.ok() and time.monotonic() < drain_until:
-            executor.spin_once(timeout_sec=0.02)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        report.rss_bytes = rss_bytes(os.getpid())
-        if source is not None:
-            stats = source.stats()
-            report.ticks, report.ticks_per_s, report.timeouts = (
-                int(stats["ticks"]),
-                float(stats["ticks_per_s"]),
-                int(stats["timeouts"]),
-            )
-            report.latencies_s = list(stats["latencies_s"])
-            report.commands_applied = int(getattr(source, "applied_commands", 0))
-        shutdown_graph(nodes)
-        rclpy.try_shutdown()
-        report.wall_s = time.monotonic() - started
+    with _interruptible() as stop:
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            source = build_graph(options, nodes)
+            _spin(options, nodes, source, started, stop)
+        except BaseException:
+            if new_recording and options.record is not None:
+                shutdown_graph(nodes)
+                nodes.clear()
+                discard_unused_recording(Path(options.record))
+            raise
+        finally:
+            report.rss_bytes = rss_bytes(os.getpid())
+            _collect(report, nodes, source)
+            shutdown_graph(nodes)
+            rclpy.try_shutdown()
+            report.wall_s = time.monotonic() - started
     return report
 
 
-def _source_ticks(stats_file: Path | None) -> int:
-    """How far the source got, from the progress it writes every 10 ticks (0 when unknown)."""
-    try:
-        return int(json.loads(Path(stats_file).read_text())["ticks"]) if stats_file else 0
-    except (OSError, ValueError, KeyError):
-        return 0
+def _spin(
+    options: RunOptions, nodes: list[Node], source: FrameSource | None, started: float, stop: threading.Event
+) -> None:
+    # rclpy's EventsExecutor (experimental in Jazzy) halves the per-message cost of the
+    # wait-set executor; --executor single keeps the classic one.
+    executor = EventsExecutor() if options.executor == "events" else SingleThreadedExecutor()
+    for node in nodes:
+        executor.add_node(node)
+    setpoint = _setpoint_of(nodes)
+    assert setpoint is not None  # build_graph made it
+    while rclpy.ok() and not stop.is_set():
+        if source is not None and source.finished:
+            break
+        if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
+            break
+        if options.ticks and setpoint.ticks >= options.ticks:
+            break
+        executor.spin_once(timeout_sec=0.1)
+    drain_until = time.monotonic() + 0.3  # let the last tick's messages reach the recorder
+    while rclpy.ok() and time.monotonic() < drain_until:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def _setpoint_of(nodes: list[Node]) -> Any:
+    from boiler_ctrl.nodes.setpoint import SetpointNode
+
+    return next((n for n in nodes if isinstance(n, SetpointNode)), None)
+
+
+def _collect(report: RunReport, nodes: list[Node], source: FrameSource | None) -> None:
+    """Ticks served and commands from the setpoint node; pacing and latency from the source."""
+    setpoint = _setpoint_of(nodes)
+    if setpoint is not None:
+        report.ticks, report.commands = int(setpoint.ticks), int(setpoint.commands)
+    if source is not None:
+        stats = source.stats()
+        report.ticks_per_s, report.timeouts = float(stats["ticks_per_s"]), int(stats["timeouts"])
+        report.latencies_s = list(stats["latencies_s"])
+        report.commands_applied = int(getattr(source, "applied_commands", 0))
 
 
 def rss_bytes(pid: int) -> int:
@@ -266,8 +360,11 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     """One process per node; a node that dies is restarted (its state restored from files)."""
     options.check()
     report = RunReport()
+    new_recording = options.record is not None and not Path(options.record).exists()
     params = node_parameters(options)
-    params["setpoint"]["autostart"] = True
+    scratch = Path(tempfile.mkdtemp(prefix="boiler_ctrl_run_"))
+    served = scratch / "setpoint.json"
+    params["setpoint"].update(autostart=True, stats_file=str(served))
     params["setpoint"]["record_append"] = True  # a restarted recorder continues the run in a new file
     for name in ("plant_sim", "sensor_replay"):
         if name in params:
@@ -287,8 +384,9 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     source_name = next((n for n in ("plant_sim", "sensor_replay") if n in params), None)
+    failed = True
     try:
-        for name in ("setpoint", "optimizer", "predictor"):
+        for name in ("optimizer", "predictor", "setpoint"):
             spawn(name)
         time.sleep(1.0)  # launcher only: let the controller's nodes come up before the source
         for name in params:
@@ -298,27 +396,15 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         while not stop:
             if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
                 break
-            if options.kill and not killed and _source_ticks(options.stats_file) >= options.kill[1]:
+            if options.ticks and _read_json(served).get("ticks", 0) >= options.ticks:
+                break
+            if options.kill and not killed and _read_json(options.stats_file).get("ticks", 0) >= options.kill[1]:
                 procs[options.kill[0]].send_signal(signal.SIGKILL)  # fault campaign: an abrupt crash
                 killed = True
             report.rss_bytes = max(report.rss_bytes, sum(rss_bytes(p.pid) for p in procs.values() if p.poll() is None))
-            for name, proc in list(procs.items()):
-                code = proc.poll()
-                if code is None:
-                    continue
-                if name == source_name and code == 0:
-                    stop = True
-                    break
-                if code == EXIT_REFUSED:
-                    raise ConfigError(
-                        f"node {name} refused to start on its configuration (see its message); not restarted"
-                    )
-                if report.restarts.get(name, 0) >= max_restarts:
-                    raise ConfigError(f"node {name} keeps dying (exit {code}); gave up after {max_restarts} restarts")
-                report.restarts[name] = report.restarts.get(name, 0) + 1
-                print(f"boiler-ctrl run: node {name} exited with {code}; restarting", file=sys.stderr)
-                spawn(name)
+            stop = _watch(procs, spawn, source_name, report, max_restarts)
             time.sleep(0.1)
+        failed = False
     finally:
         for proc in procs.values():
             if proc.poll() is None:
@@ -331,9 +417,45 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         for s, handler in previous.items():
             signal.signal(s, handler)
         report.wall_s = time.monotonic() - started
-        if options.stats_file and Path(options.stats_file).is_file():
-            stats = json.loads(Path(options.stats_file).read_text())
-            if not stats.get("running"):
-                report.ticks, report.ticks_per_s = int(stats["ticks"]), float(stats["ticks_per_s"])
-                report.latencies_s, report.timeouts = list(stats["latencies_s"]), int(stats["timeouts"])
+        report.ticks, report.commands = (int(_read_json(served).get(k, 0)) for k in ("ticks", "commands"))
+        stats = _read_json(options.stats_file)
+        if stats and not stats.get("running"):
+            report.ticks_per_s, report.timeouts = float(stats["ticks_per_s"]), int(stats["timeouts"])
+            report.latencies_s = list(stats["latencies_s"])
+        shutil.rmtree(scratch, ignore_errors=True)
+        if failed and new_recording and options.record is not None:
+            discard_unused_recording(Path(options.record))
     return report
+
+
+def _watch(
+    procs: dict[str, subprocess.Popen[bytes]],
+    spawn: Any,
+    source_name: str | None,
+    report: RunReport,
+    max_restarts: int,
+) -> bool:
+    """Restart what died; True when the source finished. Raises ConfigError for a node that
+    refused its configuration (exit 2) or keeps dying."""
+    for name, proc in list(procs.items()):
+        code = proc.poll()
+        if code is None:
+            continue
+        if name == source_name and code == 0:
+            return True
+        if code == EXIT_REFUSED:
+            raise ConfigError(f"node {name} refused to start on its configuration (see its message); not restarted")
+        if report.restarts.get(name, 0) >= max_restarts:
+            raise ConfigError(f"node {name} keeps dying (exit {code}); gave up after {max_restarts} restarts")
+        report.restarts[name] = report.restarts.get(name, 0) + 1
+        print(f"boiler-ctrl run: node {name} exited with {code}; restarting", file=sys.stderr)
+        spawn(name)
+    return False
+
+
+def _read_json(path: Path | str | None) -> dict[str, Any]:
+    """A small JSON file another process writes now and then ({} when absent or half-written)."""
+    try:
+        return dict(json.loads(Path(path).read_text())) if path else {}
+    except (OSError, ValueError):
+        return {}

@@ -13,13 +13,12 @@ from boiler_ctrl_msgs.msg import PlantFrame, Prediction, Solution
 from rclpy.node import Node
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.model import load_model
 from boiler_ctrl.core.predictor import AffineModel
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
-from boiler_ctrl.nodes.common import TICK_QOS, declare, now_ns, run
+from boiler_ctrl.nodes.common import TICK_QOS, catalog_of, declare_parameters, now_ns, run
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns
 
 FRAMES_KEPT = 8
@@ -28,19 +27,18 @@ FRAMES_KEPT = 8
 class OptimizerNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("optimizer", **kwargs)
-        catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
-        config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
-        model_path = declare(self, "model", "", "model file (gives the constant gain and the validity region)")
+        params = declare_parameters(self, "optimizer")
+        model_path = params["model"]
         if not model_path:
             raise BoilerCtrlError("optimizer: parameter 'model' is required")
-        self.catalog = load_catalog(catalog_path or None)
-        self.config = load_config(self.catalog, config_path or None)
+        self.catalog = catalog_of(params)
+        self.config = load_config(self.catalog, params["config"] or None)
         model = load_model(Path(model_path), self.catalog)
         self.controller = OsqpController(
             self.config, self.catalog, AffineModel(model, self.catalog).gain, model.validity
         )
         self.u_cols = self.catalog.columns(self.catalog.controllables)
-        fault = declare(self, "solver_fault", "", "make OSQP fail for a window of ticks: START:TICKS (fault campaign)")
+        fault = params["solver_fault"]
         self.fault_window = tuple(int(v) for v in fault.split(":")) if fault else None
         self.ticks = 0
         # which optimizer instance answered: a new id in a recording is a restart

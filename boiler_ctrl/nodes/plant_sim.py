@@ -12,7 +12,7 @@ import numpy as np
 from boiler_ctrl_msgs.msg import SetpointCommand
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.nodes.common import TICK_QOS, declare, run
+from boiler_ctrl.nodes.common import TICK_QOS, run
 from boiler_ctrl.nodes.source import FrameSource
 from boiler_ctrl.twin.plant import BoilerTwin
 from boiler_ctrl.twin.simulate import ticks_for_days
@@ -21,12 +21,8 @@ from boiler_ctrl.twin.simulate import ticks_for_days
 class PlantSimNode(FrameSource):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
-        days = declare(self, "days", 14.0, "plant days to run", low=0.001, high=3650.0)
-        seed = declare(self, "seed", 1, "disturbance seed", low=0, high=2**31 - 1)
-        self.heartbeat_timeout_ticks = declare(
-            self, "heartbeat_timeout_ticks", 2, "ticks without a command before base control", low=1, high=1000
-        )
-        self.twin = BoilerTwin(self.catalog, ticks_for_days(self.catalog, days), seed)
+        self.heartbeat_timeout_ticks = self.params["heartbeat_timeout_ticks"]
+        self.twin = BoilerTwin(self.catalog, ticks_for_days(self.catalog, self.params["days"]), self.params["seed"])
         self.command: np.ndarray | None = None
         self.since_command = self.heartbeat_timeout_ticks
         self.applied_commands = 0

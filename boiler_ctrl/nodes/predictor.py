@@ -18,37 +18,30 @@ from rclpy.node import Node
 
 from boiler_ctrl import __version__
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.compensator import ErrorCompensator, load_state, save_state
 from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.documents import MODEL_MAX_BYTES, read_text
 from boiler_ctrl.core.errors import BoilerCtrlError, ModelError
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.hashing import canonical_json
 from boiler_ctrl.core.model import model_from_json_text
 from boiler_ctrl.core.predictor import OnlinePredictor
 from boiler_ctrl.core.validation import FrameValidator, InputState, ValidatedFrame
-from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
+from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
 from boiler_ctrl.nodes.convert import prediction_to_msg, stamp_ns, time_msg
 
 
 class PredictorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("predictor", **kwargs)
-        catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
-        config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
-        model_path = declare(self, "model", "", "model file from 'boiler-ctrl train' (required)")
-        self.state_file = declare(self, "state_file", "", "compensator state file, restored at start (empty: none)")
-        self.state_every = declare(
-            self, "state_every_ticks", 5, "save the compensator state every this many ticks", low=1, high=10_000
-        )
+        params = declare_parameters(self, "predictor")
+        model_path, self.source = params["model"], params["source"]
+        self.state_file, self.state_every = params["state_file"], params["state_every_ticks"]
         if not model_path:
             raise BoilerCtrlError("predictor: parameter 'model' is required")
-        self.catalog = load_catalog(catalog_path or None)
-        self.config = load_config(self.catalog, config_path or None)
-        try:
-            self.model_text = Path(model_path).read_text(encoding="utf-8")
-        except OSError as err:
-            raise ModelError(f"{model_path}: cannot read model file: {err.strerror or err}") from err
+        self.catalog = catalog_of(params)
+        self.config = load_config(self.catalog, params["config"] or None)
+        self.model_text = read_text(model_path, "model file", ModelError, MODEL_MAX_BYTES)
         self.model = model_from_json_text(self.model_text, model_path)
         self.model.check_catalog(self.catalog, model_path)
         self.model_sha256 = self.model.sha256
@@ -86,8 +79,10 @@ class PredictorNode(Node):
         msg.model_sha256 = self.model_sha256
         msg.model_json = self.model_text
         msg.config_sha256 = self.config.sha256
+        msg.catalog_sha256 = self.catalog.sha256
         msg.config_json = canonical_json({"controller": self.config.document, "catalog": dict(self.catalog.document)})
         msg.software_version = __version__
+        msg.source = self.source
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
@@ -99,7 +94,7 @@ class PredictorNode(Node):
         stamp = stamp_ns(msg.header.stamp)
         quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
         checked = self.validator.check(
-            tuple(msg.names), np.asarray(msg.values, dtype=float), quality, stamp, now_ns(self)
+            tuple(msg.names), np.asarray(msg.values, dtype=float), quality, stamp, now_ns(self), np.asarray(msg.age_s)
         )
         usable = checked.state is InputState.GOOD and bool(usable_mask(checked.values, self.catalog)[0])
         if checked.state is InputState.GOOD and not usable:

@@ -10,7 +10,7 @@ import time
 from typing import Any
 
 import rclpy
-from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
 from boiler_ctrl_msgs.srv import SetMode
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -19,7 +19,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 def sample_messages() -> dict[str, Any]:
     """One filled message of each type, keyed by topic name."""
-    frame = PlantFrame(sequence=7, names=["a", "b"], values=[1.5, -2.0], quality=[0, 2])
+    frame = PlantFrame(sequence=7, names=["a", "b"], values=[1.5, -2.0], quality=[0, 2], age_s=[0.0, 432.0])
     frame.header.stamp.sec = 432
     prediction = Prediction(
         target_names=["t1"],
@@ -45,14 +45,21 @@ def sample_messages() -> dict[str, Any]:
         names=["u1", "u2"], values=[10.0, 20.0], mode=SetpointCommand.MODE_ON, reason="optimum", heartbeat=3
     )
     info = RunInfo(
-        model_sha256="cd" * 32, model_json="{}", config_sha256="ef" * 32, config_json="{}", software_version="test"
+        model_sha256="cd" * 32,
+        model_json="{}",
+        config_sha256="ef" * 32,
+        config_json="{}",
+        software_version="test",
+        source="dcs",
     )
+    mode = ModeState(mode=SetpointCommand.MODE_HOLD, name="HOLD", reason="o2_left_pct bad for 3 reads")
     return {
         "selfcheck/frame": frame,
         "selfcheck/prediction": prediction,
         "selfcheck/solution": solution,
         "selfcheck/command": command,
         "selfcheck/info": info,
+        "selfcheck/mode": mode,
     }
 
 

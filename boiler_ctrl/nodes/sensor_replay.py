@@ -8,15 +8,14 @@ import numpy as np
 
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.io.source import load_history
-from boiler_ctrl.nodes.common import declare, run
+from boiler_ctrl.nodes.common import run
 from boiler_ctrl.nodes.source import FrameSource
 
 
 class SensorReplayNode(FrameSource):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("sensor_replay", **kwargs)
-        bag = declare(self, "bag", "", "rosbag2 directory to replay")
-        csv = declare(self, "csv", "", "historian CSV to replay")
+        bag, csv = self.params["bag"], self.params["csv"]
         if bool(bag) == bool(csv):
             raise BoilerCtrlError("sensor_replay: set exactly one of the parameters 'bag' and 'csv'")
         self.history = load_history(self.catalog, bag=bag or None, csv=csv or None)

@@ -8,34 +8,37 @@ mode ON; every tick's decision, with its reason, goes out on /controller/decisio
 
 from __future__ import annotations
 
+import json
+import os
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
 from boiler_ctrl_msgs.srv import SetMode
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from std_msgs.msg import String
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.errors import BoilerCtrlError
-from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.gate import Mode, Readback, SetpointGate
 from boiler_ctrl.io.recording import Recorder, run_attachments
-from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare, now_ns, run
-from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, stamp_ns, time_msg
+from boiler_ctrl.io.signing import load_private_key
+from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
+from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, msg_to_readback, stamp_ns, time_msg
 
 # Every topic of the graph, recorded as received.
 RECORDED = (
     (topics.PLANT_FRAME, PlantFrame, topics.PLANT_FRAME_TYPE),
+    (topics.READBACK, PlantFrame, topics.PLANT_FRAME_TYPE),
     (topics.PREDICTION, Prediction, topics.PREDICTION_TYPE),
     (topics.SOLUTION, Solution, topics.SOLUTION_TYPE),
     (topics.SETPOINT, SetpointCommand, topics.SETPOINT_TYPE),
     (topics.DECISION, SetpointCommand, topics.SETPOINT_TYPE),
     (topics.RUN_INFO, RunInfo, topics.RUN_INFO_TYPE),
-    (topics.MODE, String, "std_msgs/msg/String"),
+    (topics.MODE, ModeState, topics.MODE_TYPE),
     (topics.DIAGNOSTICS, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray"),
 )
 
@@ -43,57 +46,68 @@ RECORDED = (
 class SetpointNode(LifecycleNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("setpoint", **kwargs)
-        self.catalog_path = declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)")
-        self.config_path = declare(self, "config", "", "controller YAML (empty: config/controller.yaml)")
-        self.model_path = declare(self, "model", "", "model file, stored in the recording for audits")
-        self.record_dir = declare(self, "record_dir", "", "rosbag2 directory to record every topic into (empty: none)")
-        self.initial_mode = declare(self, "mode", "OFF", "mode at activation: OFF, ADVISORY or ON")
-        self.autostart = declare(self, "autostart", False, "configure and activate by itself (process mode)")
-        self.watchdog_s = declare(
-            self,
-            "watchdog_s",
-            864.0,
-            "no fresh solution for this long (ROS time): report it, heartbeat stays stopped",
-            low=0.001,
-            high=86400.0,
-        )
-        self.record_append = declare(
-            self, "record_append", False, "continue an unfinished recording in a new file (restart)"
-        )
+        self.params = declare_parameters(self, "setpoint")
+        self.model_path, self.record_dir = self.params["model"], self.params["record_dir"]
+        self.initial_mode, self.autostart = self.params["mode"], self.params["autostart"]
+        self.watchdog_s, self.hold_ticks = self.params["watchdog_s"], self.params["command_hold_ticks"]
+        self.record_append, self.stats_file = self.params["record_append"], self.params["stats_file"]
+        self.sign_key = self.params["sign_key"]
+        # which setpoint instance decided: a new id in a recording is a restart (the heartbeat begins again)
+        self.instance = f"setpoint pid {os.getpid()} started {time.time_ns()}"
         self.recorder: Recorder | None = None
         self.gate: SetpointGate | None = None
         self.active = False
         self.latest_frame_ns = -1
         self.u_now: np.ndarray | None = None
-        self.ticks = 0
+        self.readback: Readback | None = None
+        self.published_mode: tuple[Mode, str] | None = None
+        self.ticks, self.commands = self._served_before()
         if self.autostart:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise BoilerCtrlError("setpoint: configure failed (see the log above)")
             self.trigger_activate()
 
+    def _served_before(self) -> tuple[int, int]:
+        """A restarted node goes on counting where the one before it stopped."""
+        try:
+            previous = json.loads(Path(self.stats_file).read_text()) if self.stats_file and self.record_append else {}
+            return int(previous.get("ticks", 0)), int(previous.get("commands", 0))
+        except (OSError, ValueError):
+            return 0, 0
+
+    def _write_stats(self) -> None:
+        if self.stats_file:
+            tmp = Path(f"{self.stats_file}.partial")
+            tmp.write_text(json.dumps({"ticks": self.ticks, "commands": self.commands}))
+            tmp.replace(self.stats_file)
+
     # --- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         try:
-            self.catalog = load_catalog(self.catalog_path or None)
-            self.config = load_config(self.catalog, self.config_path or None)
+            self.catalog = catalog_of(self.params)
+            self.config = load_config(self.catalog, self.params["config"] or None)
             mode = Mode[str(self.initial_mode).upper()]
             if mode is Mode.HOLD:
                 raise BoilerCtrlError("mode HOLD cannot be requested")
             if self.record_dir:
                 model_text = Path(self.model_path).read_text(encoding="utf-8") if self.model_path else "{}"
                 attachments = run_attachments(model_text, self.config.document, dict(self.catalog.document))
-                self.recorder = Recorder(Path(self.record_dir), attachments, now_ns(self), append=self.record_append)
+                key = load_private_key(self.sign_key) if self.sign_key else None
+                self.recorder = Recorder(
+                    Path(self.record_dir), attachments, now_ns(self), append=self.record_append, signing_key=key
+                )
         except (BoilerCtrlError, KeyError, OSError) as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
-        self.gate = SetpointGate(self.catalog, self.config.max_move_per_tick, mode)
+        self.gate = SetpointGate(self.catalog, self.config.max_move_per_tick, mode, self.hold_ticks)
         self.u_cols = self.catalog.columns(self.catalog.controllables)
         self.command_pub = self.create_lifecycle_publisher(SetpointCommand, topics.SETPOINT, TICK_QOS)
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
-        self.mode_pub = self.create_lifecycle_publisher(String, topics.MODE, STATE_QOS)
+        self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.frame_sub = self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.solution_sub = self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS)
+        self.readback_sub = self.create_subscription(PlantFrame, topics.READBACK, self.on_readback, TICK_QOS)
         self.mode_srv = self.create_service(SetMode, "/controller/set_mode", self.on_set_mode)
         self.last_solution_ns = now_ns(self)
         self.watchdog = self.create_timer(min(self.watchdog_s / 4, 10.0), self.on_watchdog)
@@ -111,7 +125,7 @@ class SetpointNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
         result = super().on_activate(state)
-        self._publish_mode()
+        self._publish_mode("at activation")
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -120,7 +134,7 @@ class SetpointNode(LifecycleNode):
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._close_recorder()
-        for sub in [self.frame_sub, self.solution_sub, *self.raw_subs]:
+        for sub in [self.frame_sub, self.solution_sub, self.readback_sub, *self.raw_subs]:
             self.destroy_subscription(sub)
         self.destroy_timer(self.watchdog)
         self.raw_subs = []
@@ -135,6 +149,7 @@ class SetpointNode(LifecycleNode):
 
     def destroy_node(self) -> None:
         self._close_recorder()
+        self._write_stats()
         super().destroy_node()
 
     def _close_recorder(self) -> None:
@@ -155,6 +170,14 @@ class SetpointNode(LifecycleNode):
         if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
             self.latest_frame_ns = frame.stamp_ns
             self.u_now = frame.values[self.u_cols]
+
+    def on_readback(self, msg: PlantFrame) -> None:
+        try:
+            readback = msg_to_readback(self.catalog, msg)
+        except BoilerCtrlError:
+            return
+        if self.readback is None or readback.stamp_ns >= self.readback.stamp_ns:
+            self.readback = readback
 
     def on_watchdog(self) -> None:
         """The heartbeat only counts published commands, so it has stopped already when solutions
@@ -182,23 +205,28 @@ class SetpointNode(LifecycleNode):
             self.gate.shed(msg.reason.removeprefix("no prediction: "))
         elif msg.input_state == Prediction.INPUT_GOOD:
             self.gate.resume()
+        self._publish_mode(self.gate.hold_reason or "inputs good again")
         if self.u_now is None or tuple(msg.names) != self.catalog.controllables:
             decision = self.gate.decide(
                 values, False, "no frame seen yet or names differ", source, self.latest_frame_ns, values
             )
         else:
             decision = self.gate.decide(
-                values, bool(msg.accepted), msg.reason, source, self.latest_frame_ns, self.u_now
+                values, bool(msg.accepted), msg.reason, source, self.latest_frame_ns, self.u_now, self.readback
             )
         now = now_ns(self)
         out = decision_to_msg(self.catalog, decision, source, now)
+        out.header.frame_id = self.instance
         if decision.publish:
             self.command_pub.publish(out)
+            self.commands += 1
         self.decision_pub.publish(out)
         self._publish_diagnostics(decision.publish, decision.reason, decision.heartbeat, msg, now)
         self.ticks += 1
         if self.recorder is not None:
             self.recorder.flush()
+        if self.ticks % 10 == 0:
+            self._write_stats()
 
     def on_set_mode(self, request: SetMode.Request, response: SetMode.Response) -> SetMode.Response:
         assert self.gate is not None
@@ -210,12 +238,18 @@ class SetpointNode(LifecycleNode):
             response.accepted, response.message = self.gate.request_mode(mode)
         response.mode = int(self.gate.mode)
         self.get_logger().info(f"mode request {request.mode} by {request.requested_by!r}: {response.message}")
-        self._publish_mode()
+        self._publish_mode(f"requested by {request.requested_by or 'an operator'}: {response.message}")
         return response
 
-    def _publish_mode(self) -> None:
-        if self.gate is not None:
-            self.mode_pub.publish(String(data=self.gate.mode.name))
+    def _publish_mode(self, reason: str) -> None:
+        """On every change of mode (and at activation): the mode is what this topic says it is."""
+        if self.gate is None or (self.published_mode is not None and self.published_mode[0] is self.gate.mode):
+            return
+        self.published_mode = (self.gate.mode, reason)
+        msg = ModeState(mode=int(self.gate.mode), name=self.gate.mode.name, reason=reason)
+        msg.header.stamp = time_msg(now_ns(self))
+        self.mode_pub.publish(msg)
+        self.get_logger().info(f"mode {self.gate.mode.name}: {reason}")
 
     def _publish_diagnostics(self, published: bool, reason: str, heartbeat: int, solution: Solution, now: int) -> None:
         assert self.gate is not None

@@ -23,9 +23,8 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, declare
+from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, catalog_of, declare_parameters
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
 FAULT_KINDS = (
@@ -109,32 +108,15 @@ class FrameSource(Node):
 
     def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
-        self.catalog = load_catalog(
-            declare(self, "catalog", "", "signal catalog YAML (empty: config/signals.yaml)") or None
-        )
-        self.speed = declare(
-            self,
-            "speed",
-            0.0,
-            "plant time per wall time; 0 = lockstep, as fast as the graph answers",
-            low=0.0,
-            high=1e6,
-        )
-        self.publish_clock = declare(self, "publish_clock", True, "publish each frame's plant stamp on /clock first")
-        self.decision_timeout_s = declare(
-            self, "decision_timeout_s", 10.0, "lockstep: wall seconds to wait for a decision", low=0.001, high=3600.0
-        )
-        self.subscribers = declare(
-            self, "wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", low=0, high=100
-        )
-        self.exit_when_done = declare(self, "exit_when_done", False, "leave the process after the last frame")
-        self.fault = parse_fault(
-            declare(self, "fault", "", "inject bad input: KIND:SIGNAL:START_TICK:TICKS (tests, fault campaign)"),
-            self.catalog.names,
-        )
-        self.stats_file = declare(
-            self, "stats_file", "", "write tick count, throughput and latencies here as JSON at the end"
-        )
+        self.params = declare_parameters(self, name)
+        self.catalog = catalog_of(self.params)
+        self.speed = self.params["speed"]
+        self.publish_clock = self.params["publish_clock"]
+        self.decision_timeout_s = self.params["decision_timeout_s"]
+        self.subscribers = self.params["wait_for_subscribers"]
+        self.exit_when_done = self.params["exit_when_done"]
+        self.fault = parse_fault(self.params["fault"], self.catalog.names)
+        self.stats_file = self.params["stats_file"]
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
         self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)

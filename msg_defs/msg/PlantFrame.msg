@@ -5,8 +5,10 @@ uint64 sequence                   # publisher's counter; a jump means frames wer
 string[] names
 float64[] values
 uint8[] quality                   # one per value, QUALITY_* below
+float64[] age_s                   # one per value (may be empty): seconds since its own scan, at stamp;
+                                  # 0 when fresh, NaN when unknown or never received
 
 uint8 QUALITY_GOOD = 0
-uint8 QUALITY_STALE = 1           # no fresh value since the last frame (held)
+uint8 QUALITY_STALE = 1           # not received in this frame's scan: the last value, held (see age_s)
 uint8 QUALITY_BAD = 2             # the source itself flagged it bad
 uint8 QUALITY_MISSING = 3         # never received

@@ -4,4 +4,6 @@ string model_sha256
 string model_json                      # the whole model file, so a recording can be audited alone
 string config_sha256
 string config_json                     # catalog and configuration, as loaded
+string catalog_sha256                  # the catalog's own hash (config_sha256 covers the controller part)
 string software_version
+string source                          # what feeds the graph: sim, bag, csv or dcs (closed loop: sim, dcs)

@@ -63,7 +63,7 @@ def test_simulate_refuses_non_positive_days(days, tmp_path, capsys):
 def test_plot_refuses_an_unknown_signal(tmp_path, capsys):
     assert main(["simulate", "--days", "0.2", "--out", str(tmp_path / "bag")]) == 0
     assert main(["plot", str(tmp_path / "bag"), "--out", str(tmp_path / "x.png"), "--signals", "zone9_temp"]) == 2
-    assert "unknown signals ['zone9_temp']" in capsys.readouterr().err
+    assert "unknown signals 'zone9_temp' (catalog" in capsys.readouterr().err
 
 
 def test_simulate_refuses_an_existing_output(tmp_path, capsys):

@@ -69,7 +69,7 @@ BAD_CATALOGS = {
     ),
     "group names a missing signal": (
         lambda d: d["groups"]["coal_feeders"].append("coal_feed_99_tph"),
-        r"groups.coal_feeders: names signals that are not in the catalog: \['coal_feed_99_tph'\]",
+        r"groups.coal_feeders: names signals that are not in the catalog: 'coal_feed_99_tph'",
     ),
     "group mixes roles": (lambda d: d["groups"]["flue_o2"].append("load_mw"), r"groups.flue_o2: mixes roles"),
     "controllable without move limit": (
@@ -98,11 +98,11 @@ def test_bad_catalog_is_refused_naming_file_entry_and_problem(case, write_yaml):
 
 
 def test_missing_and_unparsable_files_are_clear(tmp_path: Path):
-    with pytest.raises(CatalogError, match="cannot read catalog"):
+    with pytest.raises(CatalogError, match=r"nope\.yaml: cannot read the signal catalog"):
         load_catalog(tmp_path / "nope.yaml")
     broken = tmp_path / "broken.yaml"
     broken.write_text("signals: [\n")
-    with pytest.raises(CatalogError, match=r"broken\.yaml: not valid YAML"):
+    with pytest.raises(CatalogError, match=r"broken\.yaml: the signal catalog is not valid YAML"):
         load_catalog(broken)
 
 

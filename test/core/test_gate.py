@@ -38,10 +38,10 @@ def test_out_of_bounds_or_too_big_a_move_is_never_published(catalog):
     assert gate.heartbeat == 0
 
 
-def test_stale_or_rejected_solutions_are_refused_with_reason(catalog):
+def test_late_or_rejected_solutions_are_refused_with_reason(catalog):
     gate = _gate(catalog)
     u = _inside(catalog)
-    assert "stale" in gate.decide(u, True, "", 5, 6, u).reason
+    assert gate.decide(u, True, "", 5, 6, u).reason == "late: the solution answers an older frame than the latest"
     assert (
         "optimizer fallback: OSQP: maximum iterations"
         in gate.decide(u, False, "OSQP: maximum iterations", 6, 6, u).reason

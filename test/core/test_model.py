@@ -68,5 +68,5 @@ def test_corrupt_model_files_are_refused(text, pattern, tmp_path):
 
 
 def test_missing_model_file_is_named(tmp_path):
-    with pytest.raises(ModelError, match=r"nope\.json: cannot read model file"):
+    with pytest.raises(ModelError, match=r"nope\.json: cannot read the model file"):
         load_model(tmp_path / "nope.json")

@@ -28,8 +28,8 @@ def setup(catalog):  # type: ignore[no-untyped-def]
     return FrameValidator(catalog, config.inputs), frame, config
 
 
-def _feed(validator, catalog, values, stamp, names=None, quality=None, now=None):  # type: ignore[no-untyped-def]
-    return validator.check(tuple(names or catalog.names), values, quality, stamp, now)
+def _feed(validator, catalog, values, stamp, names=None, quality=None, now=None, age_s=None):  # type: ignore[no-untyped-def]
+    return validator.check(tuple(names or catalog.names), values, quality, stamp, now, age_s)
 
 
 def _warm(validator, catalog, frame, n=3):  # type: ignore[no-untyped-def]
@@ -121,9 +121,16 @@ def test_source_quality_flags_count_as_bad(setup, catalog):
     validator, frame, _ = setup
     t = _warm(validator, catalog, frame)
     quality = np.zeros(len(catalog.names), dtype=np.uint8)
-    quality[1] = 1  # stale from the DCS bridge
-    result = _feed(validator, catalog, frame(), t + TICK_NS, quality=quality)
-    assert "zone2_temp_degc bad (flagged by the source (quality 1))" in result.reason
+    age = np.zeros(len(catalog.names))
+    quality[1], age[1] = 1, 864.0  # stale from the DCS bridge: not received in its scan for two scans
+    result = _feed(validator, catalog, frame(), t + TICK_NS, quality=quality, age_s=age)
+    assert "zone2_temp_degc bad (stale: not received in its scan (864 s old))" in result.reason
+    quality[1] = 3  # never received
+    result = _feed(validator, catalog, frame(), t + 2 * TICK_NS, quality=quality)
+    assert "zone2_temp_degc bad (never received from the source)" in result.reason
+    quality[1] = 2  # the source's own bad flag
+    result = _feed(validator, catalog, frame(), t + 3 * TICK_NS, quality=quality)
+    assert "zone2_temp_degc bad for 3 reads (flagged by the source (quality 2))" in result.reason  # now shed
 
 
 def test_non_critical_signals_are_held_or_drop_the_tick(setup, catalog):

@@ -16,6 +16,7 @@ from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.io.run_reader import read_run
+from boiler_ctrl.nodes.dcs_sim import applied_moves
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 from test import foreign_plant
 
@@ -46,46 +47,73 @@ def test_a_foreign_plant_is_learned_from_its_historian_and_balanced_through_its_
     )
     assert trained == 0
 
+    report_file = tmp_path / "dcs.json"
+    script = str(Path(__file__).with_name("dcs_plant.py"))
     plant = subprocess.Popen(
-        [
-            sys.executable,
-            str(Path(__file__).with_name("dcs_plant.py")),
-            str(TICKS),
-            str(SEED),
-            str(tmp_path / "tags.yaml"),
-        ],
-        stdout=subprocess.PIPE,
-        text=True,
+        [sys.executable, script, str(TICKS), str(SEED), str(tmp_path / "tags.yaml"), str(report_file)]
     )
     try:
-        run_in_process(
+        served = run_in_process(
             RunOptions(
                 source="dcs",
-                models=model,
-                catalog=tmp_path / "catalog.yaml",
+                models=model,  # no catalog: the model file carries the one it was trained for
                 config=tmp_path / "controller.yaml",
                 tag_map=tmp_path / "tags.yaml",
                 record=tmp_path / "run",
                 mode="ON",
                 use_sim_time=True,
-                wall_limit_s=30.0,
+                ticks=TICKS - 1,
+                wall_limit_s=60.0,
             )
         )
     finally:
-        out, _ = plant.communicate(timeout=120)
-    served = json.loads(out.splitlines()[-1])
-    commanded, spread_controlled = served["commanded"], served["zone_spread_after_settling"]
-
+        assert plant.wait(timeout=120) == 0
+    dcs = json.loads(report_file.read_text())
+    zones = len(foreign_plant.ZONES)
+    spreads = [float(np.std(s["frame"][:zones])) for s in dcs["scans"]]
+    spread_controlled = float(np.mean(spreads[foreign_plant.SETTLE_TICKS :]))
     baseline = foreign_plant.ForeignPlant(SEED)
-    spreads = [float(np.std(baseline.step()[1][: len(foreign_plant.ZONES)])) for _ in range(TICKS)]
+    spreads = [float(np.std(baseline.step()[1][:zones])) for _ in range(TICKS)]
     spread_baseline = float(np.mean(spreads[foreign_plant.SETTLE_TICKS :]))
 
-    assert commanded >= 0.9 * TICKS
+    catalog = load_catalog(tmp_path / "catalog.yaml")
+    moves = applied_moves(dcs, catalog.max_move_per_tick)
+    assert served.ticks >= TICKS - 2 and moves.size >= 0.85 * TICKS  # the first ticks fill the lag window
+    assert moves.max() <= 1.0 + 1e-9  # at the plant, not only at the gate
+    assert all(s.get("command_answers_scan", True) for s in dcs["scans"])
     # base control leaves the zones about 30 degC apart; measured controlled: about 12 degC
     assert spread_controlled < 0.6 * spread_baseline, (spread_controlled, spread_baseline)
-    catalog = load_catalog(tmp_path / "catalog.yaml")
     record = read_run(tmp_path / "run", catalog)
     n_commands, outside = commands_outside_limits(catalog, load_config(catalog, tmp_path / "controller.yaml"), record)
-    assert outside == 0 and n_commands >= 0.9 * TICKS
+    assert outside == 0 and n_commands >= 0.85 * TICKS
     report = audit_run(tmp_path / "run")  # from the recording alone: catalog, model, configuration inside
     assert report.exit_code == EXIT_VERIFIED, report.failures + report.gaps
+    assert report.plant_side["lagging"] == 0 and report.plant_side["moves_over_limit"] == 0
+
+
+def test_run_names_the_configuration_to_pass_when_the_default_does_not_fit_the_model(tmp_path, capsys):
+    (tmp_path / "catalog.yaml").write_text(yaml.safe_dump(foreign_plant.catalog_document(), sort_keys=False))
+    foreign_plant.write_historian_csv(tmp_path / "history.csv", ticks=400, seed=3)
+    model = str(tmp_path / "model.json")
+    assert (
+        cli(
+            [
+                "train",
+                "--csv",
+                str(tmp_path / "history.csv"),
+                "--catalog",
+                str(tmp_path / "catalog.yaml"),
+                "--out",
+                model,
+                "--lags",
+                "1",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert cli(["run", "--source", "dcs", "--models", model, "--record", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert "unknown group 'zone_temperatures'" in err and "pass --config" in err and "foreign-unit-2" in err
+    assert len(err) < 1000, err  # no screenful of names
+    assert not (tmp_path / "run").exists()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import subprocess
@@ -69,31 +68,6 @@ def test_bag_replay_records_every_topic(catalog, model_file, tmp_path):
     record = read_run(tmp_path / "run", catalog)
     assert set(record.counts) == EVERY_TOPIC
     assert len(record.frames) == 60
-
-
-def test_an_external_dcs_drives_the_graph_through_float64_tags(catalog, model_file, tmp_path):
-    plant = subprocess.Popen(
-        [sys.executable, str(Path(__file__).with_name("dcs_plant.py")), "40", "4"], stdout=subprocess.PIPE, text=True
-    )
-    try:
-        run_in_process(
-            RunOptions(
-                source="dcs",
-                models=model_file,
-                record=tmp_path / "run",
-                mode="ON",
-                use_sim_time=True,
-                wall_limit_s=25.0,
-            )
-        )
-    finally:
-        out, _ = plant.communicate(timeout=60)
-    record = read_run(tmp_path / "run", catalog)
-    assert len(record.frames) >= 35
-    assert len(record.commands) >= 30
-    assert json.loads(out.splitlines()[-1])["heartbeats"] >= 30  # heartbeats the DCS side saw
-    n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
-    assert outside == 0 and n_commands >= 30
 
 
 def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):

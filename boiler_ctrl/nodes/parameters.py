@@ -1,0 +1,131 @@
+"""Every node's ROS parameters, written once: name, default (which fixes the type), what it means,
+and the range of a number. Each node declares its parameters from here (read-only, with their
+descriptors) and reads them once; the launcher checks a params file against the same table before
+any node starts, so an unknown node or parameter, a wrong type or a value out of range is refused
+with the file, node and parameter named, not found by a node half-way up.
+
+Pure Python: no rclpy here, so the table is also what ``boiler-ctrl run`` checks without ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.gate import HOLD_TICKS
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    default: Any  # bool, int, float or str: the parameter's type
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+    def check(self, value: Any, where: str) -> Any:
+        """``value`` as this parameter takes it (an int for a float is fine), else ConfigError."""
+        kind = type(self.default)
+        if kind is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if type(value) is not kind:
+            raise ConfigError(f"{where}: must be {kind.__name__} like {self.default!r}, found {value!r}")
+        if kind in (int, float):
+            if kind is float and not math.isfinite(value):
+                raise ConfigError(f"{where}: must be a finite number, found {value!r}")
+            if self.low is not None and self.high is not None and not self.low <= value <= self.high:
+                raise ConfigError(f"{where}: must lie in [{self.low:g}, {self.high:g}], found {value!r}")
+        return value
+
+
+CATALOG = Param("catalog", "", "signal catalog YAML (empty: the catalog inside the model file)")
+CONFIG = Param("config", "", "controller YAML (empty: config/controller.yaml)")
+MODEL_FOR_CATALOG = Param("model", "", "model file (only to find its catalog when 'catalog' is empty)")
+SOURCE = (
+    CATALOG,
+    MODEL_FOR_CATALOG,
+    Param("speed", 0.0, "plant time per wall time; 0 = lockstep, as fast as the graph answers", 0.0, 1e6),
+    Param("publish_clock", True, "publish each frame's plant stamp on /clock first"),
+    Param("decision_timeout_s", 10.0, "lockstep: wall seconds to wait for a decision", 0.001, 3600.0),
+    Param("wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", 0, 100),
+    Param("exit_when_done", False, "leave the process after the last frame"),
+    Param("fault", "", "inject bad input: KIND:SIGNAL:START_TICK:TICKS (tests, fault campaign)"),
+    Param("stats_file", "", "write tick count, throughput and latencies here as JSON at the end"),
+)
+NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
+    "predictor": (
+        CATALOG,
+        CONFIG,
+        Param("model", "", "model file from 'boiler-ctrl train' (required)"),
+        Param("source", "", "what feeds the graph (sim, bag, csv, dcs), for the record"),
+        Param("state_file", "", "compensator state file, restored at start (empty: none)"),
+        Param("state_every_ticks", 5, "save the compensator state every this many ticks", 1, 10_000),
+    ),
+    "optimizer": (
+        CATALOG,
+        CONFIG,
+        Param("model", "", "model file (gives the constant gain and the validity region; required)"),
+        Param("solver_fault", "", "make OSQP fail for a window of ticks: START:TICKS (fault campaign)"),
+    ),
+    "setpoint": (
+        CATALOG,
+        CONFIG,
+        Param("model", "", "model file, stored in the recording for audits"),
+        Param("record_dir", "", "rosbag2 directory to record every topic into (empty: none)"),
+        Param("mode", "OFF", "mode at activation: OFF, ADVISORY or ON"),
+        Param("autostart", False, "configure and activate by itself (process mode)"),
+        Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
+        Param(
+            "command_hold_ticks",
+            HOLD_TICKS,
+            "ticks the DCS keeps applying a command without a new one; each command is checked against the last that long",
+            1,
+            1000,
+        ),
+        Param("record_append", False, "continue an unfinished recording in a new file (restart)"),
+        Param("stats_file", "", "write the ticks served and commands here (JSON)"),
+        Param("sign_key", "", "ed25519 private key (PEM): sign the recording's chain of messages (empty: unsigned)"),
+    ),
+    "plant_sim": (
+        *SOURCE,
+        Param("days", 14.0, "plant days to run", 0.001, 3650.0),
+        Param("seed", 1, "disturbance seed", 0, 2**31 - 1),
+        Param("heartbeat_timeout_ticks", 2, "ticks without a command before base control", 1, 1000),
+    ),
+    "sensor_replay": (
+        *SOURCE,
+        Param("bag", "", "rosbag2 directory to replay"),
+        Param("csv", "", "historian CSV to replay"),
+    ),
+    "dcs_bridge": (
+        CATALOG,
+        MODEL_FOR_CATALOG,
+        Param("tag_map", "", "YAML tag map renaming DCS topics (empty: defaults)"),
+        Param(
+            "frame_timeout_s",
+            600.0,
+            "plant seconds after the first message after which frames go out with never-received tags missing",
+            0.0,
+            86400.0,
+        ),
+        Param("settle_s", 2.0, "wall seconds after a scan's first tag to wait for the rest", 0.001, 3600.0),
+    ),
+}
+BUILT_IN = {"use_sim_time": Param("use_sim_time", False, "follow /clock (ROS)")}
+
+
+def check_parameters(node: str, values: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """``values`` checked against ``node``'s table. Raises ConfigError naming ``source``, the node
+    and the parameter."""
+    if node not in NODE_PARAMETERS:
+        raise ConfigError(f"{source}: unknown node {node!r} (the graph's nodes are {sorted(NODE_PARAMETERS)})")
+    table = {p.name: p for p in NODE_PARAMETERS[node]} | BUILT_IN
+    checked = {}
+    for name, value in values.items():
+        if name not in table:
+            raise ConfigError(f"{source}: {node}: unknown parameter {name!r} (it has {sorted(table)})")
+        checked[name] = table[name].check(value, f"{source}: {node}.{name}")
+    return checked

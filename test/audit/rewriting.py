@@ -1,0 +1,151 @@
+"""Altering a recording the way a tamperer would: message by message, through the project's own
+recorder, so every hash, count and index is consistent except what was altered."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.hashing import sha256_json
+from boiler_ctrl.io.mcap_scan import ScannedMessage, scan_mcap
+from boiler_ctrl.io.msgtypes import typestore
+from boiler_ctrl.io.recording import ATTACHMENT_CONFIG, ATTACHMENT_MODEL, Recorder
+
+Messages = list[ScannedMessage]
+
+
+def rewrite(
+    src: Path,
+    dst: Path,
+    messages: Callable[[Messages], Messages] = lambda m: m,
+    attachments: Callable[[dict[str, bytes]], None] = lambda a: None,
+    keep_metadata: bool = False,
+) -> Path:
+    """Copy a recording through the project's own recorder, altered; a fresh metadata.yaml unless
+    ``keep_metadata`` (the original's, as someone who edits only the MCAP leaves it)."""
+    scan = scan_mcap(next(src.glob("*.mcap")))
+    found = dict(scan.attachments)
+    attachments(found)
+    with Recorder(dst, found) as recorder:
+        for m in messages(list(scan.messages)):
+            recorder.write(m.topic, m.schema, m.log_time_ns, m.data)
+    if keep_metadata:
+        shutil.copy(src / "metadata.yaml", dst / "metadata.yaml")
+    return dst
+
+
+def edit(topic: str, nth: int, change: Callable[[Any], None]) -> Callable[[Messages], Messages]:
+    """Change the ``nth`` message of ``topic`` (decoded, changed, encoded again)."""
+
+    def transform(messages: Messages) -> Messages:
+        store = typestore()
+        index = [i for i, m in enumerate(messages) if m.topic == topic][nth]
+        m = messages[index]
+        msg = store.deserialize_cdr(m.data, m.schema)
+        change(msg)
+        messages[index] = ScannedMessage(m.topic, m.schema, m.log_time_ns, store.serialize_cdr(msg, m.schema), 0)
+        return messages
+
+    return transform
+
+
+def drop(topic: str, which: Callable[[int], bool]) -> Callable[[Messages], Messages]:
+    def transform(messages: Messages) -> Messages:
+        n = iter(range(len(messages)))
+        return [m for m in messages if m.topic != topic or not which(next(n))]
+
+    return transform
+
+
+def duplicate(topic: str, nth: int) -> Callable[[Messages], Messages]:
+    def transform(messages: Messages) -> Messages:
+        index = [i for i, m in enumerate(messages) if m.topic == topic][nth]
+        return [*messages[: index + 1], messages[index], *messages[index + 1 :]]
+
+    return transform
+
+
+def swap(topic: str, nth: int) -> Callable[[Messages], Messages]:
+    def transform(messages: Messages) -> Messages:
+        a, b = [i for i, m in enumerate(messages) if m.topic == topic][nth : nth + 2]
+        messages[a], messages[b] = messages[b], messages[a]
+        return messages
+
+    return transform
+
+
+def values(change: Callable[[np.ndarray], None], field: str = "values") -> Callable[[Any], None]:
+    """Change a float array field of a message (decoded arrays are read-only: change a copy)."""
+
+    def apply(msg: Any) -> None:
+        array = np.array(getattr(msg, field), dtype=float)
+        change(array)
+        setattr(msg, field, array)
+
+    return apply
+
+
+def set_item(i: int, value: float) -> Callable[[np.ndarray], None]:
+    return lambda a: a.__setitem__(i, value)
+
+
+def add(i: int, value: float) -> Callable[[np.ndarray], None]:
+    return lambda a: a.__setitem__(i, a[i] + value)
+
+
+def config(change: Callable[[dict[str, Any]], None]) -> Callable[[dict[str, bytes]], None]:
+    def apply(found: dict[str, bytes]) -> None:
+        document = json.loads(found[ATTACHMENT_CONFIG])
+        change(document)
+        found[ATTACHMENT_CONFIG] = json.dumps(document, sort_keys=True).encode()
+
+    return apply
+
+
+def model(change: Callable[[dict[str, Any]], None], rehash: bool) -> Callable[[dict[str, bytes]], None]:
+    def apply(found: dict[str, bytes]) -> None:
+        document = json.loads(found[ATTACHMENT_MODEL])
+        change(document)
+        if rehash:
+            document.pop("sha256")
+            document["sha256"] = sha256_json(document)
+        found[ATTACHMENT_MODEL] = json.dumps(document).encode()
+
+    return apply
+
+
+def widen_bounds(catalog: dict[str, Any]) -> None:
+    for signal in catalog["signals"]:
+        if "bounds" in signal:
+            signal["bounds"] = [signal["valid"][0], signal["valid"][1]]
+
+
+def forge_command(nth: int) -> Callable[[Messages], Messages]:
+    """Move the nth command and its solution 0.2 of a move limit from the optimum, consistently,
+    with the objective the forged values give: what a forger with the software would write."""
+
+    def transform(messages: Messages) -> Messages:
+        store = typestore()
+        commands = [i for i, m in enumerate(messages) if m.topic == topics.SETPOINT]
+        command = store.deserialize_cdr(messages[commands[nth]].data, messages[commands[nth]].schema)
+        stamp = (command.source_stamp.sec, command.source_stamp.nanosec)
+        forged = np.array(command.values, dtype=float)
+        forged[12] += 0.2 * 5.0  # air_throttle_01_pct, limit 5
+        forged[13] -= 0.2 * 5.0  # keeps the throttle sum
+        for i, m in enumerate(messages):
+            if m.topic in (topics.SETPOINT, topics.SOLUTION, topics.DECISION):
+                msg = store.deserialize_cdr(m.data, m.schema)
+                if (msg.source_stamp.sec, msg.source_stamp.nanosec) == stamp and len(msg.values):
+                    msg.values = forged
+                    messages[i] = ScannedMessage(
+                        m.topic, m.schema, m.log_time_ns, store.serialize_cdr(msg, m.schema), 0
+                    )
+        return messages
+
+    return transform
