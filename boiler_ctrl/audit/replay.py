@@ -7,8 +7,9 @@ compensator built from the recorded model and configuration (the recorder's cloc
 solution is re-solved by a fresh OSQP controller from the recorded prediction and frame, with the
 recorded solver settings and no wall-clock limit (an iteration limit only), so the verdict is the
 same on an idle and a loaded machine: its values must match to ``SOLUTION_TOL_MOVES`` of a move
-limit, or be feasible and as good to ``OBJECTIVE_ABS_TOL`` in objective units (flat optima exist,
-and warm starts differ after a restart).
+limit, or be feasible and as good to ``OBJECTIVE_ABS_TOL`` in objective units (flat optima exist).
+The controller solves every tick from the same start, so ticks lost in a restart or a cut do not
+change how the ticks after them re-solve.
 
 After a predictor restart the compensation came from a state file the recording does not hold,
 so from there on only the model part of each prediction is re-derived.
@@ -48,7 +49,7 @@ class Replay:
         catalog, config, model = identity.catalog, identity.config, identity.model
         self.report, self.identity, self.gaps_before = report, identity, gaps_before
         self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
-        self.controller = self._fresh_controller()
+        self.controller = self._controller()
         self.builder = self.controller.builder
         self.validator = FrameValidator(catalog, config.inputs)
         self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
@@ -60,7 +61,7 @@ class Replay:
         self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
         self._after_restart = False
 
-    def _fresh_controller(self) -> OsqpController:
+    def _controller(self) -> OsqpController:
         """A controller as the optimizer node makes it at start-up, without a wall-clock limit."""
         controller = OsqpController(
             self.identity.config, self.identity.catalog, self.predictor.affine.gain, self.identity.model.validity
@@ -165,8 +166,6 @@ class Replay:
         msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
         if self._restarted("optimizer", msg.header.frame_id):
             report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
-            # the new optimizer starts cold: so does the replay, and the two solve alike again
-            self.controller = self._fresh_controller()
         problem = self._problems.get(tick.key)
         if problem is None:
             if msg.accepted and tick.prediction is None:

@@ -383,7 +383,12 @@ _REFINABLE = (*_SOLVED, 7)  # and out of iterations: more ADMM can help
 
 
 class OsqpController:
-    """OSQP set up once; each :meth:`solve` updates the vectors, warm-starts and checks the result.
+    """OSQP set up once; each :meth:`solve` updates the vectors, solves and checks the result.
+
+    Every tick starts from the same state (zero iterate, the configured rho), so a decision is a
+    function of that tick's inputs alone: an audit re-derives any tick from the recording, even
+    when a restart lost the ticks before it. Warm starting across ticks would save a few
+    iterations on a 28-variable problem and make every decision depend on the whole history.
 
     A tick is solved in one pass at the configured (loose) tolerance, then certified: polishing
     usually finds the exact active set, and the duality gap OSQP reports for the polished point
@@ -398,8 +403,6 @@ class OsqpController:
         catalog: Catalog,
         gain: np.ndarray,
         validity: ValidityRegion | None = None,
-        *,
-        warm_start: bool = True,
     ) -> None:
         import osqp
 
@@ -407,6 +410,8 @@ class OsqpController:
         self.config = config
         b, settings = self.builder, config.solver
         n = b.n_u + b.n_s
+        self._n_constraints = b.A.shape[0]
+        self._n_variables = n
         self._solver = osqp.OSQP()
         self._solver.setup(
             b.P,
@@ -416,7 +421,7 @@ class OsqpController:
             np.full(b.A.shape[0], np.inf),
             verbose=False,
             polishing=True,
-            warm_starting=warm_start,
+            warm_starting=True,  # only within a tick: the refinement continues the first pass
             max_iter=settings.max_iter,
             time_limit=settings.time_limit_s,
             eps_abs=settings.eps_abs,
@@ -450,6 +455,8 @@ class OsqpController:
         settings = self.config.solver
         solver = self._solver
         solver.update(q=q, l=lo, u=hi)
+        solver.update_settings(rho=settings.rho)  # undo the previous tick's rho adaptation
+        solver.warm_start(x=np.zeros(self._n_variables), y=np.zeros(self._n_constraints))
         result = solver.solve(raise_error=False)
         iterations = int(result.info.iter)
         gap = self._certified_gap(result, settings.optimality_tol)

@@ -164,20 +164,24 @@ def test_current_values_outside_bounds_beyond_one_move_hold(plant):
     assert "feeder_0" in solution.reason
 
 
-def test_warm_start_reduces_iterations_on_consecutive_ticks(plant):
+def test_a_tick_is_solved_alike_whatever_was_solved_before(plant):
+    """An audit must re-derive any tick from the recording alone, also when a recorder restart lost
+    the ticks before it: so a decision may not depend on OSQP's warm start or adapted rho."""
     catalog, config = plant
     rng = np.random.default_rng(11)
     gain, problem = _random_problem(catalog, rng)
     ticks = []
     offset = problem.offset.copy()
     for _ in range(30):
-        offset = offset + rng.normal(0, 0.02, offset.shape)  # slowly drifting plant
+        offset = offset + rng.normal(0, 0.5, offset.shape)
         ticks.append(TickProblem(offset.copy(), problem.u_now, problem.frame))
-    totals = {}
-    for warm in (True, False):
-        controller = OsqpController(config, catalog, gain, warm_start=warm)
-        totals[warm] = sum(controller.solve(t).iterations for t in ticks)
-    assert totals[True] < totals[False]
+    running = OsqpController(config, catalog, gain)
+    for k, tick in enumerate(ticks):
+        after_history = running.solve(tick)
+        alone = OsqpController(config, catalog, gain).solve(tick)
+        assert after_history.accepted == alone.accepted, k
+        assert np.array_equal(after_history.values, alone.values), k
+        assert after_history.iterations == alone.iterations, k
 
 
 def test_a_certified_gap_bounds_the_distance_to_the_interior_point_optimum(plant):
