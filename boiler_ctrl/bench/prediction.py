@@ -1,9 +1,11 @@
 """``boiler-ctrl bench prediction``: the paper's Table 2 and error-compensation study, on our data.
 
 Chronological split 70 / 15 / 15 (train / validation / test). Every model is chosen on the
-validation block and scored once on the test block. MSE and MAPE are averaged over the
-temperature targets and, separately, over the O2 targets (the catalog groups
-``zone_temperatures`` and ``flue_o2``; without them, all targets form one group).
+validation block and scored once on the test block. MSE and MAPE are averaged over each catalog
+group of targets (targets in no group form one more), whatever the plant; persistence ("next
+value = current value") and ridge on type C features are scored on the same test rows as the
+linear SVR of type C. The paper's figures are shown only beside a group whose signals are the
+paper's quantities (every member of kind ``zone_temperature`` in degC, or ``flue_o2``).
 """
 
 from __future__ import annotations
@@ -16,11 +18,11 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.bench import machine_info, write_results
-from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.features import DataType, TrainingSet, training_set
 from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.model import mape_pct
-from boiler_ctrl.core.training import Standardiser, fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import RIDGE_ALPHAS, Standardiser, fit_models, grid_search, split_rows
 
 WINDOW_SIZES = (1, 2, 3, 5, 10, 20, 30, 50, 75, 100, 150, 200, 300, 500)
 RBF_TRAIN_ROWS = 3000  # exact kernel SVR is O(n^2) in memory and time: the most recent rows only
@@ -39,13 +41,31 @@ PAPER_TABLE_TEMPERATURE = {
 }
 
 
+PAPER_COMPENSATION_PCT = {"zone_temperature": 7.4, "flue_o2": 3.4}  # MSE reduction at S = 50
+
+
 def _groups(catalog: Catalog) -> dict[str, np.ndarray]:
+    """Target index arrays per catalog group of targets; the targets in no group as ``other_targets``."""
     targets = list(catalog.targets)
-    groups = {}
-    for label, group in (("temperature", "zone_temperatures"), ("o2", "flue_o2")):
-        if group in catalog.groups:
-            groups[label] = np.array([targets.index(m) for m in catalog.groups[group].members])
-    return groups or {"all": np.arange(len(targets))}
+    groups = {
+        name: np.array([targets.index(m) for m in group.members])
+        for name, group in catalog.groups.items()
+        if group.role is Role.TARGET
+    }
+    grouped = {int(k) for idx in groups.values() for k in idx}
+    rest = [k for k in range(len(targets)) if k not in grouped]
+    if rest:
+        groups["other_targets" if groups else "targets"] = np.array(rest)
+    return groups
+
+
+def paper_kind(catalog: Catalog, members: np.ndarray) -> str:
+    """The paper's quantity a group of targets is (``zone_temperature`` in degC, ``flue_o2``), or ''."""
+    signals = [catalog.signal(catalog.targets[int(k)]) for k in members]
+    kinds = {s.kind for s in signals}
+    if kinds == {"zone_temperature"} and all(s.unit == "degC" for s in signals):
+        return "zone_temperature"
+    return "flue_o2" if kinds == {"flue_o2"} else ""
 
 
 def _scores(y: np.ndarray, predicted: np.ndarray, groups: dict[str, np.ndarray]) -> dict[str, float]:
@@ -222,7 +242,12 @@ def compensation_study(
 
 
 def run(
-    history: PlantHistory, catalog: Catalog, out: Path, progress: Callable[[int], None] | None = None
+    history: PlantHistory,
+    catalog: Catalog,
+    out: Path,
+    progress: Callable[[int], None] | None = None,
+    *,
+    source: str = "the twin's history",
 ) -> dict[str, Any]:
     groups = _groups(catalog)
     train_rows, val_rows, test_rows = split_rows(history, [0.70, 0.15, 0.15])
@@ -249,6 +274,7 @@ def run(
         )
         if data_type is DataType.C:
             linear_c = (model, test)
+            rows += _baselines(history, catalog, ts, train_rows, test, groups, search.lags)
         tick()
         layout = model.layout
         ts = training_set(history, catalog, layout)
@@ -302,7 +328,9 @@ def run(
             "validation_rows": int(val_rows.size),
             "test_rows": int(test_rows.size),
         },
+        "source": source,
         "table": rows,
+        "paper_kinds": {g: paper_kind(catalog, idx) for g, idx in groups.items()},
         "paper_table_temperature": {k: {"mse": v[0], "mape_pct": v[1]} for k, v in PAPER_TABLE_TEMPERATURE.items()},
         "compensation": {
             "window_sizes": list(study),
@@ -321,38 +349,63 @@ def run(
 
 def _markdown(results: dict[str, Any], groups: dict[str, np.ndarray]) -> str:
     labels = list(groups)
-    head = (
-        "| model | lags (RNN/LSTM: sequence length) | "
-        + " | ".join(f"{g} MSE | {g} MAPE (%)" for g in labels)
-        + " | paper temp. MSE | paper temp. MAPE (%) |"
-    )
+    kinds = results["paper_kinds"]
+    paper_group = next((g for g in labels if kinds[g] == "zone_temperature"), None)
+    head = "| model | lags (RNN/LSTM: sequence length) | " + " | ".join(f"{g} MSE | {g} MAPE (%)" for g in labels)
+    head += f" | paper {paper_group} MSE | paper MAPE (%) |" if paper_group else " |"
     lines = [
-        "# Prediction benchmark (paper Table 2, on the twin's history)",
+        f"# Prediction benchmark (paper Table 2) on {results['source']}",
         "",
         head,
-        "|" + "---|" * (2 + 2 * len(labels) + 2),
+        "|" + "---|" * (2 + 2 * len(labels) + (2 if paper_group else 0)),
     ]
     for row in results["table"]:
-        paper = results["paper_table_temperature"].get(row["model"], {})
         if "note" in row:
             lines.append(f"| {row['model']} | | {row['note']} |")
             continue
         cells = " | ".join(f"{row[f'{g}_mse']:.4g} | {row[f'{g}_mape_pct']:.3f}" for g in labels)
-        lines.append(
-            f"| {row['model']} | {row['lags']} | {cells} | {paper.get('mse', '')} | {paper.get('mape_pct', '')} |"
-        )
+        line = f"| {row['model']} | {row.get('lags', '')} | {cells} |"
+        if paper_group:
+            paper = results["paper_table_temperature"].get(row["model"], {})
+            line += f" {paper.get('mse', '')} | {paper.get('mape_pct', '')} |"
+        lines.append(line)
     comp = results["compensation"]
+    paper_comp = [f"{g} {PAPER_COMPENSATION_PCT[kinds[g]]} %" for g in labels if kinds[g] in PAPER_COMPENSATION_PCT]
     lines += [
         "",
         f"Error compensation at S = {comp['at_s']}: "
         + ", ".join(f"{g} MSE reduced by {comp[f'{g}_mse_reduction_pct']:.2f} %" for g in labels)
-        + " (paper: temperature 7.4 %, O2 3.4 %).",
+        + (f" (paper: {', '.join(paper_comp)})." if paper_comp else "."),
         "",
+        "Persistence and ridge are scored on the test rows of SVR (linear) C.",
         f"SVR (RBF) is fitted on the most recent {results['rbf_train_rows']} training rows (exact kernel SVR is O(n^2)).",
         "Split: " + ", ".join(f"{k} {v}" for k, v in results["split"].items()),
         "",
     ]
     return "\n".join(lines)
+
+
+def _baselines(
+    history: PlantHistory,
+    catalog: Catalog,
+    ts: TrainingSet,
+    train_rows: np.ndarray,
+    test: TrainingSet,
+    groups: dict[str, np.ndarray],
+    lags: int,
+) -> list[dict[str, Any]]:
+    """Persistence (the targets at the frame before) and ridge on the same features, on ``test``."""
+    from sklearn.linear_model import RidgeCV
+
+    now = history.values[test.rows - 1][:, catalog.columns(catalog.targets)]
+    train = _split(ts, train_rows)
+    sx, sy = Standardiser.fit(train.x), Standardiser.fit(train.y)
+    ridge = RidgeCV(alphas=RIDGE_ALPHAS).fit(sx.apply(train.x), sy.apply(train.y))
+    predicted = ridge.predict(sx.apply(test.x)) * sy.scale + sy.mean
+    return [
+        {"model": "persistence", "lags": 0, **_scores(test.y, now, groups)},
+        {"model": "ridge C", "lags": lags, **_scores(test.y, predicted, groups)},
+    ]
 
 
 def _plot_window_study(study: dict[int, np.ndarray], catalog: Catalog, out: Path) -> None:

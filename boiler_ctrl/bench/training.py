@@ -1,6 +1,7 @@
 """``boiler-ctrl bench training``: training the default models (type C, search included) on the
-history, and one run-time prediction with its affine form plus the compensator update.
-Targets: training under 60 s on 2 cores; one prediction under 1 ms."""
+history, with each target's fit against persistence and ridge on the same validation rows and the
+certified duality gap it reached, and one run-time prediction with its affine form plus the
+compensator update. Targets: training under 60 s on 2 cores; one prediction under 1 ms."""
 
 from __future__ import annotations
 
@@ -37,6 +38,17 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
         "rows": len(history),
         "train_s": train_s,
         "lags_chosen": search.lags,
+        "fits": {
+            name: {
+                "validation_mse": fit.validation_mse,
+                "persistence_mse": fit.persistence_mse,
+                "ridge_mse": fit.ridge_mse,
+                "beats_persistence": fit.beats_persistence,
+                "duality_gap": fit.duality_gap,
+            }
+            for name, fit in zip(model.targets, model.fits, strict=True)
+        },
+        "rows_accounting": model.training["rows"],
         "predict": predict,
         "targets": {
             "train_under_60s": train_s < TRAIN_TARGET_S,
@@ -49,6 +61,12 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
         "| measure | value | target |\n|---|---|---|\n"
         f"| training, search included | {train_s:.1f} s | < 60 s |\n"
         f"| one prediction + compensator update, median / p99 | {predict['median_s'] * 1e6:.0f} / {predict['p99_s'] * 1e6:.0f} us | < 1 ms |\n"
+        "\n| target | validation MSE | persistence MSE | ridge MSE | certified duality gap |\n|---|---|---|---|---|\n"
+        + "".join(
+            f"| {name} | {f['validation_mse']:.4g} | {f['persistence_mse']:.4g} | {f['ridge_mse']:.4g} | "
+            f"{f['duality_gap']:.1e} |\n"
+            for name, f in results["fits"].items()
+        )
     )
     write_results(out, results, markdown)
     return results

@@ -9,12 +9,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from boiler_ctrl.commands.common import add_history_source, show_results
+from boiler_ctrl.commands.common import add_history_source, history_of, show_results
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.model import load_model
-from boiler_ctrl.io.source import load_history
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -85,9 +84,9 @@ def _prediction(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import prediction
 
     catalog = load_catalog(args.catalog)
-    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    history = history_of(args, catalog)
     with progress_bar(11, "models") as advance:
-        prediction.run(history, catalog, Path(args.out), progress=advance)
+        prediction.run(history, catalog, Path(args.out), progress=advance, source=str(args.bag or args.csv))
     show_results(args.out)
     return 0
 
@@ -98,7 +97,7 @@ def _optimizer(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
     config = load_config(catalog, args.config)
     model = load_model(Path(args.models), catalog)
-    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    history = history_of(args, catalog)
     optimizer.run(
         history,
         catalog,
@@ -117,7 +116,7 @@ def _training(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import training
 
     catalog = load_catalog(args.catalog)
-    training.run(load_history(catalog, bag=args.bag, csv=args.csv), catalog, Path(args.out))
+    training.run(history_of(args, catalog), catalog, Path(args.out))
     show_results(args.out)
     return 0
 

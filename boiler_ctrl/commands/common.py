@@ -5,12 +5,55 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.tagmap import load_historian_columns
+from boiler_ctrl.io.historian_csv import EPOCH_UNITS, ISO_8601, TIMESTAMP_COLUMN, CsvFormat
+from boiler_ctrl.io.source import load_history
+
 
 def add_history_source(parser: argparse.ArgumentParser) -> None:
-    """Exactly one of --bag DIR and --csv FILE: where plant history comes from."""
+    """Exactly one of --bag DIR and --csv FILE: where plant history comes from; and how the CSV is written."""
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
-    source.add_argument("--csv", help="historian CSV (timestamp column + one column per catalog signal)")
+    source.add_argument("--csv", help="historian CSV (a time column + one column per catalog signal)")
+    add_csv_format(parser)
+
+
+def add_csv_format(parser: argparse.ArgumentParser, *, tag_map: bool = True) -> None:
+    """How a historian CSV is written; with ``tag_map``, also --tag-map (whose 'historian' section
+    names the columns), which a command with its own --tag-map leaves out."""
+    fmt = parser.add_argument_group("historian CSV format")
+    if tag_map:
+        fmt.add_argument("--tag-map", default="", help="YAML tag map; its 'historian' section maps signals to columns")
+    fmt.add_argument("--time-column", default=TIMESTAMP_COLUMN, help="name of the time column ('' for an empty header)")
+    fmt.add_argument(
+        "--time-format",
+        default=ISO_8601,
+        help=f"{ISO_8601} (default), {', '.join(EPOCH_UNITS)}, or a strftime pattern such as '%%m/%%d/%%Y %%H:%%M'",
+    )
+    fmt.add_argument("--timezone", default="UTC", help="IANA zone of times written without an offset (default UTC)")
+    fmt.add_argument("--delimiter", default=None, help="field delimiter (default: detected among , ; tab |)")
+    fmt.add_argument("--decimal", choices=[".", ","], default=None, help="decimal mark (default: detected)")
+
+
+def csv_format_of(args: argparse.Namespace, catalog: Catalog | None) -> CsvFormat:
+    """The CSV format the options describe; its columns from the tag map when ``catalog`` is given
+    (else left to the reader of the tag map). Raises ConfigError for a bad tag map."""
+    delimiter = "\t" if args.delimiter in ("tab", "\\t") else args.delimiter
+    return CsvFormat(
+        time_column=args.time_column,
+        time_format=args.time_format,
+        timezone=args.timezone,
+        delimiter=delimiter,
+        decimal=args.decimal,
+        columns=load_historian_columns(args.tag_map or "", catalog.names) if catalog is not None else {},
+    )
+
+
+def history_of(args: argparse.Namespace, catalog: Catalog) -> PlantHistory:
+    """The history --bag or --csv names. Raises DataError or ConfigError."""
+    return load_history(catalog, bag=args.bag, csv=args.csv, csv_format=csv_format_of(args, catalog))
 
 
 def show_results(out: str | Path) -> None:

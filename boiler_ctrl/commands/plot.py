@@ -8,17 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
+from boiler_ctrl.commands.common import add_csv_format, history_of
 from boiler_ctrl.core.catalog import Catalog, load_catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.names import name_list
-from boiler_ctrl.io.source import load_history
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     plot = sub.add_parser("plot", help="draw signals of a bag or CSV over time as a PNG")
     plot.add_argument("bag", nargs="?", help="bag directory")
     plot.add_argument("--csv", help="historian CSV instead of a bag")
+    add_csv_format(plot)
     plot.add_argument("--out", required=True, help="PNG file to write")
     plot.add_argument(
         "--signals",
@@ -31,7 +32,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def handle(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
-    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    history = history_of(args, catalog)
     panels = [tuple(p.split(",")) for p in args.signals] if args.signals else default_plot_groups(catalog)
     print(plot_history(history, catalog, args.out, panels))
     return 0

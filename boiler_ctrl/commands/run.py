@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from boiler_ctrl.commands.common import add_csv_format, csv_format_of
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     run = sub.add_parser(
@@ -33,7 +35,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     run.add_argument("--catalog", type=Path, help="signal catalog YAML (default: the catalog inside the model file)")
     run.add_argument("--config", type=Path, help="controller YAML (default: config/controller.yaml)")
-    run.add_argument("--tag-map", type=Path, help="DCS tag map YAML (--source dcs)")
+    run.add_argument(
+        "--tag-map", type=Path, help="tag map YAML: DCS topics (--source dcs), historian columns (--source csv)"
+    )
+    add_csv_format(run, tag_map=False)
     run.add_argument("--sim-time", action="store_true", help="--source dcs: follow /clock published by the DCS side")
     run.add_argument("--state-file", type=Path, help="compensator state file (restored on restart)")
     run.add_argument("--sign-key", type=Path, help="ed25519 private key (boiler-ctrl keygen): sign the recording")
@@ -69,6 +74,7 @@ def handle(args: argparse.Namespace) -> int:
         ticks=args.ticks,
         sign_key=args.sign_key,
         wall_limit_s=args.wall_limit_s,
+        csv_format=csv_format_of(args, None),
     )
     report = run_processes(options) if args.processes else run_in_process(options)
     line = f"{report.ticks} ticks served ({report.commands} commanded) in {report.wall_s:.1f} s wall"

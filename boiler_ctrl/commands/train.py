@@ -3,17 +3,30 @@
 from __future__ import annotations
 
 import argparse
+import json
+import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
-from boiler_ctrl.commands.common import add_history_source
+from boiler_ctrl.commands.common import add_history_source, history_of
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import Catalog, load_catalog
+from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.features import DataType
-from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.history import PlantHistory, Provenance
 from boiler_ctrl.core.model import LinearModelSet, save_model
-from boiler_ctrl.core.training import DEFAULT_LAGS, fit_models, grid_search, search_steps, split_rows
-from boiler_ctrl.io.source import load_history
+from boiler_ctrl.core.training import (
+    DEFAULT_LAGS,
+    check_interval,
+    fit_models,
+    grid_search,
+    resample,
+    search_steps,
+    split_rows,
+)
+from boiler_ctrl.io.staging import complete_or_nothing
 
 VALIDATION_FRACTION = 0.15
 
@@ -22,8 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train = sub.add_parser(
         "train",
         help="fit one linear epsilon-SVR per target from a bag or historian CSV; write MODEL.json",
-        description="Chronological split (last 15% for validation), grid search over lags, C and epsilon, "
-        "then a refit on all the history with the chosen hyperparameters. Prints per-target validation MSE/MAPE.",
+        description="Chronological split (last 15%% for validation), grid search over lags, C and epsilon with "
+        "every candidate scored on the same validation rows, then a refit on all the history. Prints per target "
+        "the model's validation MSE beside persistence and ridge on the same rows, and every dropped row by reason.",
     )
     add_history_source(train)
     train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
@@ -32,14 +46,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--data-type", choices=[d.value for d in DataType], default="C", help="paper's data type (default C)"
     )
     train.add_argument("--lags", type=int, nargs="+", default=list(DEFAULT_LAGS), help="lags to search (type C)")
+    train.add_argument("--report", help="write the training report (baselines, row accounting) to this JSON file")
+    train.add_argument(
+        "--require-beat-persistence",
+        action="store_true",
+        help="fail (exit 1, no model written) when a target's model does not beat persistence",
+    )
+    train.add_argument(
+        "--resample",
+        action="store_true",
+        help="resample the data to the catalog's tick when its interval differs (default: refuse)",
+    )
     train.set_defaults(handler=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
-    history = load_history(catalog, bag=args.bag, csv=args.csv)
+    history = history_of(args, catalog)
     train_and_save(
-        history, catalog, Path(args.out), DataType(args.data_type), args.lags, source=str(args.bag or args.csv)
+        history,
+        catalog,
+        Path(args.out),
+        DataType(args.data_type),
+        args.lags,
+        source=str(args.bag or args.csv),
+        report=Path(args.report) if args.report else None,
+        require_beat_persistence=args.require_beat_persistence,
+        allow_resample=args.resample,
     )
     return 0
 
@@ -52,23 +85,117 @@ def train_and_save(
     lags: Sequence[int] = DEFAULT_LAGS,
     *,
     source: str,
+    report: Path | None = None,
+    require_beat_persistence: bool = False,
+    allow_resample: bool = False,
 ) -> LinearModelSet:
-    """Search on a chronological split, refit on all the history, write ``out``, print the fit table."""
+    """Check the data's interval against the tick (or resample), search on a chronological split,
+    refit on all the history, print the fit table and the row accounting, write ``report`` and
+    ``out``. Raises DataError (after writing the report) when ``require_beat_persistence`` and a
+    target does not beat persistence; nothing is written to ``out`` then."""
+    started = time.perf_counter()
+    resampled_from: dict[str, Any] | None = None
+    if allow_resample and abs(history.interval_s() - catalog.tick_s) > 0.1 * catalog.tick_s:
+        read = history.provenance.read if history.provenance is not None else len(history)
+        resampled_from = {"read": read, "data_interval_s": history.interval_s()}
+        history = resample(history, catalog.tick_s)
+        history = PlantHistory(
+            history.names, history.stamps_ns, history.values, Provenance(f"{source} resampled", len(history), {})
+        )
+    check_interval(history, catalog)
     train_rows, val_rows = split_rows(history, [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION])
     with progress_bar(search_steps(data_type, catalog, lags), "grid search") as advance:
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
     all_rows = split_rows(history, [1.0])[0]
     model = fit_models(history, catalog, search, data_type, all_rows, source=source)
-    sha = save_model(model, out)
+    elapsed_s = time.perf_counter() - started
     print(format_fit_table(model))
-    print(f"{out}: data type {data_type.value}, lags {search.lags}, {model.training['rows']} rows, sha256 {sha}")
+    print(format_rows(model.training["rows"], resampled_from))
+    losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
+    if losers:
+        print(
+            f"WARNING: {len(losers)} of {len(model.targets)} targets do not beat persistence (next value = current "
+            f"value) on the validation rows: {', '.join(losers)}. Their predictions are worse than no model; "
+            "check the data's interval, the lags and the signals before controlling on them.",
+            file=sys.stderr,
+        )
+    if report is not None:
+        write_report(report, model, search.lags, elapsed_s, resampled_from)
+        print(f"{report}: training report")
+    if losers and require_beat_persistence:
+        raise DataError(
+            f"--require-beat-persistence: {', '.join(losers)} do not beat persistence; no model written to {out}"
+        )
+    sha = save_model(model, out)
+    print(
+        f"{out}: data type {data_type.value}, lags {search.lags}, {model.training['rows']['used']} rows used, "
+        f"trained in {elapsed_s:.1f} s, sha256 {sha}"
+    )
     return model
 
 
+def report_document(
+    model: LinearModelSet, lags: int, elapsed_s: float, resampled_from: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The training report: per target the model against its baselines on the same validation rows,
+    the row accounting, the data's interval and the tick."""
+    training = model.training
+    document: dict[str, Any] = {
+        "targets": {
+            name: {
+                "validation_mse": fit.validation_mse,
+                "validation_mape_pct": fit.validation_mape_pct,
+                "persistence_mse": fit.persistence_mse,
+                "ridge_mse": fit.ridge_mse,
+                "beats_persistence": fit.beats_persistence,
+                "C": fit.c,
+                "epsilon": fit.epsilon,
+                "duality_gap": fit.duality_gap,
+            }
+            for name, fit in zip(model.targets, model.fits, strict=True)
+        },
+        "rows": training["rows"],
+        "data_interval_s": training["data_interval_s"],
+        "tick_s": training["tick_s"],
+        "lags": lags,
+        "validation_rows": training["validation_rows"],
+        "training_time_s": round(elapsed_s, 3),
+        "solver": training["solver"],
+        "source": training["source"],
+    }
+    if resampled_from is not None:
+        document["resampled_from"] = resampled_from
+    return document
+
+
+def write_report(
+    path: Path, model: LinearModelSet, lags: int, elapsed_s: float, resampled_from: dict[str, Any] | None
+) -> None:
+    path.unlink(missing_ok=True)
+    with complete_or_nothing(path) as scratch:
+        scratch.write_text(json.dumps(report_document(model, lags, elapsed_s, resampled_from), indent=2) + "\n")
+
+
 def format_fit_table(model: LinearModelSet) -> str:
-    lines = ["| target | C | epsilon (std) | validation MSE | validation MAPE (%) |", "|---|---|---|---|---|"]
+    lines = [
+        "| target | C | epsilon (std) | validation MSE | MAPE (%) | persistence MSE | ridge MSE | beats persistence |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for name, fit in zip(model.targets, model.fits, strict=True):
         lines.append(
-            f"| {name} | {fit.c:g} | {fit.epsilon:g} | {fit.validation_mse:.4g} | {fit.validation_mape_pct:.3f} |"
+            f"| {name} | {fit.c:g} | {fit.epsilon:g} | {fit.validation_mse:.4g} | {fit.validation_mape_pct:.3f} | "
+            f"{fit.persistence_mse:.4g} | {fit.ridge_mse:.4g} | {'yes' if fit.beats_persistence else 'NO'} |"
         )
+    return "\n".join(lines)
+
+
+def format_rows(rows: dict[str, Any], resampled_from: dict[str, Any] | None = None) -> str:
+    lines = []
+    if resampled_from is not None:
+        lines.append(
+            f"resampled: {resampled_from['read']} rows every {resampled_from['data_interval_s']:g} s "
+            f"-> {rows['read']} rows on the tick"
+        )
+    lines.append(f"rows: {rows['read']} read, {rows['used']} used, {rows['read'] - rows['used']} dropped")
+    lines += [f"  {count:>7} dropped: {reason}" for reason, count in rows["dropped"].items()]
     return "\n".join(lines)

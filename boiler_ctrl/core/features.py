@@ -94,19 +94,33 @@ class FeatureLayout:
         return rows, cols
 
 
-def usable_mask(values: np.ndarray, catalog: Catalog) -> np.ndarray:
-    """Rows (n, signals) fit to learn from or to control from: finite, inside the valid ranges, and
-    every controllable within one move of its operating bounds (a tripped unit, a feeder at zero,
-    lies further out). Outliers inside the valid range are kept: the epsilon-SVR's l1 loss is
-    meant to shrug them off.
-    """
+# Why a row is not fit to learn from, in the order checked (a row counts under the first).
+ROW_PROBLEMS = (
+    "a cell that is not a number (marked bad, empty, a typo)",
+    "a value outside its valid range",
+    "a controllable outside its operating envelope (a trip, a mill out)",
+)
+
+
+def row_problems(values: np.ndarray, catalog: Catalog) -> np.ndarray:
+    """Per row (n, signals): -1 when fit to learn from or to control from, else the index in
+    ``ROW_PROBLEMS`` of the first thing wrong with it. Fit means finite, inside the valid ranges,
+    and every controllable within one move of its operating bounds (a tripped unit, a feeder at
+    zero, lies further out). Outliers inside the valid range are kept: the epsilon-SVR's l1 loss
+    is meant to shrug them off."""
     values = np.atleast_2d(values)
-    ok = np.isfinite(values).all(axis=1)
-    ok &= ((values >= catalog.valid_min) & (values <= catalog.valid_max)).all(axis=1)
-    u = values[:, catalog.columns(catalog.controllables)]
-    slack = catalog.max_move_per_tick
-    ok &= ((u >= catalog.controllable_lower - slack) & (u <= catalog.controllable_upper + slack)).all(axis=1)
-    return np.asarray(ok)
+    with np.errstate(invalid="ignore"):
+        finite = np.isfinite(values).all(axis=1)
+        valid = ((values >= catalog.valid_min) & (values <= catalog.valid_max)).all(axis=1)
+        u = values[:, catalog.columns(catalog.controllables)]
+        slack = catalog.max_move_per_tick
+        inside = ((u >= catalog.controllable_lower - slack) & (u <= catalog.controllable_upper + slack)).all(axis=1)
+    return np.select([~finite, ~valid, ~inside], [0, 1, 2], default=-1)
+
+
+def usable_mask(values: np.ndarray, catalog: Catalog) -> np.ndarray:
+    """Rows (n, signals) fit to learn from or to control from (see :func:`row_problems`)."""
+    return np.asarray(row_problems(values, catalog) < 0)
 
 
 def usable_rows(history: PlantHistory, catalog: Catalog) -> np.ndarray:
@@ -138,7 +152,14 @@ def training_set(history: PlantHistory, catalog: Catalog, layout: FeatureLayout)
     valid = ok[targets_at] & ok[first] & (segment[first] == segment[targets_at])
     rows = targets_at[valid]
     if rows.size == 0:
-        raise DataError("no usable training rows: every window crosses a gap or holds bad data")
+        problems = row_problems(history.values, catalog)
+        counts = "; ".join(f"{int(np.sum(problems == k))} rows with {what}" for k, what in enumerate(ROW_PROBLEMS))
+        gaps = int(np.sum(np.diff(history.segment_ids(catalog.tick_s)) > 0))
+        raise DataError(
+            f"no usable training rows in {n}: a sample needs {window + 1} rows in a row {catalog.tick_s:g} s apart "
+            f"(the catalog's tick) and fit to learn from; the data comes every {history.interval_s():g} s (median "
+            f"step) and has {gaps} gaps, {counts}"
+        )
     u_cols = catalog.columns(layout.controllables)
     lag_rows, lag_cols = layout.lag_columns(catalog)
     values = history.values

@@ -5,8 +5,10 @@ Plant time is integer nanoseconds since the Unix epoch (UTC) everywhere; ISO 860
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from datetime import UTC, datetime
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from datetime import UTC, datetime, tzinfo
 
 import numpy as np
 
@@ -22,13 +24,26 @@ def iso_from_ns(stamp_ns: int) -> str:
     return f"{base}.{nanos // 1000:06d}Z" if nanos else f"{base}Z"
 
 
-def ns_from_iso(text: str) -> int:
-    """Parse ISO 8601 (``Z`` or an offset; naive means UTC) to integer ns. Raises ValueError."""
+def ns_from_iso(text: str, zone: tzinfo = UTC) -> int:
+    """Parse ISO 8601 (``Z`` or an offset; without one, in ``zone``) to integer ns. Raises ValueError."""
     parsed = datetime.fromisoformat(text.strip().replace("Z", "+00:00"))
     if parsed.tzinfo is None:
-        parsed = parsed.replace(tzinfo=UTC)
+        parsed = parsed.replace(tzinfo=zone)
     whole = int(parsed.replace(microsecond=0).timestamp())
     return whole * NS_PER_S + parsed.microsecond * 1000
+
+
+DUPLICATE_STAMP = "a timestamp repeated (the first row kept)"
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """How a history was read: where from, how many rows the source held, and how many were left
+    out while reading, by reason."""
+
+    source: str
+    read: int
+    dropped: Mapping[str, int]
 
 
 @dataclass(frozen=True)
@@ -42,6 +57,7 @@ class PlantHistory:
     names: tuple[str, ...]
     stamps_ns: np.ndarray  # (n,) int64
     values: np.ndarray  # (n, m) float64
+    provenance: Provenance | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         if self.stamps_ns.ndim != 1 or self.values.ndim != 2:
@@ -54,13 +70,25 @@ class PlantHistory:
             raise DataError("history: stamps must be strictly increasing")
 
     @classmethod
-    def from_unsorted(cls, names: tuple[str, ...], stamps_ns: np.ndarray, values: np.ndarray) -> PlantHistory:
-        """Sort rows by stamp; of rows with the same stamp keep the first (historians repeat rows)."""
+    def from_unsorted(
+        cls,
+        names: tuple[str, ...],
+        stamps_ns: np.ndarray,
+        values: np.ndarray,
+        source: str = "",
+        dropped: Mapping[str, int] | None = None,
+    ) -> PlantHistory:
+        """Sort rows by stamp; of rows with the same stamp keep the first (historians repeat rows).
+        ``dropped``: rows the reader already left out (they count as read)."""
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         order = np.argsort(stamps_ns, kind="stable")
         stamps_ns = stamps_ns[order]
-        keep = np.concatenate([[True], np.diff(stamps_ns) > 0])
-        return cls(names, stamps_ns[keep], np.asarray(values, dtype=np.float64)[order][keep])
+        keep = np.concatenate([[True], np.diff(stamps_ns) > 0]) if stamps_ns.size else np.zeros(0, dtype=bool)
+        left_out = dict(dropped or {})
+        if int((~keep).sum()):
+            left_out[DUPLICATE_STAMP] = int((~keep).sum())
+        provenance = Provenance(source, int(stamps_ns.size) + sum((dropped or {}).values()), left_out)
+        return cls(names, stamps_ns[keep], np.asarray(values, dtype=np.float64)[order][keep], provenance)
 
     def __len__(self) -> int:
         return int(self.stamps_ns.shape[0])
@@ -73,6 +101,11 @@ class PlantHistory:
 
     def select(self, rows: slice | np.ndarray) -> PlantHistory:
         return PlantHistory(self.names, self.stamps_ns[rows], self.values[rows])
+
+    def interval_s(self) -> float:
+        """The data's sampling interval: the median step between rows (NaN with fewer than 2 rows)."""
+        steps = np.diff(self.stamps_ns)
+        return float(np.median(steps)) / NS_PER_S if steps.size else math.nan
 
     def segment_ids(self, tick_s: float, tolerance: float = 0.5) -> np.ndarray:
         """Integer id per row that changes wherever consecutive stamps are not one tick apart.

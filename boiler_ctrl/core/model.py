@@ -35,6 +35,14 @@ class TargetFit:
     epsilon: float
     validation_mse: float
     validation_mape_pct: float
+    persistence_mse: float = math.nan  # on the same validation rows (model files before: unknown)
+    ridge_mse: float = math.nan
+    duality_gap: float = math.nan  # the fit's certified relative duality gap
+
+    @property
+    def beats_persistence(self) -> bool:
+        """Lower validation MSE than "next value = current value" (False when unknown)."""
+        return bool(self.validation_mse < self.persistence_mse)
 
 
 @dataclass(frozen=True)
@@ -150,7 +158,13 @@ class LinearModelSet:
                     "weights": [float(w) for w in self.weights[i]],
                     "intercept": float(self.intercepts[i]),
                     "hyperparameters": {"C": fit.c, "epsilon": fit.epsilon},
-                    "validation": {"mse": fit.validation_mse, "mape_pct": fit.validation_mape_pct},
+                    "validation": {
+                        "mse": fit.validation_mse,
+                        "mape_pct": fit.validation_mape_pct,
+                        "persistence_mse": _json_number(fit.persistence_mse),
+                        "ridge_mse": _json_number(fit.ridge_mse),
+                    },
+                    "fit": {"duality_gap": _json_number(fit.duality_gap)},
                 }
                 for i, (name, fit) in enumerate(zip(self.targets, self.fits, strict=True))
             ],
@@ -252,6 +266,9 @@ def _model_from_document(document: dict[str, Any], source: str) -> LinearModelSe
             epsilon=float(t["hyperparameters"]["epsilon"]),
             validation_mse=float(t["validation"]["mse"]),
             validation_mape_pct=float(t["validation"]["mape_pct"]),
+            persistence_mse=_number_or_nan(t["validation"].get("persistence_mse")),
+            ridge_mse=_number_or_nan(t["validation"].get("ridge_mse")),
+            duality_gap=_number_or_nan(t.get("fit", {}).get("duality_gap")),
         )
         for t in targets
     )
@@ -276,6 +293,15 @@ def load_model(path: Path, catalog: Catalog | None = None) -> LinearModelSet:
     if catalog is not None:
         model.check_catalog(catalog, str(path))
     return model
+
+
+def _json_number(value: float) -> float | None:
+    """JSON has no NaN: an unknown metric is null."""
+    return None if not math.isfinite(value) else float(value)
+
+
+def _number_or_nan(value: Any) -> float:
+    return math.nan if value is None else float(value)
 
 
 def mape_pct(actual: np.ndarray, predicted: np.ndarray) -> float:

@@ -1,26 +1,37 @@
-"""Offline training: one linear epsilon-SVR per target, hyperparameters by chronological grid search.
+"""Offline training: one linear epsilon-SVR per target, hyperparameters by chronological grid search,
+each fit solved to a certified tolerance of its own objective (``core.svr``), every model compared
+with persistence and ridge on the same validation rows.
 
-scikit-learn is used here only; the exported model is a plain affine map (see ``boiler_ctrl.core.model``).
+The exported model is a plain affine map (see ``core.model``); scikit-learn serves only the ridge
+baseline, offline.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.features import DataType, FeatureLayout, TrainingSet, training_set
+from boiler_ctrl.core.features import ROW_PROBLEMS, DataType, FeatureLayout, TrainingSet, row_problems, training_set
 from boiler_ctrl.core.history import PlantHistory, iso_from_ns
 from boiler_ctrl.core.model import VALIDITY_QUANTILE, LinearModelSet, TargetFit, ValidityRegion, mape_pct
+from boiler_ctrl.core.svr import SvrProblem
 
 DEFAULT_LAGS = (0, 1, 2, 3)
 DEFAULT_C = (0.01, 0.1, 1.0)
 DEFAULT_EPSILON = (0.0, 0.1)  # in units of the target's standard deviation
-SGD_EPOCHS = 12
+SEARCH_TOL = 1e-3  # relative duality gap of each fit in the search (enough to rank candidates)
+FIT_TOL = 1e-4  # relative duality gap of the model's own fit
+MAX_ITER = 5_000
+RIDGE_ALPHAS = tuple(np.logspace(-4, 3, 8))
+NO_WINDOW = "no complete lag window before it (the start of a run, or after a gap or a bad row)"
+SOLVER = "linear epsilon-SVR primal by ADMM, stopped at a certified relative duality gap"
 
 
 @dataclass(frozen=True)
@@ -37,49 +48,80 @@ class Standardiser:
         return np.asarray((data - self.mean) / self.scale)
 
 
+@dataclass(frozen=True)
+class Scaled:
+    """A training set standardised, and how to map a fit back to engineering units."""
+
+    problem: SvrProblem
+    sx: Standardiser
+    sy: Standardiser
+
+    @classmethod
+    def of(cls, ts: TrainingSet) -> Scaled:
+        sx, sy = Standardiser.fit(ts.x), Standardiser.fit(ts.y)
+        return cls(SvrProblem(sx.apply(ts.x), sy.apply(ts.y)), sx, sy)
+
+    def unscale(self, weights: np.ndarray, intercepts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Standardised ``(features, targets)`` weights and intercepts -> ``(targets, features)`` in units."""
+        w = (weights / self.sx.scale[:, None]) * self.sy.scale[None, :]
+        b = self.sy.mean + self.sy.scale * intercepts - self.sx.mean @ w
+        return np.ascontiguousarray(w.T), np.asarray(b)
+
+    def rescale(self, coefficients: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`unscale`: ``(targets, features + 1)`` in units -> standardised
+        ``(features + 1, targets)`` (a start for a fit on these rows)."""
+        w, b = coefficients[:, :-1].T, coefficients[:, -1]
+        weights = w * self.sx.scale[:, None] / self.sy.scale[None, :]
+        intercepts = (b + self.sx.mean @ w - self.sy.mean) / self.sy.scale
+        return np.vstack([weights, intercepts])
+
+
 def fit_linear_svr(
-    x: np.ndarray, y: np.ndarray, c: float, epsilon: float, epochs: int = SGD_EPOCHS
-) -> tuple[np.ndarray, float]:
-    """Fit one epsilon-SVR with a linear kernel on standardised data; return ``(weights, intercept)``
-    in the original units of ``x`` and ``y``.
+    x: np.ndarray, y: np.ndarray, *, c: float, epsilon: float, tol: float = FIT_TOL
+) -> tuple[np.ndarray, float, float]:
+    """One linear epsilon-SVR in engineering units: ``x`` (n, features), ``y`` (n,), ``epsilon`` in
+    standard deviations of ``y``. Returns (weights (features,), intercept, certified relative
+    duality gap reached)."""
+    ts = TrainingSet(np.asarray(x, dtype=float), np.asarray(y, dtype=float).reshape(-1, 1), np.arange(len(y)))
+    scaled = Scaled.of(ts)
+    fit = scaled.problem.fit(np.array([c]), np.array([epsilon]), tol=tol, max_iter=MAX_ITER)
+    weights, intercepts = scaled.unscale(fit.weights, fit.intercepts)
+    return weights[0], float(intercepts[0]), float(fit.gap[0])
 
-    The primal ``1/2 |w|^2 + C sum max(0, |y - w.x - b| - epsilon)`` (the l1 epsilon-insensitive
-    loss) is solved by averaged stochastic gradient descent (scikit-learn's SGDRegressor with
-    ``alpha = 1 / (C n)``). liblinear's dual solver reaches the same validation error here but
-    takes 1-25 s per fit on these collinear, lagged features; SGD takes about 0.1 s.
-    ``epsilon`` is in standard deviations of the target.
-    """
-    from sklearn.linear_model import SGDRegressor
 
-    sx, sy = Standardiser.fit(x), Standardiser.fit(y[:, None])
-    svr = SGDRegressor(
-        loss="epsilon_insensitive",
-        epsilon=epsilon,
-        penalty="l2",
-        alpha=1.0 / (c * x.shape[0]),
-        max_iter=epochs,
-        tol=None,
-        average=True,
-        learning_rate="invscaling",
-        eta0=0.01,
-        random_state=0,
-    )
-    svr.fit(sx.apply(x), sy.apply(y[:, None])[:, 0])
-    w_std, b_std = svr.coef_.astype(float), float(svr.intercept_[0])
-    y_scale, y_mean = float(sy.scale[0]), float(sy.mean[0])
-    weights = y_scale * w_std / sx.scale
-    intercept = y_mean + y_scale * (b_std - float(np.sum(w_std * sx.mean / sx.scale)))
-    return weights, intercept
+@dataclass(frozen=True)
+class TargetScore:
+    """One target on the validation rows: the model against persistence and ridge, same rows."""
+
+    mse: float
+    mape_pct: float
+    persistence_mse: float
+    persistence_mape_pct: float
+    ridge_mse: float
+    c: float
+    epsilon: float
+    search_gap: float  # certified relative duality gap of the fit scored
+
+    @property
+    def beats_persistence(self) -> bool:
+        return self.mse < self.persistence_mse
 
 
 @dataclass(frozen=True)
 class SearchResult:
     lags: int
-    c: np.ndarray  # per target
-    epsilon: np.ndarray
-    validation_mse: np.ndarray
-    validation_mape_pct: np.ndarray
+    scores: tuple[TargetScore, ...]
+    validation_rows: int  # the same rows for every candidate
     table: list[dict[str, float]]  # one row per (lags, C, epsilon, target)
+    coefficients: np.ndarray  # (targets, features + 1) the chosen fits in units, weights then intercept
+
+    @property
+    def c(self) -> np.ndarray:
+        return np.array([s.c for s in self.scores])
+
+    @property
+    def epsilon(self) -> np.ndarray:
+        return np.array([s.epsilon for s in self.scores])
 
 
 def grid_search(
@@ -95,51 +137,111 @@ def grid_search(
     progress: Callable[[int], None] | None = None,
 ) -> SearchResult:
     """Pick lags (shared by all targets: one feature layout) and C, epsilon (per target) by the
-    validation MSE. ``train_rows``/``val_rows`` select history rows of predicted ticks.
+    validation MSE, every candidate scored on the same validation rows (those every layout can
+    predict). ``train_rows``/``val_rows`` select history rows of predicted ticks.
+
+    Raises DataError when a split holds no usable rows (the message says why, in numbers).
     """
-    lags_options = lags_grid if data_type is DataType.C else (0,)
-    best: SearchResult | None = None
-    best_score = np.inf
+    lags_options = tuple(lags_grid) if data_type is DataType.C else (0,)
+    sets = {
+        lags: training_set(history, catalog, FeatureLayout.for_catalog(catalog, data_type, lags))
+        for lags in lags_options
+    }
+    common = np.asarray(val_rows)
+    for ts in sets.values():
+        common = np.intersect1d(common, ts.rows)
+    if common.size == 0:
+        raise DataError("the validation split holds no row every lag candidate can predict; give more history")
     table: list[dict[str, float]] = []
-    for lags in lags_options:
-        layout = FeatureLayout.for_catalog(catalog, data_type, lags)
-        ts = training_set(history, catalog, layout)
-        train, val = _rows(ts, train_rows), _rows(ts, val_rows)
-        n_targets = ts.y.shape[1]
-        mse = np.full((len(c_grid), len(epsilon_grid), n_targets), np.inf)
-        mape = np.full_like(mse, np.nan)
-        for (i, c), (j, eps) in itertools.product(enumerate(c_grid), enumerate(epsilon_grid)):
-            for k in range(n_targets):
-                w, b = fit_linear_svr(train.x, train.y[:, k], c, eps)
-                predicted = val.x @ w + b
-                mse[i, j, k] = float(np.mean((val.y[:, k] - predicted) ** 2))
-                mape[i, j, k] = mape_pct(val.y[:, k], predicted)
-                table.append({"lags": lags, "C": c, "epsilon": eps, "target": k, "mse": mse[i, j, k]})
-                if progress is not None:
-                    progress(1)
-        flat = mse.reshape(-1, n_targets)
-        pick = flat.argmin(axis=0)
-        chosen_mse = flat[pick, np.arange(n_targets)]
-        candidate = SearchResult(
-            lags=lags,
-            c=np.array([c_grid[p // len(epsilon_grid)] for p in pick]),
-            epsilon=np.array([epsilon_grid[p % len(epsilon_grid)] for p in pick]),
-            validation_mse=chosen_mse,
-            validation_mape_pct=mape.reshape(-1, n_targets)[pick, np.arange(n_targets)],
-            table=table,
+    grid = list(itertools.product(epsilon_grid, c_grid))
+    best: tuple[float, int, np.ndarray, np.ndarray] | None = None
+    for lags, ts in sets.items():
+        train, val = _rows(ts, train_rows), _rows(ts, common)
+        scaled = Scaled.of(train)
+        k = ts.y.shape[1]
+        # every (grid point, target) is one column of a single run: grid-major, target-minor
+        fit = scaled.problem.fit(
+            np.repeat([c for _, c in grid], k),
+            np.repeat([e for e, _ in grid], k),
+            targets=np.tile(np.arange(k), len(grid)),
+            tol=SEARCH_TOL,
+            max_iter=MAX_ITER,
         )
+        metrics = np.full((3, len(grid), k), np.inf)  # mse, mape, gap per grid point and target
+        for g, (eps, c) in enumerate(grid):
+            cols = slice(g * k, (g + 1) * k)
+            weights, intercepts = scaled.unscale(fit.weights[:, cols], fit.intercepts[cols])
+            predicted = val.x @ weights.T + intercepts
+            metrics[0, g] = np.mean((val.y - predicted) ** 2, axis=0)
+            metrics[1, g] = [mape_pct(val.y[:, j], predicted[:, j]) for j in range(k)]
+            metrics[2, g] = fit.gap[cols]
+            table += [
+                {
+                    "lags": lags,
+                    "C": c,
+                    "epsilon": eps,
+                    "target": j,
+                    "mse": float(metrics[0, g, j]),
+                    "gap": float(fit.gap[g * k + j]),
+                }
+                for j in range(k)
+            ]
+        if progress is not None:
+            progress(1)
+        pick = metrics[0].argmin(axis=0)
+        chosen = metrics[:, pick, np.arange(k)]  # (3, targets)
         # lags are shared: compare layouts by the mean of per-target MSE relative to the target's variance
-        score = float(np.mean(chosen_mse / np.maximum(val.y.var(axis=0), 1e-12)))
-        if score < best_score:
-            best, best_score = candidate, score
+        score = float(np.mean(chosen[0] / np.maximum(val.y.var(axis=0), 1e-12)))
+        if best is None or score < best[0]:
+            columns = pick * k + np.arange(k)
+            units = scaled.unscale(fit.weights[:, columns], fit.intercepts[columns])
+            best = (score, lags, np.vstack([chosen, pick]), np.hstack([units[0], units[1][:, None]]))
     assert best is not None
-    return SearchResult(best.lags, best.c, best.epsilon, best.validation_mse, best.validation_mape_pct, table)
+    _, lags, chosen, coefficients = best
+    scores = _scores(history, catalog, sets[lags], train_rows, common, chosen, grid)
+    return SearchResult(lags, scores, int(common.size), table, coefficients)
+
+
+def _scores(
+    history: PlantHistory,
+    catalog: Catalog,
+    ts: TrainingSet,
+    train_rows: np.ndarray,
+    val_rows: np.ndarray,
+    chosen: np.ndarray,
+    grid: list[tuple[float, float]],
+) -> tuple[TargetScore, ...]:
+    """The chosen fit per target (``chosen``: mse, mape, gap, grid index per target) against
+    persistence (the target as it is now) and ridge on the same features, same rows."""
+    from sklearn.linear_model import RidgeCV
+
+    train, val = _rows(ts, train_rows), _rows(ts, val_rows)
+    now = history.values[val.rows - 1][:, catalog.columns(catalog.targets)]  # frame t: a window never crosses a gap
+    sx, sy = Standardiser.fit(train.x), Standardiser.fit(train.y)
+    ridge = RidgeCV(alphas=RIDGE_ALPHAS).fit(sx.apply(train.x), sy.apply(train.y))
+    ridge_pred = ridge.predict(sx.apply(val.x)) * sy.scale + sy.mean
+    scores = []
+    for k in range(ts.y.shape[1]):
+        mse, mape, gap, g = chosen[:, k]
+        eps, c = grid[int(g)]
+        scores.append(
+            TargetScore(
+                mse=float(mse),
+                mape_pct=float(mape),
+                persistence_mse=float(np.mean((val.y[:, k] - now[:, k]) ** 2)),
+                persistence_mape_pct=mape_pct(val.y[:, k], now[:, k]),
+                ridge_mse=float(np.mean((val.y[:, k] - ridge_pred[:, k]) ** 2)),
+                c=float(c),
+                epsilon=float(eps),
+                search_gap=float(gap),
+            )
+        )
+    return tuple(scores)
 
 
 def search_steps(data_type: DataType, catalog: Catalog, lags_grid: Sequence[int] = DEFAULT_LAGS) -> int:
-    """How many fits :func:`grid_search` makes (for a progress bar)."""
-    lags = len(lags_grid) if data_type is DataType.C else 1
-    return lags * len(DEFAULT_C) * len(DEFAULT_EPSILON) * len(catalog.targets)
+    """How many runs (each the whole grid of every target) :func:`grid_search` makes (for a progress bar)."""
+    return len(lags_grid) if data_type is DataType.C else 1
 
 
 def _rows(ts: TrainingSet, history_rows: np.ndarray) -> TrainingSet:
@@ -158,53 +260,82 @@ def fit_models(
     *,
     source: str,
 ) -> LinearModelSet:
-    """Refit every target with its chosen hyperparameters on ``fit_rows`` and package the model."""
+    """Refit every target with its chosen hyperparameters on ``fit_rows`` to ``FIT_TOL`` and
+    package the model, with the validation, the baselines and the row accounting in it."""
     layout = FeatureLayout.for_catalog(catalog, data_type, search.lags)
     ts = _rows(training_set(history, catalog, layout), fit_rows)
-    weights, intercepts = [], []
-    for k in range(ts.y.shape[1]):
-        w, b = fit_linear_svr(ts.x, ts.y[:, k], float(search.c[k]), float(search.epsilon[k]))
-        weights.append(w)
-        intercepts.append(b)
+    scaled = Scaled.of(ts)
+    fit = scaled.problem.fit(
+        search.c, search.epsilon, tol=FIT_TOL, max_iter=MAX_ITER, start=scaled.rescale(search.coefficients)
+    )
+    weights, intercepts = scaled.unscale(fit.weights, fit.intercepts)
     fits = tuple(
         TargetFit(
-            float(search.c[k]),
-            float(search.epsilon[k]),
-            float(search.validation_mse[k]),
-            float(search.validation_mape_pct[k]),
+            c=s.c,
+            epsilon=s.epsilon,
+            validation_mse=s.mse,
+            validation_mape_pct=s.mape_pct,
+            persistence_mse=s.persistence_mse,
+            ridge_mse=s.ridge_mse,
+            duality_gap=float(fit.gap[k]),
         )
-        for k in range(len(weights))
+        for k, s in enumerate(search.scores)
     )
     stamps = history.stamps_ns[ts.rows]
-    u = history.values[ts.rows][:, catalog.columns(catalog.controllables)]
-    q = VALIDITY_QUANTILE
-    group_sums = {
-        g.name: (
-            float(np.quantile(s := u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1), q)),
-            float(np.quantile(s, 1 - q)),
-        )
-        for g in catalog.groups.values()
-        if g.role is Role.CONTROLLABLE
-    }
-    validity = ValidityRegion(np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), group_sums)
     return LinearModelSet(
         targets=catalog.targets,
         layout=layout,
-        weights=np.vstack(weights),
-        intercepts=np.array(intercepts),
+        weights=weights,
+        intercepts=intercepts,
         fits=fits,
         catalog_sha256=catalog.sha256,
         catalog_names=catalog.names,
         catalog_document=dict(catalog.document),
-        validity=validity,
+        validity=_validity(history, catalog, ts),
         training={
             "source": source,
-            "rows": int(ts.rows.size),
+            "rows": row_accounting(history, catalog, ts),
+            "data_interval_s": history.interval_s(),
+            "tick_s": catalog.tick_s,
             "window_start": iso_from_ns(int(stamps[0])),
             "window_end": iso_from_ns(int(stamps[-1])),
             "epsilon_unit": "standard deviations of the target",
+            "solver": {
+                "method": SOLVER,
+                "search_tol": SEARCH_TOL,
+                "fit_tol": FIT_TOL,
+                "iterations": int(fit.iterations.max()),
+            },
+            "validation_rows": search.validation_rows,
         },
     )
+
+
+def _validity(history: PlantHistory, catalog: Catalog, ts: TrainingSet) -> ValidityRegion:
+    u = history.values[ts.rows][:, catalog.columns(catalog.controllables)]
+    q = VALIDITY_QUANTILE
+    sums = {}
+    for g in catalog.groups.values():
+        if g.role is Role.CONTROLLABLE:
+            total = u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1)
+            sums[g.name] = (float(np.quantile(total, q)), float(np.quantile(total, 1 - q)))
+    return ValidityRegion(np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), sums)
+
+
+def row_accounting(history: PlantHistory, catalog: Catalog, used: TrainingSet) -> dict[str, Any]:
+    """Every row the source held: used (a predicted tick of the training set), or dropped with the
+    first reason that applies."""
+    provenance = history.provenance
+    dropped = dict(provenance.dropped) if provenance is not None else {}
+    problems = row_problems(history.values, catalog)
+    for k, what in enumerate(ROW_PROBLEMS):
+        if int(np.sum(problems == k)):
+            dropped[what] = int(np.sum(problems == k))
+    no_window = int(np.sum(problems < 0)) - used.rows.size
+    if no_window:
+        dropped[NO_WINDOW] = no_window
+    read = provenance.read if provenance is not None else len(history)
+    return {"read": int(read), "used": int(used.rows.size), "dropped": dropped}
 
 
 def split_rows(history: PlantHistory, fractions: Sequence[float]) -> list[np.ndarray]:
@@ -212,3 +343,38 @@ def split_rows(history: PlantHistory, fractions: Sequence[float]) -> list[np.nda
     n = len(history)
     edges = np.floor(np.cumsum([0.0, *fractions]) / sum(fractions) * n).astype(int)
     return [np.arange(a, b) for a, b in itertools.pairwise(edges)]
+
+
+def check_interval(history: PlantHistory, catalog: Catalog, tolerance: float = 0.1) -> None:
+    """Refuse data whose sampling interval is not the catalog's tick (the model predicts one tick
+    ahead: a tick of 432 s on 600 s data would be a model of the wrong thing). Raises DataError
+    naming both."""
+    interval = history.interval_s()
+    if math.isfinite(interval) and abs(interval - catalog.tick_s) > tolerance * catalog.tick_s:
+        raise DataError(
+            f"the data comes every {interval:g} s (the median step between rows) but the catalog's tick is "
+            f"{catalog.tick_s:g} s ({catalog.source}): set tick_s to {interval:g} in the catalog, or pass "
+            "--resample to resample the data to the tick"
+        )
+
+
+def resample(history: PlantHistory, tick_s: float, gap_steps: float = 1.5) -> PlantHistory:
+    """The history on a grid of ``tick_s``, each signal interpolated linearly inside each run of
+    rows (a step of more than ``gap_steps`` of the data's interval breaks a run; nothing is made up
+    across a gap). A bad value (NaN) makes the samples next to it bad."""
+    interval = history.interval_s()
+    step_ns = round(tick_s * 1e9)
+    runs = np.concatenate([[0], np.cumsum(np.diff(history.stamps_ns) > gap_steps * interval * 1e9)])
+    stamps, rows = [], []
+    for run in np.unique(runs):
+        idx = np.flatnonzero(runs == run)
+        t = history.stamps_ns[idx]
+        grid = np.arange(t[0] + (-t[0]) % step_ns, t[-1] + 1, step_ns, dtype=np.int64)
+        if grid.size == 0:
+            continue
+        values = np.column_stack([np.interp(grid, t, history.values[idx, j]) for j in range(history.values.shape[1])])
+        stamps.append(grid)
+        rows.append(values)
+    if not stamps:
+        raise DataError(f"no run of the data spans one tick of {tick_s:g} s")
+    return PlantHistory(history.names, np.concatenate(stamps), np.vstack(rows), history.provenance)

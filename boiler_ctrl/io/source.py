@@ -7,10 +7,17 @@ from pathlib import Path
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.io.historian_csv import DEFAULT_FORMAT, CsvFormat
 
 
-def load_history(catalog: Catalog, bag: str | Path | None = None, csv: str | Path | None = None) -> PlantHistory:
-    """Exactly one of ``bag`` and ``csv``. Raises DataError naming the source and the problem."""
+def load_history(
+    catalog: Catalog,
+    bag: str | Path | None = None,
+    csv: str | Path | None = None,
+    csv_format: CsvFormat = DEFAULT_FORMAT,
+) -> PlantHistory:
+    """Exactly one of ``bag`` and ``csv`` (written as ``csv_format`` says). Raises DataError naming
+    the source and the problem."""
     if (bag is None) == (csv is None):
         raise DataError("give exactly one of --bag DIR and --csv FILE")
     if bag is not None:
@@ -21,4 +28,4 @@ def load_history(catalog: Catalog, bag: str | Path | None = None, csv: str | Pat
         return read_history_bag(Path(bag), catalog)
     from boiler_ctrl.io.historian_csv import read_history_csv
 
-    return read_history_csv(Path(str(csv)), catalog)
+    return read_history_csv(Path(str(csv)), catalog, csv_format)

@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -34,11 +34,14 @@ from boiler_ctrl.core.documents import load_yaml
 from boiler_ctrl.core.errors import ConfigError, RecordingError
 from boiler_ctrl.core.model import load_model, resolve_catalog
 from boiler_ctrl.core.paths import config_dir
-from boiler_ctrl.core.tagmap import load_tag_map
+from boiler_ctrl.core.tagmap import load_historian_columns, load_tag_map
+from boiler_ctrl.io.historian_csv import CsvFormat
 from boiler_ctrl.io.recording import discard_unused_recording, recording_files
 from boiler_ctrl.io.signing import load_private_key
+from boiler_ctrl.io.source import load_history
 from boiler_ctrl.nodes.common import EXIT_REFUSED
 from boiler_ctrl.nodes.parameters import check_parameters
+from boiler_ctrl.nodes.sensor_replay import csv_parameters
 from boiler_ctrl.nodes.source import FrameSource
 
 
@@ -68,6 +71,9 @@ class RunOptions:
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
     ticks: int = 0  # stop once this many ticks were served (decided), 0: no limit
     sign_key: Path | None = None  # the recorder signs the chain of messages with this ed25519 key
+    csv_format: CsvFormat = field(
+        default_factory=CsvFormat
+    )  # csv: how the file is written (its columns: the tag map's historian)
 
     def check(self) -> None:
         """Load once here everything the nodes will load, so that a bad file is named on the
@@ -98,6 +104,9 @@ class RunOptions:
             ) from err
         if self.tag_map is not None:
             load_tag_map(self.tag_map, catalog.names, catalog.controllables)
+        if self.source == "csv":  # read once here: a bad export is named before any node starts
+            columns = load_historian_columns(self.tag_map or "", catalog.names)
+            load_history(catalog, csv=self.csv, csv_format=replace(self.csv_format, columns=columns))
         load_params_file(self.params_file)
         if self.sign_key is not None:
             load_private_key(self.sign_key)
@@ -182,7 +191,13 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
     if options.source == "sim":
         nodes["plant_sim"] = {**source, "days": float(options.days), "seed": int(options.seed)}
     elif options.source in ("bag", "csv"):
-        nodes["sensor_replay"] = {**source, "bag": str(options.bag or ""), "csv": str(options.csv or "")}
+        nodes["sensor_replay"] = {
+            **source,
+            "bag": str(options.bag or ""),
+            "csv": str(options.csv or ""),
+            **csv_parameters(options.csv_format),
+            "tag_map": str(options.tag_map or ""),
+        }
     else:
         nodes["dcs_bridge"] = {**common, "tag_map": str(options.tag_map or ""), "use_sim_time": sim_time}
     return nodes

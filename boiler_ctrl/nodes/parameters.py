@@ -99,6 +99,12 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         *SOURCE,
         Param("bag", "", "rosbag2 directory to replay"),
         Param("csv", "", "historian CSV to replay"),
+        Param("csv_time_column", "timestamp", "the CSV's time column"),
+        Param("csv_time_format", "iso8601", "iso8601, epoch_s, epoch_ms or a strftime pattern"),
+        Param("csv_timezone", "UTC", "IANA zone of CSV times written without an offset"),
+        Param("csv_delimiter", "", "the CSV's delimiter (empty: detected)"),
+        Param("csv_decimal", "", "the CSV's decimal mark (empty: detected)"),
+        Param("tag_map", "", "YAML tag map whose 'historian' section names the CSV's columns (empty: signal names)"),
     ),
     "dcs_bridge": (
         CATALOG,

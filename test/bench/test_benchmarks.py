@@ -20,11 +20,36 @@ def test_prediction_benchmark_writes_the_table_and_pictures(catalog, tmp_path):
     for family in ("SVR (linear)", "SVR (RBF)", "NN"):
         for data_type in "ABC":
             assert f"{family} {data_type}" in models
-    measured = [row for row in results["table"] if "temperature_mse" in row]
-    assert all(np.isfinite(row["temperature_mse"]) and row["temperature_mse"] > 0 for row in measured)
+    assert "persistence" in models and "ridge C" in models
+    measured = [row for row in results["table"] if "zone_temperatures_mse" in row]
+    assert len(measured) == len(models) - sum("note" in row for row in results["table"])
+    assert all(np.isfinite(row["zone_temperatures_mse"]) and row["zone_temperatures_mse"] > 0 for row in measured)
+    assert all(np.isfinite(row["flue_o2_mse"]) for row in measured)
+    assert results["paper_kinds"] == {"zone_temperatures": "zone_temperature", "flue_o2": "flue_o2"}
     assert len(results["compensation"]["mse_reduction_pct"]["50"]) == len(catalog.targets)
     for name in ("results.json", "results.md", "window_study.png", "zone1_predicted_vs_actual.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_prediction_benchmark_scores_every_group_of_another_plant(tmp_path):
+    """A plant with other groups, names and kinds: every group scored, its source in the title,
+    no paper figures beside quantities that are not the paper's."""
+    from boiler_ctrl.core.catalog import catalog_from_document
+    from boiler_ctrl.io.historian_csv import read_history_csv
+    from test.foreign_plant import catalog_document, write_historian_csv
+
+    catalog = catalog_from_document(catalog_document(), source="foreign")
+    write_historian_csv(tmp_path / "h.csv", 900, seed=3)
+    history = read_history_csv(tmp_path / "h.csv", catalog)
+    results = prediction.run(history, catalog, tmp_path / "out", source="h.csv")
+    target_groups = [g for g, group in catalog.groups.items() if group.role.value == "target"]
+    for row in results["table"]:
+        if "note" not in row:
+            assert all(np.isfinite(row[f"{g}_mse"]) for g in target_groups), row
+    markdown = (tmp_path / "out" / "results.md").read_text()
+    assert "on h.csv" in markdown and "twin" not in markdown
+    paper_groups = [g for g, kind in results["paper_kinds"].items() if kind == "zone_temperature"]
+    assert ("paper" in markdown.split("\n")[2]) == bool(paper_groups)
 
 
 def test_optimizer_benchmark_compares_solvers_on_the_same_ticks(catalog, tmp_path):

@@ -7,7 +7,7 @@ from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
-from boiler_ctrl.core.training import fit_linear_svr, fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import FIT_TOL, fit_linear_svr, fit_models, grid_search, split_rows
 from test.conftest import small_catalog_document
 
 
@@ -55,7 +55,8 @@ def test_svr_weights_are_in_engineering_units():
     rng = np.random.default_rng(1)
     x = rng.normal([100.0, -3.0], [20.0, 0.1], (2000, 2))
     y = 0.3 * x[:, 0] + 40.0 * x[:, 1] + 7.0
-    w, b = fit_linear_svr(x, y, c=1.0, epsilon=0.0)
+    w, b, gap = fit_linear_svr(x, y, c=1.0, epsilon=0.0)
+    assert gap <= FIT_TOL
     np.testing.assert_allclose(w, [0.3, 40.0], rtol=0.02)
     np.testing.assert_allclose(x @ w + b, y, atol=0.05 * y.std())
 
@@ -66,4 +67,42 @@ def test_layout_of_fitted_model_matches(small_catalog):
     search = grid_search(history, small_catalog, DataType.B, train, val)
     model = fit_models(history, small_catalog, search, DataType.B, train, source="synthetic")
     assert model.layout == FeatureLayout.for_catalog(small_catalog, DataType.B)
-    assert model.training["rows"] == len(train) - 1
+    assert model.training["rows"]["used"] == len(train) - 1
+
+
+def _slow_first_order_plant(catalog, n=1000, seed=3):  # type: ignore[no-untyped-def]
+    """A slow process (time constant ~25 ticks) with small moves and measurement noise, as a real
+    unit's 10-minute export: next value ~ current value, so persistence is a strong baseline and
+    only a converged fit of the (small) input effect beats it."""
+    rng = np.random.default_rng(seed)
+    n_y, n_u = len(catalog.targets), len(catalog.controllables)
+    gain = rng.normal(0, 1.0, (n_y, n_u))
+    u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+    values = np.tile((catalog.valid_min + catalog.valid_max) / 2, (n, 1))
+    mid = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    u = mid.copy()
+    state = np.zeros(n_y)
+    for t in range(n):
+        u = np.clip(u + rng.normal(0, 0.3, n_u), catalog.controllable_lower, catalog.controllable_upper)
+        values[t, u_cols] = u
+        state = 0.96 * state + 0.04 * (gain @ (u - mid)) * 5 + rng.normal(0, 0.3, n_y)
+        values[t, y_cols] = 100.0 + state + rng.normal(0, 0.2, n_y)
+    stamps = np.arange(n, dtype=np.int64) * int(catalog.tick_s) * NS_PER_S
+    return PlantHistory(catalog.names, stamps, values)
+
+
+def test_on_a_slow_process_with_few_rows_every_target_beats_persistence(small_catalog):
+    """The outside report: an under-converged fit lost to "next value = current value" on ~1,000
+    rows of a slow unit. Persistence is computed here, independently, on the validation rows."""
+    history = _slow_first_order_plant(small_catalog)
+    train, val = split_rows(history, [0.8, 0.2])
+    search = grid_search(history, small_catalog, DataType.C, train, val, lags_grid=(0, 1, 2))
+    model = fit_models(history, small_catalog, search, DataType.C, train, source="synthetic")
+    ts = training_set(history, small_catalog, model.layout)
+    rows = np.isin(ts.rows, val)
+    predicted = model.predict(ts.x[rows])
+    now = history.values[ts.rows[rows] - 1][:, small_catalog.columns(small_catalog.targets)]
+    for k, name in enumerate(small_catalog.targets):
+        model_mse = float(np.mean((ts.y[rows, k] - predicted[:, k]) ** 2))
+        persistence_mse = float(np.mean((ts.y[rows, k] - now[:, k]) ** 2))
+        assert model_mse < 0.9 * persistence_mse, (name, model_mse, persistence_mse)

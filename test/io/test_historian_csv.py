@@ -43,17 +43,19 @@ def test_unsorted_csv_with_gaps_and_extra_columns_is_read(catalog, tmp_path):
 def test_missing_column_is_named(catalog, tmp_path):
     path = tmp_path / "short.csv"
     path.write_text("timestamp," + ",".join(catalog.names[1:]) + "\n")
-    with pytest.raises(DataError, match=r"short\.csv: missing catalog columns 'zone1_temp_degc'"):
+    with pytest.raises(DataError, match=r"short\.csv: missing the columns of 'zone1_temp_degc'"):
         read_history_csv(path, catalog)
 
 
 def test_bad_timestamp_and_value_name_the_line(catalog, tmp_path):
     path = tmp_path / "bad.csv"
     path.write_text("timestamp," + ",".join(catalog.names) + "\nyesterday," + ",".join(["1"] * 49) + "\n")
-    with pytest.raises(DataError, match=r"bad\.csv:2: bad timestamp 'yesterday'"):
+    with pytest.raises(
+        DataError, match=r"bad\.csv:2: time 'yesterday' in column 'timestamp' does not parse as iso8601"
+    ):
         read_history_csv(path, catalog)
     path.write_text("timestamp," + ",".join(catalog.names) + "\n2026-01-01T00:00:00Z," + ",".join(["x"] * 49) + "\n")
-    with pytest.raises(DataError, match=r"bad\.csv: no number at all in the catalog columns 'zone1_temp_degc'"):
+    with pytest.raises(DataError, match=r"bad\.csv: no number at all in the columns of 'zone1_temp_degc'"):
         read_history_csv(path, catalog)
 
 
