@@ -29,9 +29,12 @@ constraints:
     - {group: coal_feeders, equals_signal: coal_demand_tph}
     - {group: air_throttles, band_fraction_of_current: 0.10}
   # Limits on predicted targets (a group applies to each member).
+  # Output limits are soft (a penalised slack). margin_sigma holds each on the prediction plus
+  # that many spreads of the recent compensated prediction errors, so the true value keeps to the
+  # limit on most ticks (2: about 2-3 % of ticks below a floor if the errors were Gaussian).
   outputs:
-    - {group: flue_o2, min: 2.0}
-    - {group: zone_temperatures, max: 1450.0}
+    - {group: flue_o2, min: 2.0, margin_sigma: 2.0}
+    - {group: zone_temperatures, max: 1450.0, margin_sigma: 2.0}
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
   move_limits: {}
 

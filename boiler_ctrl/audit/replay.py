@@ -27,7 +27,7 @@ from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION
 from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
-from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor
+from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, spread_from
 from boiler_ctrl.core.qp import OsqpController, TickProblem, objective_value
 from boiler_ctrl.core.validation import FrameValidator, InputState
 
@@ -144,14 +144,23 @@ class Replay:
         if msg.valid:
             frame = self.frame_values[tick.key]
             # each stage is re-derived from the recorded input of that stage
-            self._problems[tick.key] = TickProblem(recorded_offset, frame[self.u_cols], frame)
+            spread = spread_from(getattr(msg, "error_spread", None), len(self.identity.catalog.targets))
+            self._problems[tick.key] = TickProblem(recorded_offset, frame[self.u_cols], frame, spread)
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)
         if self._after_restart:
             pairs = [("offset", recorded_offset - compensation, ours.model_offset)]
         else:
-            pairs = [("offset", recorded_offset, ours.offset), ("compensation", compensation, ours.compensation)]
+            pairs = [
+                ("offset", recorded_offset, ours.offset),
+                ("compensation", compensation, ours.compensation),
+                (
+                    "error spread",
+                    spread_from(getattr(tick.prediction, "error_spread", None), compensation.size),
+                    ours.error_spread,
+                ),
+            ]
         for what, recorded, replay in pairs:
             if not _close(recorded, replay, PREDICTION_TOL):
                 worst = int(np.argmax(np.abs(recorded - replay)))

@@ -63,6 +63,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     dcs.add_argument("--runs", type=int, default=20)
     dcs.add_argument("--days", type=float, default=3.0, help="plant days per run")
     dcs.set_defaults(handler=_dcs)
+    control = bench_sub.add_parser(
+        "control", help="base control, the controller and the true-gain QP on the twin per seed: fraction of oracle"
+    )
+    control.add_argument("--models", required=True, help="model file from 'boiler-ctrl train' (trained on the twin)")
+    control.add_argument("--out", required=True, help="folder for results.json, results.md and the pictures")
+    control.add_argument("--days", type=float, default=14.0, help="plant days per seed")
+    control.add_argument("--seeds", default="1001,1002,1003", help="comma-separated twin disturbance seeds")
+    control.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
+    control.set_defaults(handler=_control)
     bench_audit = bench_sub.add_parser(
         "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
     )
@@ -70,6 +79,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     bench_audit.add_argument("--out", required=True, help="folder for results.json and results.md")
     bench_audit.add_argument("--days", type=float, default=65.0)
     bench_audit.set_defaults(handler=_audit)
+
+
+def _control(args: argparse.Namespace) -> int:
+    from boiler_ctrl.bench import control
+
+    catalog = load_catalog()
+    model = load_model(Path(args.models), catalog)
+    config = load_config(catalog, args.config)
+    seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
+    ticks = 3 * len(seeds) * round(args.days * 86400 / catalog.tick_s)
+    with progress_bar(ticks, "ticks") as advance:
+        control.run(catalog, config, model, args.days, seeds, Path(args.out), advance, model_source=str(args.models))
+    show_results(args.out)
+    return 0
 
 
 def _twin(args: argparse.Namespace) -> int:

@@ -52,6 +52,13 @@ class ErrorCompensator:
             return np.zeros(self.n_targets)
         return np.asarray(self._errors[: self._count].mean(axis=0))
 
+    def spread(self, min_errors: int) -> np.ndarray | None:
+        """The standard deviation of the errors in the window about their mean (the spread left
+        after compensation), per target; None with fewer than ``min_errors`` errors."""
+        if self._count < max(min_errors, 2):
+            return None
+        return np.asarray(self._errors[: self._count].std(axis=0, ddof=1))
+
     def update(self, error: np.ndarray) -> None:
         """Add one error vector; a non-finite one is ignored (it would poison S ticks)."""
         error = np.asarray(error, dtype=float)

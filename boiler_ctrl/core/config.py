@@ -59,6 +59,7 @@ class OutputLimit:
     target: int  # index into catalog.targets
     lower: float  # -inf when absent
     upper: float  # +inf when absent
+    margin_sigma: float = 0.0  # the limit is held on predicted +- this many spreads of the compensated errors
 
 
 @dataclass(frozen=True)
@@ -264,7 +265,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
     outputs: list[OutputLimit] = []
     for i, entry in enumerate(read.entries(constraints.get("outputs"), "constraints.outputs")):
         where = f"constraints.outputs[{i}]"
-        o = read.mapping(entry, where, ("group", "signal", "min", "max"))
+        o = read.mapping(entry, where, ("group", "signal", "min", "max", "margin_sigma"))
         if "group" in o:
             indices = read.group(where, o["group"], Role.TARGET)
         elif o.get("signal") in read.targets:
@@ -275,7 +276,8 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
         upper = read.number(o["max"], f"{where}.max", -1e12, 1e12) if "max" in o else math.inf
         if lower >= upper:
             raise read.error(f"{where}: min {lower} is not below max {upper}")
-        outputs.extend(OutputLimit(k, lower, upper) for k in indices)
+        margin = read.number(o.get("margin_sigma", 0.0), f"{where}.margin_sigma", 0.0, 10.0)
+        outputs.extend(OutputLimit(k, lower, upper, margin) for k in indices)
     return tuple(outputs)
 
 

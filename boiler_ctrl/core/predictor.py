@@ -4,6 +4,7 @@ controllables (the paper's "symbolic expression"), with error compensation. nump
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +14,8 @@ from boiler_ctrl.core.compensator import DEFAULT_WINDOW, ErrorCompensator
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.model import LinearModelSet
+
+MIN_SPREAD_ERRORS = 10  # errors in the window before their own spread replaces the validation RMSE
 
 
 @dataclass(frozen=True)
@@ -27,6 +30,7 @@ class AffinePrediction:
     gain: np.ndarray
     offset: np.ndarray
     compensation: np.ndarray
+    error_spread: np.ndarray  # (targets,) std of the compensated errors (units of each target)
     u_now: np.ndarray
 
     @property
@@ -83,6 +87,8 @@ class OnlinePredictor:
         self._pending_model_offset: np.ndarray | None = None
         self._max_gap_ns = max_gap_ticks * catalog.tick_s * NS_PER_S
         self.last_error: np.ndarray | None = None
+        # until the window holds enough errors, the spread the model showed on its validation rows
+        self._validation_rmse = np.sqrt(np.nan_to_num(np.array([f.validation_mse for f in model.fits]), nan=0.0))
 
     @property
     def last_stamp_ns(self) -> int | None:
@@ -129,10 +135,21 @@ class OnlinePredictor:
         model_offset = self.affine.offset(self._frames)
         self._pending_model_offset = model_offset
         compensation = self.compensator.compensation()
+        spread = self.compensator.spread(MIN_SPREAD_ERRORS)
         return AffinePrediction(
             source_stamp_ns=stamp_ns,
             gain=self.affine.gain,
             offset=model_offset + compensation,
             compensation=compensation,
+            error_spread=self._validation_rmse if spread is None else spread,
             u_now=frame[self.affine.u_cols],
         )
+
+
+def spread_from(values: Sequence[float] | None, n_targets: int) -> np.ndarray:
+    """A recorded prediction's error spread; zeros (no margin) for one recorded before the field
+    existed. Raises DataError for a wrong length."""
+    spread = np.zeros(n_targets) if values is None or len(values) == 0 else np.asarray(values, dtype=float)
+    if spread.shape != (n_targets,):
+        raise DataError(f"prediction error_spread has {spread.size} values, expected {n_targets}")
+    return spread

@@ -69,6 +69,7 @@ class TickProblem:
     offset: np.ndarray  # (targets,)
     u_now: np.ndarray  # (controllables,)
     frame: np.ndarray  # (signals,) catalog order, for equals_signal sums
+    error_spread: np.ndarray | None = None  # (targets,) spread of the compensated errors; None: no margin
 
 
 @dataclass(frozen=True)
@@ -202,21 +203,39 @@ class QPBuilder:
         self.q_level = g.T @ self.objective_linear
 
     def _output_rows(self) -> None:
-        """One slack per limited target (its limits intersected), one row per finite side."""
-        limits: dict[int, tuple[float, float]] = {}
+        """One slack per limited target (its limits intersected), one row per finite side, each
+        side with the margin (in spreads of the compensated errors) it is held with."""
+        limits: dict[int, tuple[float, float, float, float]] = {}
         for o in self.config.outputs:
-            low, high = limits.get(o.target, (-math.inf, math.inf))
-            limits[o.target] = (max(low, o.lower), min(high, o.upper))
+            low, high, k_low, k_high = limits.get(o.target, (-math.inf, math.inf, 0.0, 0.0))
+            if o.lower > low:
+                low, k_low = o.lower, o.margin_sigma
+            if o.upper < high:
+                high, k_high = o.upper, o.margin_sigma
+            limits[o.target] = (low, high, k_low, k_high)
         self.out_targets = np.array(sorted(limits), dtype=np.intp)
         self.out_lower = np.array([limits[t][0] for t in self.out_targets])
         self.out_upper = np.array([limits[t][1] for t in self.out_targets])
         self.n_s = len(self.out_targets)
-        rows = [(j, -1.0, high) for j, high in enumerate(self.out_upper) if high < math.inf]
-        rows += [(j, 1.0, low) for j, low in enumerate(self.out_lower) if low > -math.inf]
-        self.out_row_slack = np.array([j for j, _, _ in rows], dtype=np.intp)
+        rows = [
+            (j, -1.0, limits[t][1], limits[t][3]) for j, t in enumerate(self.out_targets) if limits[t][1] < math.inf
+        ]
+        rows += [
+            (j, 1.0, limits[t][0], limits[t][2]) for j, t in enumerate(self.out_targets) if limits[t][0] > -math.inf
+        ]
+        self.out_row_slack = np.array([j for j, _, _, _ in rows], dtype=np.intp)
         self.out_row_target = self.out_targets[self.out_row_slack]
-        self.out_row_sign = np.array([sign for _, sign, _ in rows])  # -1: an upper limit, +1: a lower limit
-        self.out_row_limit = np.array([limit for _, _, limit in rows])
+        self.out_row_sign = np.array([sign for _, sign, _, _ in rows])  # -1: an upper limit, +1: a lower limit
+        self.out_row_limit = np.array([limit for _, _, limit, _ in rows])
+        self.out_row_margin_sigma = np.array([k for _, _, _, k in rows])
+
+    def limits_with_margin(self, problem: TickProblem) -> np.ndarray:
+        """Each output row's limit as held this tick: a floor raised, a ceiling lowered, by its
+        margin in spreads of the compensated errors (so the true value keeps to the limit)."""
+        if problem.error_spread is None:
+            return np.asarray(self.out_row_limit)
+        spread = np.nan_to_num(np.asarray(problem.error_spread, dtype=float)[self.out_row_target], nan=0.0)
+        return np.asarray(self.out_row_limit + self.out_row_sign * self.out_row_margin_sigma * np.maximum(spread, 0.0))
 
     def _sum_arrays(self) -> None:
         rows = self.sum_rows
@@ -283,7 +302,7 @@ class QPBuilder:
         q[:n_u] = tick[:n_u]
         lo[:n_u] = (limits.box_lo - u0) / self.var_scale
         hi[:n_u] = (limits.box_hi - u0) / self.var_scale
-        room = self.out_row_limit - tick[n_u : n_u + n_out]
+        room = self.limits_with_margin(problem) - tick[n_u : n_u + n_out]
         lo[self._lower_rows] = room[self._lower_out]
         hi[self._upper_rows] = room[self._upper_out]
         sums_now = tick[n_u + n_out :].tolist()

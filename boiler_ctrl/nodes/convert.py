@@ -13,7 +13,7 @@ from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.gate import Decision, Readback
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.names import name_list
-from boiler_ctrl.core.predictor import AffinePrediction
+from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPSolution
 
 QUALITY_GOOD = PlantFrame.QUALITY_GOOD
@@ -97,6 +97,7 @@ def prediction_to_msg(catalog: Catalog, prediction: AffinePrediction, model_sha2
     msg.controllable_names = list(catalog.controllables)
     msg.predicted = [float(v) for v in prediction.predicted]
     msg.compensation = [float(v) for v in prediction.compensation]
+    msg.error_spread = [float(v) for v in prediction.error_spread]
     msg.gain = [float(v) for v in prediction.gain.ravel()]
     msg.offset = [float(v) for v in prediction.offset]
     msg.model_sha256 = model_sha256
@@ -116,6 +117,7 @@ def msg_to_prediction(catalog: Catalog, msg: Prediction, u_now: np.ndarray) -> A
         gain=gain.reshape(n_y, n_u),
         offset=np.asarray(msg.offset, dtype=float),
         compensation=np.asarray(msg.compensation, dtype=float),
+        error_spread=spread_from(getattr(msg, "error_spread", None), n_y),
         u_now=u_now,
     )
 

@@ -81,7 +81,7 @@ class OptimizerNode(Node):
         self._inject_solver_fault()
         try:
             prediction = msg_to_prediction(self.catalog, msg, u_now)
-            solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame))
+            solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame, prediction.error_spread))
         except BoilerCtrlError as err:
             self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now, msg.input_state)
             return

@@ -24,6 +24,7 @@ kind the twin does not know gets a generic load-following measurement.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -299,6 +300,19 @@ class BoilerTwin:
         o2_0 = self._o2_setpoint(load0)
         self._o2_state = [np.full(lay.o2.size, o2_0), np.full(lay.o2.size, o2_0)]
         self.last_applied = np.concatenate(self.base_distribution())
+        # every signal at its process value: zones and O2 without the analysers' coloured and white error
+        self.process_values = np.zeros(len(catalog.signals))
+        self.process_values[lay.o2] = o2_0
+
+    def copy(self) -> BoilerTwin:
+        """An independent twin in the same state, sharing the (read-only) disturbances: stepping
+        the copy leaves this one as it is. The yardstick probes copies for the true local gains."""
+        twin = copy.copy(self)
+        twin._temp_state = [s.copy() for s in self._temp_state]
+        twin._o2_state = [s.copy() for s in self._o2_state]
+        twin.last_applied = self.last_applied.copy()
+        twin.process_values = self.process_values.copy()
+        return twin
 
     # --- base control -------------------------------------------------------------------------
     def _temp_level(self, load_mw: float) -> float:
@@ -384,7 +398,10 @@ class BoilerTwin:
             col = self._kind_cols.get(kind)
             if col is not None:
                 values[col] = value
-        return np.asarray(np.clip(values, self.catalog.valid_min, self.catalog.valid_max))
+        values = np.clip(values, self.catalog.valid_min, self.catalog.valid_max)
+        self.process_values = values.copy()
+        self.process_values[lay.o2] = self._o2_state[1]
+        return np.asarray(values)
 
     def _respond(self, i: int, feeds: np.ndarray, openings: np.ndarray) -> np.ndarray:
         p, lay, d = self.params, self.layout, self.dist
@@ -461,9 +478,16 @@ class BoilerTwin:
         lo, hi = self.catalog.valid_min, self.catalog.valid_max
         for k in self._generic:
             values[k] = lo[k] + (hi[k] - lo[k]) * (0.35 + 0.3 * load_mw / p.rating_mw)
+        self.process_values = values.copy()
+        self.process_values[lay.zones], self.process_values[lay.o2] = temp, o2
         values += d.noise[i]
         values[lay.feeds], values[lay.throttles] = feeds, openings
         return values
+
+    @property
+    def true_o2_pct(self) -> np.ndarray:
+        """The flue O2 per side as the process has it (the analysers add coloured and white error)."""
+        return np.asarray(self.process_values[self.layout.o2])
 
     @staticmethod
     def _lag(state: list[np.ndarray], target: np.ndarray, retention: tuple[float, float]) -> np.ndarray:

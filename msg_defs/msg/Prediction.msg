@@ -7,6 +7,7 @@ string[] target_names
 string[] controllable_names
 float64[] predicted                    # at u = current controllable values, compensated
 float64[] compensation                 # mean of the last S errors, per target
+float64[] error_spread                 # std of those errors about their mean (the compensated spread), per target
 float64[] gain                         # row-major, len(target_names) x len(controllable_names)
 float64[] offset                       # per target
 string model_sha256

@@ -315,3 +315,28 @@ def test_other_constraint_sets_solve_inside_every_limit(plant, constraints):
         assert b.verify(solution.values, problem, b.bounds(problem)) == ""
         j_ipc, _ = _interior_point_objective(b, problem)
         assert abs(penalised_objective(b, solution.values, problem) - j_ipc) <= 1e-4 * max(1.0, abs(j_ipc))
+
+
+def test_an_output_floor_is_held_with_its_margin_of_error_spreads(plant):
+    """O2 is pushed down to its floor; with margin_sigma k and a spread s the predicted O2 stops at
+    floor + k s, so the true O2 (prediction plus an error of spread s) keeps to the floor."""
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["objective"] = {
+        "level": [{"group": "flue_o2", "direction": "minimize", "weight": 1.0, "scale_per_unit": 0.1}],
+        "move_suppression": 0.01,
+    }
+    document["constraints"] = {"sums": [], "outputs": [{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0}]}
+    config = config_from_document(document, catalog)
+    gain = np.zeros((len(catalog.targets), len(catalog.controllables)))
+    gain[4:, catalog.controllables.index("damper_0")] = 0.5
+    u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    frame = (catalog.valid_min + catalog.valid_max) / 2
+    offset = np.full(len(catalog.targets), 2.5) - gain @ u_now  # O2 at 2.5 % now
+    spread = np.zeros(len(catalog.targets))
+    spread[4:] = 0.1
+    for error_spread, floor in ((None, 2.0), (spread, 2.2)):
+        solution = OsqpController(config, catalog, gain).solve(TickProblem(offset, u_now, frame, error_spread))
+        assert solution.accepted, solution.reason
+        predicted = gain @ solution.values + offset
+        np.testing.assert_allclose(predicted[4:], floor, atol=1e-3)

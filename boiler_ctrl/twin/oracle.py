@@ -1,0 +1,58 @@
+"""The yardstick: the controller's own QP, driven by the twin's true local gains.
+
+Each tick the twin is copied and probed (hold, and one small move per controllable); the one-tick
+responses give the gain of the targets to the controllables at this operating point, and the hold
+response the offset, both in process values (the analysers' error is not foreseen). The QP is the configured one (objective, bounds, move limits, sums, output
+limits) without a validity region: what the paper's formulation could reach with a perfect local
+model. Only a twin allows this; it measures how much a learned model leaves on the table.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.config import ControllerConfig
+from boiler_ctrl.core.qp import OsqpController, QPSolution, TickProblem
+from boiler_ctrl.twin.plant import BoilerTwin
+
+PROBE_FRACTION = 0.25  # of each controllable's move limit
+
+
+def true_gains(
+    twin: BoilerTwin, catalog: Catalog, u_now: np.ndarray, step: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(gain (targets, controllables), targets at hold (targets,)) for the twin's next tick, in
+    process values (no analyser error: the yardstick knows the plant, not the next tick's noise),
+    from copies: ``twin`` itself does not move. ``step`` (controllables,) is each probe's move."""
+    y_cols = catalog.columns(catalog.targets)
+
+    def respond(u: np.ndarray) -> np.ndarray:
+        probe = twin.copy()
+        probe.step(u)
+        return np.asarray(probe.process_values[y_cols])
+
+    held = respond(u_now)
+    gain = np.zeros((len(catalog.targets), len(catalog.controllables)))
+    for j in range(len(catalog.controllables)):
+        moved = u_now.copy()
+        moved[j] += step[j]
+        gain[:, j] = (respond(moved) - held) / step[j]
+    return gain, held
+
+
+class OraclePolicy:
+    """Solves each tick with the true local gains (no validity region)."""
+
+    def __init__(self, catalog: Catalog, config: ControllerConfig) -> None:
+        self.catalog, self.config = catalog, config
+        self.step = PROBE_FRACTION * config.max_move_per_tick
+        self.u_cols = catalog.columns(catalog.controllables)
+
+    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None:
+        if not usable or twin.tick >= twin.n_ticks:
+            return None
+        u_now = frame[self.u_cols]
+        gain, held = true_gains(twin, self.catalog, u_now, self.step)
+        controller = OsqpController(self.config, self.catalog, gain, None)
+        return controller.solve(TickProblem(held - gain @ u_now, u_now, frame))

@@ -1,0 +1,44 @@
+"""The yardstick's true local gains: what the twin really does for a small move."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from boiler_ctrl.bench import control
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.twin.oracle import true_gains
+from boiler_ctrl.twin.plant import BoilerTwin
+
+
+def test_probed_gains_predict_the_response_to_a_combined_move(catalog):
+    config = load_config(catalog)
+    twin = BoilerTwin(catalog, 200, seed=5)
+    for _ in range(30):
+        _, frame = twin.step(None)
+    u_now = frame[catalog.columns(catalog.controllables)]
+    before = twin.tick
+    gain, held = true_gains(twin, catalog, u_now, 0.25 * config.max_move_per_tick)
+    assert twin.tick == before  # probing copies leaves the twin where it was
+    move = np.random.default_rng(1).uniform(-0.5, 0.5, u_now.size) * config.max_move_per_tick
+    probe = twin.copy()
+    probe.step(u_now + move)
+    actual = probe.process_values[catalog.columns(catalog.targets)]
+    linear = held + gain @ move
+    # locally linear: the superposed one-at-a-time gains explain a combined move to a few percent
+    assert np.abs(actual - linear).max() <= 0.1 * np.abs(actual - held).max() + 1e-6
+
+
+def test_bench_control_reports_every_run_and_the_fraction_of_oracle(catalog, model_file, tmp_path):
+    from boiler_ctrl.core.model import load_model
+
+    config = load_config(catalog)
+    results = control.run(catalog, config, load_model(model_file, catalog), 0.5, [3], tmp_path)
+    seed = results["per_seed"][0]
+    assert set(seed["runs"]) == set(control.RUNS)
+    for name in ("controller", "true_gain_qp"):
+        assert seed["runs"][name]["commands"] > 0 and seed["runs"][name]["commands_outside_limits"] == 0
+        assert 0.0 <= seed["runs"][name]["o2_below_min_fraction"] <= 1.0
+    assert set(seed["fraction_of_oracle"]) == set(control.KPIS)
+    # the yardstick balances the zones at least as well as the learned controller
+    assert seed["change"]["true_gain_qp"]["zone_temperature_std_degc"] < 0
+    assert (tmp_path / "seed_3.png").stat().st_size > 0 and (tmp_path / "results.md").exists()
