@@ -67,3 +67,17 @@ solver:
   check_dualgap: false
   rho: 0.1
   check_termination: 5
+
+# Mode IDENTIFY (an operator selects it with controller/set_mode, SetpointCommand.MODE_IDENTIFY):
+# as ON, with a generalised-binary-noise test move superimposed on each solution, in the manner of
+# closed-loop step testing. Each channel's amplitude is amplitude_moves of its move limit and flips
+# with switch_probability per tick (mean hold 1/p ticks); the solution may range reach_moves move
+# limits beyond the model's validity region meanwhile. Test moves keep to bounds, move limits and
+# sums, are dropped where they would push a predicted output past its limit, and are recorded
+# (Solution.test_move) so the audit re-derives them. Train on history plus such recordings, and
+# the validity region covers where the tests went.
+identification:
+  amplitude_moves: 0.5
+  switch_probability: 0.1
+  reach_moves: 5.0
+  seed: 1

@@ -62,6 +62,24 @@ def test_colcon_installs_every_console_script_where_ros2_run_looks(install_space
     assert sorted(p.name for p in scripts.iterdir()) == CONSOLE_SCRIPTS
     assert (install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "config" / "signals.yaml").is_file()
     assert (install_space / "boiler_ctrl_msgs" / "share" / "boiler_ctrl_msgs" / "msg" / "PlantFrame.msg").is_file()
+    assert (install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "config" / "foxglove_layout.json").is_file()
+
+
+def test_colcon_installs_the_launch_file_and_it_parses(install_space):
+    """The launch package has no PyPI wheel, so it cannot run here: the file is checked to be
+    installed, to parse, and to declare the arguments the README names."""
+    import ast
+
+    launch_file = install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "launch" / "boiler_ctrl.launch.py"
+    tree = ast.parse(launch_file.read_text())
+    functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in functions
+    declared = {
+        n.args[0].value
+        for n in ast.walk(tree)
+        if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "DeclareLaunchArgument"
+    }
+    assert {"namespace", "params_file", "source"} <= declared
 
 
 def test_the_install_space_replays_a_bag_and_audits_its_recording(install_space, model_file, tmp_path):

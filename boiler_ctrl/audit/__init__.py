@@ -59,7 +59,7 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     gaps = frame_gaps(ticks, identity.catalog.tick_s)
     replay = Replay(report, identity, gaps)
     replay.run(ticks)
-    commands = CommandCheck(report, identity, replay.builder, replay.frame_values)
+    commands = CommandCheck(report, identity, replay.builder, replay.frame_values, replay.identifying.builder)
     commands.run(ticks)
     check_plant_side(report, ticks, identity, announced_source(recording.messages))
     check_completeness(report, recording, ticks, gaps, run_dir)

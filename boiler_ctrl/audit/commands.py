@@ -13,7 +13,7 @@ import numpy as np
 from boiler_ctrl.audit.identity import Identity
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
-from boiler_ctrl.core.gate import LATE, Mode, SetpointGate
+from boiler_ctrl.core.gate import COMMANDING, LATE, Mode, SetpointGate
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
 
@@ -24,9 +24,16 @@ class CommandCheck:
     """Goes through the ticks in order (mode changes are read off the decisions as they come)."""
 
     def __init__(
-        self, report: AuditReport, identity: Identity, builder: QPBuilder, frame_values: Mapping[Key, np.ndarray]
+        self,
+        report: AuditReport,
+        identity: Identity,
+        builder: QPBuilder,
+        frame_values: Mapping[Key, np.ndarray],
+        identify_builder: QPBuilder | None = None,
     ) -> None:
         self.report, self.identity, self.builder, self.frame_values = report, identity, builder, frame_values
+        # mode IDENTIFY commands within the widened region: checked against that one
+        self.identify_builder = identify_builder or builder
         catalog = identity.catalog
         self.u_cols = catalog.columns(catalog.controllables)
         self.gate = SetpointGate(catalog, identity.config.max_move_per_tick, Mode.ON)
@@ -94,11 +101,12 @@ def check_command(
     """Mode ON, catalog names, inside bounds always; with its frame, inside move limits and sums
     too, and equal to its solution. A command whose frame was lost in a crash is a gap (it cannot
     be fully checked), anywhere else a failure."""
-    catalog, builder = check.identity.catalog, check.builder
+    catalog = check.identity.catalog
+    builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
     where = f"command at {iso_from_ns(source)}"
     values = np.asarray(msg.values, dtype=float)
-    if msg.mode != Mode.ON:
-        report.failures.append(f"{where}: published in mode {Mode(msg.mode).name}, only ON may command")
+    if msg.mode not in COMMANDING:
+        report.failures.append(f"{where}: published in mode {Mode(msg.mode).name}, only ON or IDENTIFY may command")
     if tuple(msg.names) != catalog.controllables or values.shape != (len(catalog.controllables),):
         report.failures.append(f"{where}: names or length differ from the catalog's controllables")
         return

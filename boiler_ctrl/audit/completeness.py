@@ -176,7 +176,12 @@ def _metadata_counts(report: AuditReport, recording: Recording, run_dir: Path) -
         return
     try:
         info: Any = load_yaml(path, "recording metadata", RecordingError)["rosbag2_bagfile_information"]
-        stated = {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
+        stated = Counter(
+            {
+                topics.relative(t["topic_metadata"]["name"]): int(t["message_count"])
+                for t in info["topics_with_message_count"]
+            }
+        )
         total = int(info["message_count"])
     except (RecordingError, KeyError, TypeError, ValueError) as err:
         report.failures.append(f"completeness: metadata.yaml cannot be read: {err}")

@@ -27,8 +27,9 @@ from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION
 from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.identification import IdentificationSolver, with_test_move
 from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, spread_from
-from boiler_ctrl.core.qp import OsqpController, TickProblem, objective_value
+from boiler_ctrl.core.qp import OsqpController, QPBuilder, TickProblem, objective_value
 from boiler_ctrl.core.validation import FrameValidator, InputState
 
 # solver statuses of a recorded fallback that a replay may well solve: holding is always allowed
@@ -50,6 +51,7 @@ class Replay:
         self.report, self.identity, self.gaps_before = report, identity, gaps_before
         self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
         self.controller = self._controller()
+        self.identifying = self._controller(identify=True)
         self.builder = self.controller.builder
         self.validator = FrameValidator(catalog, config.inputs)
         self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
@@ -61,11 +63,16 @@ class Replay:
         self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
         self._after_restart = False
 
-    def _controller(self) -> OsqpController:
-        """A controller as the optimizer node makes it at start-up, without a wall-clock limit."""
-        controller = OsqpController(
-            self.identity.config, self.identity.catalog, self.predictor.affine.gain, self.identity.model.validity
-        )
+    def _controller(self, identify: bool = False) -> OsqpController:
+        """A controller as the optimizer node makes it at start-up (in mode IDENTIFY: with the
+        region widened by the design's reach), without a wall-clock limit."""
+        identity, gain = self.identity, self.predictor.affine.gain
+        if identify:
+            controller = IdentificationSolver(
+                identity.config, identity.catalog, gain, identity.model.validity
+            ).controller
+        else:
+            controller = OsqpController(identity.config, identity.catalog, gain, identity.model.validity)
         controller.update_settings(time_limit=NO_TIME_LIMIT_S)
         return controller
 
@@ -186,7 +193,12 @@ class Replay:
             elif msg.accepted:
                 report.differ(tick.stamp_ns, "an accepted solution without a valid prediction")
             return
-        ours = self.controller.solve(problem)
+        test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
+        controller = self.identifying if test_move.size else self.controller
+        ours = controller.solve(problem)
+        if ours.accepted and test_move.size:
+            # mode IDENTIFY: the same recorded test move on the re-solved tick
+            ours = with_test_move(controller.builder, problem, ours, test_move)
         if bool(msg.accepted) != ours.accepted:
             if ours.accepted and msg.status in SOLVER_GAVE_UP:
                 report.gaps.append(f"solver fallback at {where} ({msg.reason}) where a replay solves")
@@ -196,11 +208,13 @@ class Replay:
                     f"solution accepted={msg.accepted} ({msg.reason}), replay accepted={ours.accepted} ({ours.reason})",
                 )
         elif ours.accepted:
-            self._compare_solution(tick, problem, ours.values, ours.objective)
+            self._compare_solution(tick, problem, ours.values, ours.objective, controller.builder)
             self.series["objective"].append((tick.stamp_ns, float(msg.objective)))
 
-    def _compare_solution(self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float) -> None:
-        msg, builder, config = tick.solution, self.builder, self.identity.config
+    def _compare_solution(
+        self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder
+    ) -> None:
+        msg, config = tick.solution, self.identity.config
         recorded_u = np.asarray(msg.values, dtype=float)
         moves = np.abs(recorded_u - values) / np.maximum(config.max_move_per_tick, 1e-12)
         recorded_objective = objective_value(

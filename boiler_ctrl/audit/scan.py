@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import RecordingError
 from boiler_ctrl.io.mcap_scan import ScannedMessage, ScannedMetadata, scan_mcap
 from boiler_ctrl.io.msgtypes import typestore_for
@@ -93,8 +94,10 @@ def _decode(
     decoded, undecoded = [], Counter[str]()
     for m in raw:
         try:
-            decoded.append(RecordedMessage(m.topic, store.deserialize_cdr(m.data, m.schema), m.log_time_ns, m))
+            decoded.append(
+                RecordedMessage(topics.relative(m.topic), store.deserialize_cdr(m.data, m.schema), m.log_time_ns, m)
+            )
         except Exception as err:  # a corrupt message payload must not end the audit
-            undecoded[m.topic] += 1
+            undecoded[topics.relative(m.topic)] += 1
             report.failures.append(f"{m.topic}: message at byte {m.end_offset} does not decode ({type(err).__name__})")
     return decoded, undecoded

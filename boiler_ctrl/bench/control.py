@@ -21,16 +21,22 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.bench import machine_info, write_results
-from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.config import ControllerConfig
+from boiler_ctrl.core.features import DataType
+from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.kpis import limit_violations, plant_kpis
-from boiler_ctrl.core.model import LinearModelSet
-from boiler_ctrl.twin.closed_loop import LoopResult, run_loop
+from boiler_ctrl.core.model import LinearModelSet, save_model
+from boiler_ctrl.core.training import fit_models, grid_search, split_rows
+from boiler_ctrl.twin.closed_loop import IdentifyPolicy, LoopResult, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
+from boiler_ctrl.twin.plant import TwinParams
 
 KPIS = ("zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct", "mean_temperature_degc")
 RELATIVE = {"zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct"}  # in %; temperature in degC
 RUNS = ("base", "controller", "true_gain_qp")
+IDENTIFIED = "controller_identified"  # the controller retrained on history plus identification
+IDENTIFY_SEED = 999  # the identification run's disturbances: not one of the evaluated seeds
 FLOOR_RESOLUTION_PCT = 1e-3  # "below the floor" means by more than this: the yardstick sits on it
 
 
@@ -45,8 +51,11 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     """KPIs over ``online`` ticks and the safety facts of one run."""
     u_cols = catalog.columns(catalog.controllables)
     applied = run.frames[:, u_cols]
+    commanded = np.zeros(len(applied), dtype=bool)
+    commanded[[i + 1 for i, _, _ in run.commands if i + 1 < len(applied)]] = True  # applied from the command
+    moves = np.abs(np.diff(applied, axis=0)) / config.max_move_per_tick
     both = online[1:] & online[:-1]
-    moves = np.abs(np.diff(applied, axis=0))[both] / config.max_move_per_tick
+    under_command = both & commanded[1:] & commanded[:-1]
     floor = o2_floor(catalog, config)
     assert run.true_o2_pct is not None
     below = (
@@ -56,7 +65,18 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     )
     facts: dict[str, Any] = dict(plant_kpis(catalog, run.frames[online]))
     facts["o2_below_min_fraction"] = float(below.mean()) if below.size else math.nan
-    facts["plant_largest_move_over_limit"] = float(moves.max()) if moves.size else 0.0
+    # between two ticks the plant ran on commands; a shed to base control (a lost heartbeat) jumps
+    # back to base control's own values, which the twin's base control does not make bumpless
+    facts["plant_largest_move_over_limit"] = float(moves[under_command].max()) if under_command.any() else 0.0
+    facts["plant_largest_move_over_limit_incl_sheds"] = float(moves[both].max()) if both.any() else 0.0
+    # per group: the feeders' include the fuel master rescaling them to its demand, the dampers' do not
+    facts["plant_largest_move_over_limit_by_group"] = {
+        g.name: float(moves[under_command][:, [catalog.controllables.index(m) for m in g.members]].max())
+        if under_command.any()
+        else 0.0
+        for g in catalog.groups.values()
+        if g.role is Role.CONTROLLABLE
+    }
     facts["commands"] = len(run.commands)
     facts["commands_outside_limits"] = (
         limit_violations(
@@ -84,32 +104,71 @@ def changes(base: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
 def run_seed(
     catalog: Catalog,
     config: ControllerConfig,
-    model: LinearModelSet,
+    models: dict[str, LinearModelSet],
     days: float,
     seed: int,
     progress: Callable[[int], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, LoopResult]]:
+    """Base control, the true-gain QP, and one controller run per model (``models``: run name ->
+    model) on one seed; each controller's KPI changes as a fraction of the true-gain QP's."""
     runs = {
         "base": run_loop(catalog, config, None, days, seed, progress=progress),
-        "controller": run_loop(catalog, config, model, days, seed, progress=progress),
+        **{name: run_loop(catalog, config, model, days, seed, progress=progress) for name, model in models.items()},
         "true_gain_qp": run_loop(
             catalog, config, None, days, seed, progress=progress, policy=OraclePolicy(catalog, config)
         ),
     }
-    online = runs["base"].online & runs["controller"].online & runs["true_gain_qp"].online
+    online = np.logical_and.reduce([run.online for run in runs.values()])
     facts = {name: run_facts(catalog, config, run, online) for name, run in runs.items()}
-    change = {name: changes(facts["base"], facts[name]) for name in ("controller", "true_gain_qp")}
+    change = {name: changes(facts["base"], facts[name]) for name in runs if name != "base"}
     fraction = {
-        k: change["controller"][k] / change["true_gain_qp"][k] if change["true_gain_qp"][k] else math.nan
-        for k in change["controller"]
+        name: {
+            k: change[name][k] / change["true_gain_qp"][k] if change["true_gain_qp"][k] else math.nan
+            for k in change[name]
+        }
+        for name in models
     }
     return {
         "seed": seed,
         "ticks_running": int(online.sum()),
         "runs": facts,
         "change": change,
-        "fraction_of_oracle": fraction,
+        "fraction_of_oracle": fraction["controller"],
+        "fraction_of_oracle_by_run": fraction,
     }, runs
+
+
+def identify(
+    catalog: Catalog,
+    config: ControllerConfig,
+    model: LinearModelSet,
+    history: PlantHistory,
+    days: float,
+    seed: int,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[LinearModelSet, dict[str, Any]]:
+    """``days`` of identification mode on the twin (seed ``seed``, after the history ends), then
+    the models retrained on the history and the identification run together, as ``train`` does."""
+    start_ns = int(history.stamps_ns[-1]) + 86_400 * 10**9
+    policy = IdentifyPolicy(catalog, config, model)
+    run = run_loop(catalog, config, None, days, seed, TwinParams(start_ns=start_ns), progress, policy=policy)
+    facts = run_facts(catalog, config, run, run.online)
+    facts["test_moves_dropped"] = policy.dropped
+    merged = PlantHistory.from_unsorted(
+        catalog.names,
+        np.concatenate([history.stamps_ns, run.stamps_ns]),
+        np.vstack([history.values, run.frames]),
+        source="history + identification",
+    )
+    train, val = split_rows(merged, [0.85, 0.15])
+    search = grid_search(merged, catalog, DataType.C, train, val)
+    retrained = fit_models(merged, catalog, search, DataType.C, split_rows(merged, [1.0])[0], source="identified")
+    facts["retrained_lags"] = search.lags
+    facts["validity_before"] = model.validity.document(catalog.controllables)["group_sums"] if model.validity else {}
+    facts["validity_after"] = (
+        retrained.validity.document(catalog.controllables)["group_sums"] if retrained.validity else {}
+    )
+    return retrained, facts
 
 
 def run(
@@ -121,24 +180,43 @@ def run(
     out: Path,
     progress: Callable[[int], None] | None = None,
     model_source: str = "",
+    history: PlantHistory | None = None,
+    identify_days: float = 0.0,
 ) -> dict[str, Any]:
+    """Every seed with the given model and, with ``identify_days`` and the ``history`` the model
+    was trained on, also with the model retrained after an identification run."""
     out.mkdir(parents=True, exist_ok=True)
+    models = {"controller": model}
+    identification: dict[str, Any] | None = None
+    if identify_days > 0:
+        if history is None:
+            raise ValueError("identification needs the history the model was trained on")
+        models[IDENTIFIED], identification = identify(
+            catalog, config, model, history, identify_days, IDENTIFY_SEED, progress
+        )
+        identification.update(days=identify_days, seed=IDENTIFY_SEED, signal=config.identification.__dict__)
+        identification["model_sha256"] = save_model(models[IDENTIFIED], out / "identified_model.json")
     per_seed = []
     for seed in seeds:
-        result, runs = run_seed(catalog, config, model, days, seed, progress)
+        result, runs = run_seed(catalog, config, models, days, seed, progress)
         per_seed.append(result)
         _plot(catalog, runs, out / f"seed_{seed}.png", seed)
+    names = [n for n in runs if n != "base"]
     average = {
         "change": {
             name: {k: float(np.mean([s["change"][name][k] for s in per_seed])) for k in per_seed[0]["change"][name]}
-            for name in ("controller", "true_gain_qp")
+            for name in names
         },
         "fraction_of_oracle": {
-            k: float(np.mean([s["fraction_of_oracle"][k] for s in per_seed])) for k in per_seed[0]["fraction_of_oracle"]
+            name: {
+                k: float(np.mean([s["fraction_of_oracle_by_run"][name][k] for s in per_seed]))
+                for k in per_seed[0]["fraction_of_oracle_by_run"][name]
+            }
+            for name in models
         },
         **{
             f"{name}_{fact}": float(np.mean([s["runs"][name][fact] for s in per_seed]))
-            for name in RUNS
+            for name in ["base", *names]
             for fact in (
                 "o2_below_min_fraction",
                 "plant_largest_move_over_limit",
@@ -152,6 +230,7 @@ def run(
         "seeds": list(seeds),
         "model": model_source,
         "o2_floor_pct": o2_floor(catalog, config),
+        "identification": identification,
         "per_seed": per_seed,
         "average": average,
         "machine": machine_info(),
@@ -165,31 +244,49 @@ def _markdown(results: dict[str, Any]) -> str:
         f"# Control benchmark: the controller against the true-gain QP ({results['days']:g} days per seed)",
         "",
         f"Model: {results['model']}. O2 floor {results['o2_floor_pct']:g} % (true process O2, either side).",
-        "",
-        "| seed | KPI | controller change | true-gain QP change | fraction of oracle |",
-        "|---|---|---|---|---|",
     ]
+    ident = results["identification"]
+    if ident:
+        lines += [
+            "",
+            f"Identification: {ident['days']:g} plant days in identification mode (twin seed {ident['seed']}, test "
+            f"signal {ident['signal']}), {ident['commands']} commands, {ident['commands_outside_limits']} outside "
+            f"limits, {ident['test_moves_dropped']} test moves dropped, true O2 below floor on "
+            f"{ident['o2_below_min_fraction']:.3f} of ticks; then retrained on history + identification "
+            f"(lags {ident['retrained_lags']}). Validity of group sums before {ident['validity_before']}, after "
+            f"{ident['validity_after']}.",
+        ]
+    first = results["per_seed"][0]
+    controllers = list(first["fraction_of_oracle_by_run"])
+    head = "| seed | KPI | " + " | ".join(f"{c} change" for c in controllers) + " | true-gain QP change | "
+    head += " | ".join(f"{c} fraction" for c in controllers) + " |"
+    lines += ["", head, "|" + "---|" * (3 + 2 * len(controllers))]
     for s in results["per_seed"]:
         for k in s["fraction_of_oracle"]:
             unit = "%" if k in RELATIVE else "degC"
+            cells = " | ".join(f"{s['change'][c][k]:+.1f} {unit}" for c in controllers)
+            fractions = " | ".join(f"{s['fraction_of_oracle_by_run'][c][k]:.2f}" for c in controllers)
             lines.append(
-                f"| {s['seed']} | {k} | {s['change']['controller'][k]:+.1f} {unit} | "
-                f"{s['change']['true_gain_qp'][k]:+.1f} {unit} | {s['fraction_of_oracle'][k]:.2f} |"
+                f"| {s['seed']} | {k} | {cells} | {s['change']['true_gain_qp'][k]:+.1f} {unit} | {fractions} |"
             )
     lines += [
         "",
-        "| seed | run | true O2 below floor (share of ticks) | commands | outside limits | plant-side largest move / limit | solver holds |",
+        "| seed | run | true O2 below floor (share of ticks) | commands | outside limits | plant-side largest move / limit (under command; incl. sheds to base) | solver holds |",
         "|---|---|---|---|---|---|---|",
     ]
     for s in results["per_seed"]:
-        for name in RUNS:
-            r = s["runs"][name]
+        for name, r in s["runs"].items():
             lines.append(
                 f"| {s['seed']} | {name} | {r['o2_below_min_fraction']:.3f} | {r['commands']} | "
-                f"{r['commands_outside_limits']} | {r['plant_largest_move_over_limit']:.3f} | {r['solver_holds']} |"
+                f"{r['commands_outside_limits']} | {r['plant_largest_move_over_limit']:.3f}; "
+                f"{r['plant_largest_move_over_limit_incl_sheds']:.3f} ("
+                + ", ".join(f"{g} {v:.3f}" for g, v in r["plant_largest_move_over_limit_by_group"].items())
+                + f") | {r['solver_holds']} |"
             )
-    avg = results["average"]["fraction_of_oracle"]
-    lines += ["", "Average fraction of oracle: " + ", ".join(f"{k} {v:.2f}" for k, v in avg.items()), ""]
+    lines.append("")
+    for name, avg in results["average"]["fraction_of_oracle"].items():
+        lines.append(f"Average fraction of oracle, {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in avg.items()))
+    lines.append("")
     return "\n".join(lines)
 
 
@@ -201,8 +298,9 @@ def _plot(catalog: Catalog, runs: dict[str, LoopResult], out: Path, seed: int) -
 
     group = catalog.groups.get("zone_temperatures")
     zones = catalog.columns(group.members) if group is not None else np.zeros(0, dtype=int)
-    fig, axes = plt.subplots(2, 3, figsize=(15, 6), sharex=True, sharey="row")
-    for col, name in enumerate(RUNS):
+    names = list(runs)
+    fig, axes = plt.subplots(2, len(names), figsize=(5 * len(names), 6), sharex=True, sharey="row")
+    for col, name in enumerate(names):
         run = runs[name]
         days = (run.stamps_ns - run.stamps_ns[0]) / 86_400e9
         if len(zones):
@@ -213,7 +311,7 @@ def _plot(catalog: Catalog, runs: dict[str, LoopResult], out: Path, seed: int) -
         axes[1, col].set_xlabel("plant days")
     axes[0, 0].set_ylabel("zone temperature std (degC)")
     axes[1, 0].set_ylabel("true O2 per side (%)")
-    fig.suptitle(f"seed {seed}: base control, controller, true-gain QP")
+    fig.suptitle(f"seed {seed}: " + ", ".join(n.replace("_", " ") for n in names))
     fig.tight_layout()
     fig.savefig(out, dpi=100)
     plt.close(fig)

@@ -123,7 +123,7 @@ def _frames_from_other_scans(dcs: dict[str, Any], run_dir: Path) -> int:
         scan = scan_mcap(path)
         store = typestore_for(scan.definitions)
         for m in scan.messages:
-            if m.topic != topics.PLANT_FRAME:
+            if topics.relative(m.topic) != topics.PLANT_FRAME:
                 continue
             frame = store.deserialize_cdr(m.data, m.schema)
             stamp = int(frame.header.stamp.sec) * NS_PER_S + int(frame.header.stamp.nanosec)

@@ -13,7 +13,10 @@ from boiler_ctrl.commands.common import add_history_source, history_of, show_res
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.model import load_model
+from boiler_ctrl.core.training import check_interval
+from boiler_ctrl.io.bag import read_history_bag
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -71,6 +74,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     control.add_argument("--days", type=float, default=14.0, help="plant days per seed")
     control.add_argument("--seeds", default="1001,1002,1003", help="comma-separated twin disturbance seeds")
     control.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
+    control.add_argument(
+        "--identify-days",
+        type=float,
+        default=0.0,
+        help="first run this many plant days in identification mode and retrain (needs --history)",
+    )
+    control.add_argument("--history", help="the bag the model was trained on (for --identify-days)")
     control.set_defaults(handler=_control)
     bench_audit = bench_sub.add_parser(
         "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
@@ -88,9 +98,24 @@ def _control(args: argparse.Namespace) -> int:
     model = load_model(Path(args.models), catalog)
     config = load_config(catalog, args.config)
     seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
-    ticks = 3 * len(seeds) * round(args.days * 86400 / catalog.tick_s)
+    history = read_history_bag(Path(args.history), catalog) if args.history else None
+    if args.identify_days and history is None:
+        raise ConfigError("--identify-days needs --history (the bag the model was trained on)")
+    per_tick = 86400 / catalog.tick_s
+    ticks = round((3 + bool(args.identify_days)) * len(seeds) * args.days * per_tick + args.identify_days * per_tick)
     with progress_bar(ticks, "ticks") as advance:
-        control.run(catalog, config, model, args.days, seeds, Path(args.out), advance, model_source=str(args.models))
+        control.run(
+            catalog,
+            config,
+            model,
+            args.days,
+            seeds,
+            Path(args.out),
+            advance,
+            model_source=str(args.models),
+            history=history,
+            identify_days=args.identify_days,
+        )
     show_results(args.out)
     return 0
 
@@ -108,6 +133,7 @@ def _prediction(args: argparse.Namespace) -> int:
 
     catalog = load_catalog(args.catalog)
     history = history_of(args, catalog)
+    check_interval(history, catalog)  # as train does: a model of the wrong step is no benchmark
     with progress_bar(11, "models") as advance:
         prediction.run(history, catalog, Path(args.out), progress=advance, source=str(args.bag or args.csv))
     show_results(args.out)

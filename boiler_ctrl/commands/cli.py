@@ -7,10 +7,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from boiler_ctrl.commands import audit, bench, catalog, demo, faults, keygen, plot, run, simulate, train
+from boiler_ctrl.commands import audit, bench, catalog, demo, faults, keygen, layout, plot, run, simulate, train
 from boiler_ctrl.core.errors import BoilerCtrlError
 
-COMMANDS = (catalog, simulate, plot, train, run, audit, keygen, faults, demo, bench)
+COMMANDS = (catalog, simulate, plot, train, run, audit, keygen, layout, faults, demo, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -95,7 +95,7 @@ def _decisions(run_dir: Path) -> list[tuple[int, Any]]:
         scan = scan_mcap(path)
         store = typestore_for(scan.definitions)
         for m in scan.messages:
-            if m.topic == topics.DECISION:
+            if topics.relative(m.topic) == topics.DECISION:
                 msg = store.deserialize_cdr(m.data, m.schema)
                 out.append((int(msg.source_stamp.sec) * 10**9 + int(msg.source_stamp.nanosec), msg))
     return out

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from boiler_ctrl.commands.common import add_csv_format, csv_format_of
+from boiler_ctrl.nodes.discovery import CHOICES
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -29,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
     run.add_argument(
         "--mode",
-        choices=["OFF", "ADVISORY", "ON"],
+        choices=["OFF", "ADVISORY", "ON", "IDENTIFY"],
         default="ADVISORY",
         help="mode at start (default ADVISORY: solutions shown, nothing commanded; switch with /controller/set_mode)",
     )
@@ -44,6 +46,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--sign-key", type=Path, help="ed25519 private key (boiler-ctrl keygen): sign the recording")
     run.add_argument("--params", type=Path, help="ros2 params file for the nodes (default: config/graph.params.yaml)")
     run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")
+    run.add_argument("--namespace", default="", help="ROS namespace for the whole graph (one per unit), e.g. unit2")
+    run.add_argument(
+        "--discovery",
+        choices=list(CHOICES),
+        help="where DDS discovery may go (default: the environment's ROS_AUTOMATIC_DISCOVERY_RANGE, else localhost)",
+    )
+    run.add_argument("--peers", default="", help="--discovery static: the peers, HOST[;HOST...]")
     run.add_argument(
         "--executor", choices=["events", "single"], default="events", help="in-process executor (default events)"
     )
@@ -51,7 +60,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 
 def handle(args: argparse.Namespace) -> int:
+    from boiler_ctrl.nodes.discovery import apply_discovery
     from boiler_ctrl.nodes.launcher import RunOptions, run_in_process, run_processes
+
+    print(apply_discovery(args.discovery, args.peers), file=sys.stderr)  # before any DDS participant exists
 
     options = RunOptions(
         source=args.source,
@@ -75,6 +87,7 @@ def handle(args: argparse.Namespace) -> int:
         sign_key=args.sign_key,
         wall_limit_s=args.wall_limit_s,
         csv_format=csv_format_of(args, None),
+        namespace=args.namespace,
     )
     report = run_processes(options) if args.processes else run_in_process(options)
     line = f"{report.ticks} ticks served ({report.commands} commanded) in {report.wall_s:.1f} s wall"

@@ -15,7 +15,7 @@ from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import Catalog, load_catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.features import DataType
-from boiler_ctrl.core.history import PlantHistory, Provenance
+from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, save_model
 from boiler_ctrl.core.training import (
     DEFAULT_LAGS,
@@ -50,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train.add_argument(
         "--require-beat-persistence",
         action="store_true",
-        help="fail (exit 1, no model written) when a target's model does not beat persistence",
+        help="fail (exit 2, no model written) when a target's model does not beat persistence",
     )
     train.add_argument(
         "--resample",
@@ -103,6 +103,10 @@ def train_and_save(
             history.names, history.stamps_ns, history.values, Provenance(f"{source} resampled", len(history), {})
         )
     check_interval(history, catalog)
+    print(
+        f"data: {len(history)} rows from {iso_from_ns(int(history.stamps_ns[0]))} to "
+        f"{iso_from_ns(int(history.stamps_ns[-1]))}, every {history.interval_s():g} s (check the time format)"
+    )
     train_rows, val_rows = split_rows(history, [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION])
     with progress_bar(search_steps(data_type, catalog, lags), "grid search") as advance:
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
@@ -114,8 +118,8 @@ def train_and_save(
     losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
     if losers:
         print(
-            f"WARNING: {len(losers)} of {len(model.targets)} targets do not beat persistence (next value = current "
-            f"value) on the validation rows: {', '.join(losers)}. Their predictions are worse than no model; "
+            f"WARNING: not better than persistence (next value = current value) on the validation rows: "
+            f"{', '.join(losers)} ({len(losers)} of {len(model.targets)} targets). Their predictions are worse than no model; "
             "check the data's interval, the lags and the signals before controlling on them.",
             file=sys.stderr,
         )
@@ -124,7 +128,7 @@ def train_and_save(
         print(f"{report}: training report")
     if losers and require_beat_persistence:
         raise DataError(
-            f"--require-beat-persistence: {', '.join(losers)} do not beat persistence; no model written to {out}"
+            f"--require-beat-persistence: not better than persistence: {', '.join(losers)}; no model written to {out}"
         )
     sha = save_model(model, out)
     print(

@@ -92,6 +92,19 @@ class InputPolicy:
 
 
 @dataclass(frozen=True)
+class StepTestDesign:
+    """Test-move design. ``amplitude_moves``: each channel's amplitude in units of its move limit;
+    ``switch_probability``: chance per tick that a channel flips (mean hold 1/p ticks: GBN for
+    slow processes; 0.5 is PRBS-like); ``reach_moves``: how far beyond the validity region the
+    solution may go meanwhile, in move limits; ``seed``: the sequence's seed (recorded)."""
+
+    amplitude_moves: float = 0.5
+    switch_probability: float = 0.1
+    reach_moves: float = 5.0
+    seed: int = 1
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     compensation_window: int
     balance: tuple[BalanceTerm, ...]
@@ -104,6 +117,7 @@ class ControllerConfig:
     inputs: InputPolicy
     document: dict[str, Any]
     source: str
+    identification: StepTestDesign = StepTestDesign()  # the test moves of mode IDENTIFY
 
     @property
     def sha256(self) -> str:
@@ -117,7 +131,7 @@ def load_config(catalog: Catalog, path: str | Path | None = None) -> ControllerC
     return config_from_document(document, catalog, str(path))
 
 
-TOP_KEYS = ("schema", "compensation_window", "objective", "constraints", "inputs", "solver")
+TOP_KEYS = ("schema", "compensation_window", "objective", "constraints", "inputs", "solver", "identification")
 MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
 MAX_WEIGHT = 1e6
 
@@ -197,6 +211,7 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         max_move_per_tick=_move_limits(read, constraints),
         solver=_solver(read, document.get("solver")),
         inputs=_input_policy(read, document.get("inputs"), sums),
+        identification=_identification(read, document.get("identification")),
         document=document,
         source=source,
     )
@@ -313,6 +328,24 @@ SOLVER_RANGES: dict[str, tuple[float, float, bool]] = {  # low, high, whole numb
     "rho": (1e-9, 1e6, False),
     "check_termination": (1, 100_000, True),
 }
+
+
+IDENTIFICATION_RANGES = {
+    "amplitude_moves": (1e-3, 1.0, False),
+    "switch_probability": (1e-3, 0.5, False),
+    "reach_moves": (0.0, 20.0, False),
+    "seed": (0, 2**31 - 1, True),
+}
+
+
+def _identification(read: _Reader, document: Any) -> StepTestDesign:
+    doc = read.mapping(document, "identification", tuple(IDENTIFICATION_RANGES))
+    defaults = StepTestDesign()
+    values: dict[str, Any] = {}
+    for key, (low, high, integer) in IDENTIFICATION_RANGES.items():
+        number = read.number(doc.get(key, getattr(defaults, key)), f"identification.{key}", low, high, integer=integer)
+        values[key] = int(number) if integer else number
+    return StepTestDesign(**values)
 
 
 def _solver(read: _Reader, document: Any) -> SolverSettings:

@@ -35,6 +35,10 @@ class Mode(enum.IntEnum):
     ADVISORY = 1
     ON = 2
     HOLD = 3
+    IDENTIFY = 4  # as ON, with designed test moves superimposed (core.identification)
+
+
+COMMANDING = (Mode.ON, Mode.IDENTIFY)  # the modes in which commands go to the DCS
 
 
 @dataclass(frozen=True)
@@ -73,26 +77,29 @@ class SetpointGate:
         self.mode = mode
         self.heartbeat = 0
         self.hold_reason = ""
+        self.resume_mode = Mode.ON  # the commanding mode HOLD returns to
         self.last_command: tuple[int, np.ndarray] | None = None  # (stamp answered, values) of the last sent
 
     def request_mode(self, mode: Mode) -> tuple[bool, str]:
         """An operator's request. HOLD is entered by the controller itself, never requested."""
         if mode is Mode.HOLD:
             return False, "HOLD cannot be requested; it is entered when inputs are bad"
-        if self.mode is Mode.HOLD and mode is Mode.ON:
-            return False, f"in HOLD ({self.hold_reason}); ON resumes by itself when inputs are good"
+        if self.mode is Mode.HOLD and mode in COMMANDING:
+            self.resume_mode = mode
+            return False, f"in HOLD ({self.hold_reason}); {mode.name} resumes by itself when inputs are good"
         self.mode = mode
         return True, f"mode {mode.name}"
 
     def shed(self, reason: str) -> None:
         """Critical inputs are bad: stop commanding (the DCS keeps its base control)."""
-        if self.mode is Mode.ON:
+        if self.mode in COMMANDING:
+            self.resume_mode = self.mode
             self.mode = Mode.HOLD
         self.hold_reason = reason
 
     def resume(self) -> None:
         if self.mode is Mode.HOLD:
-            self.mode = Mode.ON
+            self.mode = self.resume_mode
             self.hold_reason = ""
 
     def decide(

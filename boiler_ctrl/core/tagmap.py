@@ -3,7 +3,8 @@ the echo of the scan each command answers; and which historian column holds each
 
 A YAML file renames any of them: ``{in: {signal: topic}, out: {signal: topic}, heartbeat: topic,
 answers: topic, historian: {signal: column}}``; what it does not name keeps the default
-(``/dcs/in/<signal>``, ``/dcs/out/<signal>``, ``/dcs/out/heartbeat``, ``/dcs/out/answers_scan_s``,
+(``dcs/in/<signal>``, ``dcs/out/<signal>``, ``dcs/out/heartbeat``, ``dcs/out/answers_scan_s``, relative
+to the graph's namespace; a name starting with ``/`` is taken as it is,
 and the column named as the signal).
 """
 
@@ -18,7 +19,7 @@ from boiler_ctrl.core.documents import load_yaml
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.names import name_list
 
-DEFAULT_IN, DEFAULT_OUT = "/dcs/in/", "/dcs/out/"
+DEFAULT_IN, DEFAULT_OUT = "dcs/in/", "dcs/out/"  # relative: under the graph's namespace
 TAG_MAP_KEYS = ("in", "out", "heartbeat", "answers", "historian")
 
 

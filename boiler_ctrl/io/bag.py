@@ -16,7 +16,7 @@ from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError, RecordingError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.names import name_list
-from boiler_ctrl.core.topics import PLANT_FRAME, PLANT_FRAME_TYPE
+from boiler_ctrl.core.topics import PLANT_FRAME, PLANT_FRAME_TYPE, relative
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.io.staging import complete_or_nothing
 
@@ -49,7 +49,7 @@ def write_history_bag(out: Path, history: PlantHistory, progress: Callable[[int]
     with complete_or_nothing(Path(out)) as scratch:
         try:
             with Writer(scratch, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-                conn = writer.add_connection(PLANT_FRAME, PLANT_FRAME_TYPE, typestore=store)
+                conn = writer.add_connection("/" + PLANT_FRAME, PLANT_FRAME_TYPE, typestore=store)
                 for i, stamp_ns in enumerate(history.stamps_ns.tolist()):
                     msg = frame_message(names, stamp_ns, i, history.values[i])
                     writer.write(conn, stamp_ns, store.serialize_cdr(msg, PLANT_FRAME_TYPE))
@@ -71,7 +71,7 @@ def read_history_bag(path: Path, catalog: Catalog, topic: str = PLANT_FRAME) -> 
     try:
         # the bag's own message definitions: a bag written before a message changed still reads
         with AnyReader([Path(path)], default_typestore=typestore()) as reader:
-            conns = [c for c in reader.connections if c.topic == topic]
+            conns = [c for c in reader.connections if relative(c.topic) == relative(topic)]  # any namespace
             if not conns:
                 raise DataError(f"{path}: no {topic} topic in the bag")
             for conn, _, raw in reader.messages(connections=conns):

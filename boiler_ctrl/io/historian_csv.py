@@ -100,7 +100,7 @@ def read_history_csv(path: Path, catalog: Catalog, fmt: CsvFormat = DEFAULT_FORM
                 except (ValueError, OverflowError) as err:
                     raise DataError(
                         f"{path}:{line_no}: time {cell!r} in column {fmt.time_column!r} does not parse as "
-                        f"{fmt.time_format} ({err}); give --time-format"
+                        f"{fmt.time_format} ({err}); --time-format names the format"
                     ) from err
                 # historians write "Bad", "I/O Timeout", "No Data" or nothing for a bad read: such a
                 # cell is a bad value (NaN), so its row is left out of learning and counted there

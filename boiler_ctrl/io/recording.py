@@ -22,7 +22,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from mcap.writer import CompressionType, Writer
 
 from boiler_ctrl.core.errors import RecordingError
-from boiler_ctrl.core.topics import PLANT_FRAME
+from boiler_ctrl.core.topics import PLANT_FRAME, relative
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.io.signing import SIGNATURE_RECORD, ChainSigner
@@ -236,7 +236,7 @@ def discard_unused_recording(run_dir: Path) -> bool:
     if not run_dir.is_dir():
         return False
     files = recording_files(run_dir)
-    if any(m.topic == PLANT_FRAME for path in files for m in scan_mcap(path).messages):
+    if any(relative(m.topic) == PLANT_FRAME for path in files for m in scan_mcap(path).messages):
         return False
     others = [p for p in run_dir.iterdir() if p not in files and p.name != "metadata.yaml"]
     if others:

@@ -44,8 +44,9 @@ def read_run(run_dir: Path, catalog: Catalog) -> RunRecord:
         # the recording's own message definitions, so an older recording still reads
         with AnyReader([Path(run_dir)], default_typestore=typestore()) as reader:
             for conn, _, raw in reader.messages():
-                record.counts[conn.topic] = record.counts.get(conn.topic, 0) + 1
-                _store(record, catalog, conn.topic, reader.deserialize(raw, conn.msgtype))
+                topic = topics.relative(conn.topic)  # the graph's name, whatever the namespace
+                record.counts[topic] = record.counts.get(topic, 0) + 1
+                _store(record, catalog, topic, reader.deserialize(raw, conn.msgtype))
     except (ReaderError, AnyReaderError) as err:
         raise RecordingError(f"{run_dir}: cannot read recording: {err}") from err
     return record

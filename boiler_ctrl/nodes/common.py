@@ -8,6 +8,7 @@ from types import MappingProxyType
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
@@ -18,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
 from boiler_ctrl.core.model import resolve_catalog
+from boiler_ctrl.nodes.discovery import apply_discovery
 from boiler_ctrl.nodes.parameters import NODE_PARAMETERS
 
 # Frames, predictions, solutions and commands: reliable, a short queue (a late tick is useless).
@@ -33,6 +35,25 @@ STATE_QOS = QoSProfile(
 TAG_QOS = QoSProfile(depth=5, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 # /clock: best effort is the ROS convention for clock publishers and subscribers.
 CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+OK, WARN, ERROR = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR
+
+
+def diagnostics(node: Node, level: bytes, message: str, stamp_ns: int, **values: object) -> DiagnosticArray:
+    """The node's one status for /diagnostics (``diagnostic_msgs``), named by its full name
+    (``/unit2/predictor``), so a diagnostic aggregator shows one line per node and unit."""
+    status = DiagnosticStatus(
+        level=level,
+        name=node.get_fully_qualified_name(),
+        message=message,
+        hardware_id="boiler_ctrl",
+        values=[KeyValue(key=k, value=str(v)) for k, v in values.items()],
+    )
+    seconds, nanos = divmod(int(stamp_ns), 1_000_000_000)
+    array = DiagnosticArray(status=[status])
+    array.header.stamp.sec, array.header.stamp.nanosec = seconds, nanos
+    return array
 
 
 def declare_parameters(node: Node, name: str) -> Mapping[str, Any]:
@@ -70,7 +91,9 @@ def now_ns(node: Node) -> int:
 
 
 def run(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy ``main``: init, spin, and on Ctrl-C / SIGTERM destroy the node and shut down."""
+    """The Jazzy ``main``: init, spin, and on Ctrl-C / SIGTERM destroy the node and shut down.
+    Discovery stays on this machine unless the environment says otherwise (``nodes.discovery``)."""
+    print(apply_discovery(), file=sys.stderr)
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     try:

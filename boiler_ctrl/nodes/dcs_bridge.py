@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -31,8 +31,18 @@ from boiler_ctrl.core import topics
 from boiler_ctrl.core.assembly import AssembledFrame, FrameAssembler, TagQuality
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.tagmap import load_tag_map
-from boiler_ctrl.nodes.common import CLOCK_QOS, TAG_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
-from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
+from boiler_ctrl.nodes.common import (
+    CLOCK_QOS,
+    TAG_QOS,
+    TICK_QOS,
+    WARN,
+    catalog_of,
+    declare_parameters,
+    diagnostics,
+    now_ns,
+    run,
+)
+from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns
 
 TIMER_PERIOD_S = 0.05  # how often (wall) a scan's settle time is looked at
 
@@ -121,19 +131,9 @@ class DcsBridgeNode(Node):
     def _report_dropped(self, msg: SetpointCommand, answers: int, current: int) -> None:
         text = f"command {msg.heartbeat} for the scan of {iso_from_ns(answers)} not forwarded: the plant is at {iso_from_ns(current)}"
         self.get_logger().warning(text)
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.WARN,
-            name="boiler_ctrl/dcs_bridge",
-            message=text,
-            hardware_id="boiler_ctrl",
-            values=[
-                KeyValue(key="heartbeat", value=str(msg.heartbeat)),
-                KeyValue(key="dropped", value=str(self.dropped_commands)),
-            ],
+        self.diag_pub.publish(
+            diagnostics(self, WARN, text, now_ns(self), heartbeat=msg.heartbeat, dropped=self.dropped_commands)
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = time_msg(now_ns(self))
-        self.diag_pub.publish(array)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -41,6 +41,7 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.tagmap import TagMap, load_tag_map
 from boiler_ctrl.nodes.common import CLOCK_QOS, TAG_QOS
@@ -91,7 +92,7 @@ def serve(
     rclpy.init()
     node = Node("dcs_sim")
     publishers = {n: node.create_publisher(Float64, tags.inputs[n], TAG_QOS) for n in names}
-    clock = node.create_publisher(Clock, "/clock", CLOCK_QOS)
+    clock = node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
     outputs = _Outputs()
 
     def on_output(name: str, value: float) -> None:

@@ -29,12 +29,14 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
+from boiler_ctrl.core import topics
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.documents import load_yaml
 from boiler_ctrl.core.errors import ConfigError, RecordingError
 from boiler_ctrl.core.model import load_model, resolve_catalog
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.core.tagmap import load_historian_columns, load_tag_map
+from boiler_ctrl.core.topics import clean_namespace
 from boiler_ctrl.io.historian_csv import CsvFormat
 from boiler_ctrl.io.recording import discard_unused_recording, recording_files
 from boiler_ctrl.io.signing import load_private_key
@@ -71,9 +73,9 @@ class RunOptions:
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
     ticks: int = 0  # stop once this many ticks were served (decided), 0: no limit
     sign_key: Path | None = None  # the recorder signs the chain of messages with this ed25519 key
-    csv_format: CsvFormat = field(
-        default_factory=CsvFormat
-    )  # csv: how the file is written (its columns: the tag map's historian)
+    namespace: str = ""  # every topic and service of the graph under this ROS namespace ('': none)
+    # csv: how the file is written (its columns: the tag map's historian section)
+    csv_format: CsvFormat = field(default_factory=CsvFormat)
 
     def check(self) -> None:
         """Load once here everything the nodes will load, so that a bad file is named on the
@@ -86,6 +88,10 @@ class RunOptions:
             raise ConfigError("--source bag needs --bag DIR")
         if self.source == "csv" and self.csv is None:
             raise ConfigError("--source csv needs --csv FILE")
+        try:
+            clean_namespace(self.namespace)
+        except ValueError as err:
+            raise ConfigError(f"--namespace: {err}") from err
         if self.ticks < 0 or self.wall_limit_s < 0:
             raise ConfigError("--ticks and --wall-limit-s must not be negative")
         if not Path(self.models).is_file():
@@ -290,7 +296,7 @@ def run_in_process(options: RunOptions) -> RunReport:
     nodes: list[Node] = []
     source: FrameSource | None = None
     with _interruptible() as stop:
-        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=namespace_args(options.namespace), signal_handler_options=SignalHandlerOptions.NO)
         try:
             source = build_graph(options, nodes)
             _spin(options, nodes, source, started, stop)
@@ -361,6 +367,13 @@ def rss_bytes(pid: int) -> int:
     return 0
 
 
+def namespace_args(namespace: str) -> list[str]:
+    """ROS arguments that put a node under ``namespace``: ``__ns`` for its relative names, and the
+    time source's absolute /clock onto the unit's own clock (two units' clocks must not mix)."""
+    ns = clean_namespace(namespace)
+    return ["--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/{topics.CLOCK}"] if ns else []
+
+
 def _ros_args(params: dict[str, Any]) -> list[str]:
     """``--ros-args -p name:=value`` for each parameter; values are YAML, so strings are quoted
     (an unquoted ON or yes would arrive as a boolean)."""
@@ -389,7 +402,9 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def spawn(name: str) -> None:
-        procs[name] = subprocess.Popen([*scripts[name], *_ros_args(params[name])], env=os.environ.copy())
+        procs[name] = subprocess.Popen(
+            [*scripts[name], *_ros_args(params[name]), *namespace_args(options.namespace)], env=os.environ.copy()
+        )
 
     stop = False
 

@@ -9,16 +9,29 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import PlantFrame, Prediction, Solution
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, Solution
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.gate import Mode
+from boiler_ctrl.core.identification import IdentificationSolver
 from boiler_ctrl.core.model import load_model
 from boiler_ctrl.core.predictor import AffineModel
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
-from boiler_ctrl.nodes.common import TICK_QOS, catalog_of, declare_parameters, now_ns, run
+from boiler_ctrl.nodes.common import (
+    OK,
+    STATE_QOS,
+    TICK_QOS,
+    WARN,
+    catalog_of,
+    declare_parameters,
+    diagnostics,
+    now_ns,
+    run,
+)
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_prediction, solution_to_msg, stamp_ns
 
 FRAMES_KEPT = 8
@@ -34,9 +47,10 @@ class OptimizerNode(Node):
         self.catalog = catalog_of(params)
         self.config = load_config(self.catalog, params["config"] or None)
         model = load_model(Path(model_path), self.catalog)
-        self.controller = OsqpController(
-            self.config, self.catalog, AffineModel(model, self.catalog).gain, model.validity
-        )
+        gain = AffineModel(model, self.catalog).gain
+        self.controller = OsqpController(self.config, self.catalog, gain, model.validity)
+        self.identification = IdentificationSolver(self.config, self.catalog, gain, model.validity)
+        self.identifying = False  # mode IDENTIFY, as the setpoint node announces it
         self.u_cols = self.catalog.columns(self.catalog.controllables)
         fault = params["solver_fault"]
         self.fault_window = tuple(int(v) for v in fault.split(":")) if fault else None
@@ -46,8 +60,13 @@ class OptimizerNode(Node):
         self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
         self.waiting: OrderedDict[int, Prediction] = OrderedDict()
         self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.create_subscription(Prediction, topics.PREDICTION, self.on_prediction, TICK_QOS)
+        self.create_subscription(ModeState, topics.MODE, self.on_mode, STATE_QOS)
+
+    def on_mode(self, msg: ModeState) -> None:
+        self.identifying = msg.mode == Mode.IDENTIFY
 
     def on_frame(self, msg: PlantFrame) -> None:
         try:
@@ -81,14 +100,21 @@ class OptimizerNode(Node):
         self._inject_solver_fault()
         try:
             prediction = msg_to_prediction(self.catalog, msg, u_now)
-            solution = self.controller.solve(TickProblem(prediction.offset, u_now, frame, prediction.error_spread))
+            problem = TickProblem(prediction.offset, u_now, frame, prediction.error_spread)
+            test_move = None
+            if self.identifying:
+                solution, test_move = self.identification.solve(problem)
+            else:
+                solution = self.controller.solve(problem)
         except BoilerCtrlError as err:
             self._fallback(source, SolveStatus.INVALID_INPUT, f"prediction refused: {err}", u_now, msg.input_state)
             return
         out = solution_to_msg(self.catalog, solution, source, now_ns(self))
         out.header.frame_id = self.instance
         out.input_state = msg.input_state
+        out.test_move = [] if test_move is None else [float(v) for v in test_move]
         self.pub.publish(out)
+        self._diagnose(solution)
 
     def _inject_solver_fault(self) -> None:
         """Campaign only: one iteration and no polishing for the configured window of ticks."""
@@ -110,6 +136,22 @@ class OptimizerNode(Node):
         msg.header.frame_id = self.instance
         msg.input_state = int(input_state)
         self.pub.publish(msg)
+        self._diagnose(solution)
+
+    def _diagnose(self, solution: QPSolution) -> None:
+        level = OK if solution.accepted else WARN
+        message = "solved" if solution.accepted else f"fallback: {solution.reason}"
+        self.diag_pub.publish(
+            diagnostics(
+                self,
+                level,
+                message,
+                now_ns(self),
+                status=solution.status.value,
+                iterations=solution.iterations,
+                solve_time_s=f"{solution.solve_time_s:.6f}",
+            )
+        )
 
 
 def main(args: list[str] | None = None) -> int:

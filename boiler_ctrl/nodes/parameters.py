@@ -75,7 +75,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         CONFIG,
         Param("model", "", "model file, stored in the recording for audits"),
         Param("record_dir", "", "rosbag2 directory to record every topic into (empty: none)"),
-        Param("mode", "OFF", "mode at activation: OFF, ADVISORY or ON"),
+        Param("mode", "OFF", "mode at activation: OFF, ADVISORY, ON or IDENTIFY"),
         Param("autostart", False, "configure and activate by itself (process mode)"),
         Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
         Param(

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
 from boiler_ctrl import __version__
@@ -27,7 +28,17 @@ from boiler_ctrl.core.hashing import canonical_json
 from boiler_ctrl.core.model import model_from_json_text
 from boiler_ctrl.core.predictor import OnlinePredictor
 from boiler_ctrl.core.validation import FrameValidator, InputState, ValidatedFrame
-from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
+from boiler_ctrl.nodes.common import (
+    OK,
+    STATE_QOS,
+    TICK_QOS,
+    WARN,
+    catalog_of,
+    declare_parameters,
+    diagnostics,
+    now_ns,
+    run,
+)
 from boiler_ctrl.nodes.convert import prediction_to_msg, stamp_ns, time_msg
 
 
@@ -53,6 +64,7 @@ class PredictorNode(Node):
         self.validator = FrameValidator(self.catalog, self.config.inputs)
         self.ticks = 0
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.announced = False
@@ -116,6 +128,16 @@ class PredictorNode(Node):
         out.header.frame_id = self.instance
         out.input_state = int(checked.state)
         self.pub.publish(out)
+        self.diag_pub.publish(
+            diagnostics(
+                self,
+                OK,
+                "predicting",
+                now_ns(self),
+                compensated_errors=self.predictor.compensator.filled,
+                input_state=checked.state.name,
+            )
+        )
         self.ticks += 1
         if self.state_file and self.ticks % self.state_every == 0:
             # a restart loses at most state_every_ticks - 1 of the S errors averaged
@@ -131,6 +153,7 @@ class PredictorNode(Node):
         out.reason = reason
         out.input_state = int(state)
         self.pub.publish(out)
+        self.diag_pub.publish(diagnostics(self, WARN, f"no prediction: {reason}", now_ns(self), input_state=state.name))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,16 +17,27 @@ from typing import Any
 import numpy as np
 from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
 from boiler_ctrl_msgs.srv import SetMode
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.errors import BoilerCtrlError
-from boiler_ctrl.core.gate import Mode, Readback, SetpointGate
+from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
 from boiler_ctrl.io.recording import Recorder, run_attachments
 from boiler_ctrl.io.signing import load_private_key
-from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, catalog_of, declare_parameters, now_ns, run
+from boiler_ctrl.nodes.common import (
+    ERROR,
+    OK,
+    STATE_QOS,
+    TICK_QOS,
+    WARN,
+    catalog_of,
+    declare_parameters,
+    diagnostics,
+    now_ns,
+    run,
+)
 from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, msg_to_readback, stamp_ns, time_msg
 
 # Every topic of the graph, recorded as received.
@@ -108,16 +119,18 @@ class SetpointNode(LifecycleNode):
         self.frame_sub = self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
         self.solution_sub = self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS)
         self.readback_sub = self.create_subscription(PlantFrame, topics.READBACK, self.on_readback, TICK_QOS)
-        self.mode_srv = self.create_service(SetMode, "/controller/set_mode", self.on_set_mode)
+        self.mode_srv = self.create_service(SetMode, topics.SET_MODE, self.on_set_mode)
         self.last_solution_ns = now_ns(self)
         self.watchdog = self.create_timer(min(self.watchdog_s / 4, 10.0), self.on_watchdog)
         self.raw_subs = []
         if self.recorder is not None:
             for topic, msg_type, type_name in RECORDED:
                 qos = STATE_QOS if topic in (topics.RUN_INFO, topics.MODE) else TICK_QOS
+                # recorded under the full name (namespace included): a recording says which unit it is of
+                full_name = self.resolve_topic_name(topic)
                 self.raw_subs.append(
                     self.create_subscription(
-                        msg_type, topic, lambda data, t=topic, n=type_name: self._record(t, n, data), qos, raw=True
+                        msg_type, topic, lambda data, t=full_name, n=type_name: self._record(t, n, data), qos, raw=True
                     )
                 )
         return TransitionCallbackReturn.SUCCESS
@@ -184,15 +197,8 @@ class SetpointNode(LifecycleNode):
         stop; this says so on /diagnostics, once per watchdog period."""
         silent_s = (now_ns(self) - self.last_solution_ns) / 1e9
         if self.active and silent_s > self.watchdog_s:
-            status = DiagnosticStatus(
-                level=DiagnosticStatus.ERROR,
-                name="boiler_ctrl/setpoint",
-                message=f"no fresh solution for {silent_s:.0f} s; no commands, heartbeat stopped",
-                hardware_id="boiler_ctrl",
-            )
-            array = DiagnosticArray(status=[status])
-            array.header.stamp = time_msg(now_ns(self))
-            self.diag_pub.publish(array)
+            message = f"no fresh solution for {silent_s:.0f} s; no commands, heartbeat stopped"
+            self.diag_pub.publish(diagnostics(self, ERROR, message, now_ns(self)))
 
     def on_solution(self, msg: Solution) -> None:
         self.last_solution_ns = now_ns(self)
@@ -253,21 +259,19 @@ class SetpointNode(LifecycleNode):
 
     def _publish_diagnostics(self, published: bool, reason: str, heartbeat: int, solution: Solution, now: int) -> None:
         assert self.gate is not None
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK if published or self.gate.mode is not Mode.ON else DiagnosticStatus.WARN,
-            name="boiler_ctrl/setpoint",
-            message=reason,
-            hardware_id="boiler_ctrl",
-            values=[
-                KeyValue(key="mode", value=self.gate.mode.name),
-                KeyValue(key="heartbeat", value=str(heartbeat)),
-                KeyValue(key="solver_status", value=solution.status),
-                KeyValue(key="solve_time_s", value=f"{solution.solve_time_s:.6f}"),
-            ],
+        level = OK if published or self.gate.mode not in COMMANDING else WARN
+        self.diag_pub.publish(
+            diagnostics(
+                self,
+                level,
+                reason,
+                now,
+                mode=self.gate.mode.name,
+                heartbeat=heartbeat,
+                solver_status=solution.status,
+                solve_time_s=f"{solution.solve_time_s:.6f}",
+            )
         )
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = time_msg(now)
-        self.diag_pub.publish(array)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -18,6 +18,7 @@ from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.identification import IdentificationSolver
 from boiler_ctrl.core.kpis import limit_violations, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet
 from boiler_ctrl.core.predictor import OnlinePredictor
@@ -48,6 +49,25 @@ class ModelPolicy:
         if prediction is None:
             return None
         return self.controller.solve(TickProblem(prediction.offset, prediction.u_now, frame, prediction.error_spread))
+
+
+class IdentifyPolicy:
+    """The controller in mode IDENTIFY (``core.identification``), as the optimizer node runs it."""
+
+    def __init__(self, catalog: Catalog, config: ControllerConfig, model: LinearModelSet) -> None:
+        self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
+        self.solver = IdentificationSolver(config, catalog, self.predictor.affine.gain, model.validity)
+
+    @property
+    def dropped(self) -> int:
+        return self.solver.dropped
+
+    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None:
+        prediction = self.predictor.observe(stamp_ns, frame, usable)
+        if prediction is None:
+            return None
+        problem = TickProblem(prediction.offset, prediction.u_now, frame, prediction.error_spread)
+        return self.solver.solve(problem)[0]
 
 
 @dataclass

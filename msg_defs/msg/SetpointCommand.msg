@@ -11,3 +11,4 @@ uint8 MODE_OFF = 0
 uint8 MODE_ADVISORY = 1
 uint8 MODE_ON = 2
 uint8 MODE_HOLD = 3
+uint8 MODE_IDENTIFY = 4                 # as ON, with designed test moves (identification)

@@ -45,7 +45,7 @@ def edit(topic: str, nth: int, change: Callable[[Any], None]) -> Callable[[Messa
 
     def transform(messages: Messages) -> Messages:
         store = typestore()
-        index = [i for i, m in enumerate(messages) if m.topic == topic][nth]
+        index = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topic][nth]
         m = messages[index]
         msg = store.deserialize_cdr(m.data, m.schema)
         change(msg)
@@ -58,14 +58,14 @@ def edit(topic: str, nth: int, change: Callable[[Any], None]) -> Callable[[Messa
 def drop(topic: str, which: Callable[[int], bool]) -> Callable[[Messages], Messages]:
     def transform(messages: Messages) -> Messages:
         n = iter(range(len(messages)))
-        return [m for m in messages if m.topic != topic or not which(next(n))]
+        return [m for m in messages if topics.relative(m.topic) != topic or not which(next(n))]
 
     return transform
 
 
 def duplicate(topic: str, nth: int) -> Callable[[Messages], Messages]:
     def transform(messages: Messages) -> Messages:
-        index = [i for i, m in enumerate(messages) if m.topic == topic][nth]
+        index = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topic][nth]
         return [*messages[: index + 1], messages[index], *messages[index + 1 :]]
 
     return transform
@@ -73,7 +73,7 @@ def duplicate(topic: str, nth: int) -> Callable[[Messages], Messages]:
 
 def swap(topic: str, nth: int) -> Callable[[Messages], Messages]:
     def transform(messages: Messages) -> Messages:
-        a, b = [i for i, m in enumerate(messages) if m.topic == topic][nth : nth + 2]
+        a, b = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topic][nth : nth + 2]
         messages[a], messages[b] = messages[b], messages[a]
         return messages
 
@@ -132,14 +132,14 @@ def forge_command(nth: int) -> Callable[[Messages], Messages]:
 
     def transform(messages: Messages) -> Messages:
         store = typestore()
-        commands = [i for i, m in enumerate(messages) if m.topic == topics.SETPOINT]
+        commands = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topics.SETPOINT]
         command = store.deserialize_cdr(messages[commands[nth]].data, messages[commands[nth]].schema)
         stamp = (command.source_stamp.sec, command.source_stamp.nanosec)
         forged = np.array(command.values, dtype=float)
         forged[12] += 0.2 * 5.0  # air_throttle_01_pct, limit 5
         forged[13] -= 0.2 * 5.0  # keeps the throttle sum
         for i, m in enumerate(messages):
-            if m.topic in (topics.SETPOINT, topics.SOLUTION, topics.DECISION):
+            if topics.relative(m.topic) in (topics.SETPOINT, topics.SOLUTION, topics.DECISION):
                 msg = store.deserialize_cdr(m.data, m.schema)
                 if (msg.source_stamp.sec, msg.source_stamp.nanosec) == stamp and len(msg.values):
                     msg.values = forged

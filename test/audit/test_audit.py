@@ -85,7 +85,7 @@ def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:
     scan = scan_mcap(next(run.glob("*.mcap")))
     stamps = []
     for m in scan.messages:
-        if m.topic == topic:
+        if topics.relative(m.topic) == topic:
             msg = store.deserialize_cdr(m.data, m.schema)
             stamps.append((msg.source_stamp.sec, msg.source_stamp.nanosec))
     return stamps

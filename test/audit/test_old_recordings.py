@@ -70,7 +70,7 @@ def test_a_recording_in_the_first_format_still_verifies(genuine, tmp_path):
         schemas: dict[str, int] = {}
         channels: dict[str, int] = {}
         for i, m in enumerate(scan.messages):
-            schema, msg = _to_old(m.topic, m.schema, now.deserialize_cdr(m.data, m.schema), old)
+            schema, msg = _to_old(topics.relative(m.topic), m.schema, now.deserialize_cdr(m.data, m.schema), old)
             if schema not in schemas:
                 text = old.generate_msgdef(schema, ros_version=2)[0]
                 schemas[schema] = writer.register_schema(schema, "ros2msg", text.encode())

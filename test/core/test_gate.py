@@ -67,3 +67,18 @@ def test_values_of_wrong_length_or_nan_are_refused(catalog):
     bad = u.copy()
     bad[3] = np.nan
     assert "non-finite" in gate.decide(bad, True, "", 1, 1, u).reason
+
+
+def test_identify_commands_like_on_and_a_hold_returns_to_it(catalog):
+    gate = _gate(catalog, Mode.IDENTIFY)
+    u = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    assert gate.decide(u, True, "", 10, 10, u).publish
+    gate.shed("o2_left_pct bad for 3 reads")
+    assert gate.mode is Mode.HOLD and not gate.decide(u, True, "", 20, 20, u).publish
+    assert not gate.request_mode(Mode.ON)[0]  # HOLD ends by itself, into the mode asked for last
+    gate.resume()
+    assert gate.mode is Mode.ON
+    gate.request_mode(Mode.IDENTIFY)
+    gate.shed("again")
+    gate.resume()
+    assert gate.mode is Mode.IDENTIFY

@@ -28,14 +28,14 @@ def test_bag_round_trips_and_reads_with_rosbags_and_mcap(catalog, tmp_path):
     np.testing.assert_array_equal(back.values, history.values)
 
     with Reader(bag) as reader:
-        assert [c.topic for c in reader.connections] == [PLANT_FRAME]
+        assert [c.topic for c in reader.connections] == ["/" + PLANT_FRAME]
         assert reader.message_count == len(history)
     with (bag / "hist.mcap").open("rb") as handle:
         reader = make_reader(handle)
         messages = list(reader.iter_messages())
     assert len(messages) == len(history)
     schema, channel, message = messages[3]
-    assert schema.name == PLANT_FRAME_TYPE and channel.topic == PLANT_FRAME
+    assert schema.name == PLANT_FRAME_TYPE and channel.topic == "/" + PLANT_FRAME
     decoded = typestore().deserialize_cdr(message.data, PLANT_FRAME_TYPE)
     np.testing.assert_array_equal(decoded.values, history.values[3])
     assert message.log_time == history.stamps_ns[3]

@@ -56,7 +56,7 @@ def drive(model: Path, run_dir: Path, *dcs_args: str, ticks: int = TICKS, seed: 
 def recorded(run_dir: Path, topic: str) -> list[Any]:
     scan = scan_mcap(next(run_dir.glob("*.mcap")))
     store = typestore()
-    return [store.deserialize_cdr(m.data, m.schema) for m in scan.messages if m.topic == topic]
+    return [store.deserialize_cdr(m.data, m.schema) for m in scan.messages if topics.relative(m.topic) == topic]
 
 
 def recorded_frames(run_dir: Path) -> list[Any]:
@@ -171,4 +171,4 @@ def test_a_start_that_fails_leaves_no_recording_behind(model_file, tmp_path, wri
 
 def decisions(run_dir: Path) -> list[Any]:
     files = sorted(run_dir.glob("*.mcap")) if run_dir.is_dir() else []
-    return [m for path in files for m in scan_mcap(path).messages if m.topic == topics.DECISION]
+    return [m for path in files for m in scan_mcap(path).messages if topics.relative(m.topic) == topics.DECISION]

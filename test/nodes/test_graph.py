@@ -174,7 +174,7 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
         operator = Node("operator")
         commands: list = []
         operator.create_subscription(SetpointCommand, topics.SETPOINT, commands.append, 10)
-        client = operator.create_client(SetMode, "/controller/set_mode")
+        client = operator.create_client(SetMode, "/" + topics.SET_MODE)
         executor = EventsExecutor()
         for node in [*nodes, operator]:
             executor.add_node(node)

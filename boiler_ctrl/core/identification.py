@@ -1,0 +1,123 @@
+"""Identification beyond base control: designed test moves superimposed on the controller's moves.
+
+A model learned from base control knows the plant only where base control went, so the optimizer
+keeps to that validity region. In the manner of closed-loop step testing (Profit Stepper,
+SmartStep), the identification mode adds small generalised-binary-noise (GBN) test moves to each
+tick's solution and lets the solution range a bounded step beyond the region, so that the next
+training sees the plant where the controller wants to go. Every test move stays inside bounds,
+move limits and sums (the QP's own repair and check), and is dropped where it would take a
+predicted output past its limit (with margin) further than the solution does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.config import ControllerConfig, StepTestDesign
+from boiler_ctrl.core.model import ValidityRegion
+from boiler_ctrl.core.qp import OsqpController, QPBuilder, QPSolution, TickProblem
+
+DROPPED = "test move dropped"
+
+
+class GbnSequence:
+    """±1 per channel, each flipping with probability p per tick; channel 0.. are the controllables,
+    then one common-mode channel per controllable group that has no fixed sum (so the group's total,
+    total air, is tested too, not only its distribution)."""
+
+    def __init__(self, catalog: Catalog, signal: StepTestDesign, fixed_sum_groups: set[str]) -> None:
+        self.signal = signal
+        self._rng = np.random.default_rng(signal.seed)
+        self._groups = [
+            np.array([catalog.controllables.index(m) for m in g.members])
+            for g in catalog.groups.values()
+            if g.role is Role.CONTROLLABLE
+        ]
+        self._fixed = [g.name in fixed_sum_groups for g in catalog.groups.values() if g.role is Role.CONTROLLABLE]
+        self._state = self._rng.choice([-1.0, 1.0], len(catalog.controllables) + len(self._groups))
+
+    def next_move(self, max_move: np.ndarray) -> np.ndarray:
+        """The next tick's test move (controllables,) in units: individual and common-mode parts;
+        zero-sum within each group whose sum is fixed (a master demand)."""
+        flips = self._rng.random(self._state.size) < self.signal.switch_probability
+        self._state[flips] *= -1.0
+        n = max_move.size
+        signs = self._state[:n].copy()
+        for k, (idx, fixed) in enumerate(zip(self._groups, self._fixed, strict=True)):
+            if fixed:
+                signs[idx] -= signs[idx].mean()
+            else:
+                signs[idx] = 0.5 * signs[idx] + 0.5 * self._state[n + k]
+        return np.asarray(signs * self.signal.amplitude_moves * max_move)
+
+
+def widened(region: ValidityRegion, catalog: Catalog, by: np.ndarray) -> ValidityRegion:
+    """The region grown by ``by`` (controllables,) on each side, each group's sum by its members'."""
+    sums = {}
+    for name, (low, high) in region.group_sums.items():
+        members = [catalog.controllables.index(m) for m in catalog.groups[name].members]
+        grow = float(by[members].sum())
+        sums[name] = (low - grow, high + grow)
+    return ValidityRegion(region.lower - by, region.upper + by, sums)
+
+
+def output_excess(builder: QPBuilder, problem: TickProblem, u: np.ndarray) -> np.ndarray:
+    """Per output-limit row, how far the prediction at ``u`` lies beyond the limit (with its
+    margin), in the target's units; 0 inside."""
+    predicted = builder.gain @ u + problem.offset
+    limits = builder.limits_with_margin(problem)
+    return np.asarray(np.maximum(0.0, builder.out_row_sign * (limits - predicted[builder.out_row_target])))
+
+
+def superimpose(
+    builder: QPBuilder, problem: TickProblem, solution: np.ndarray, test_move: np.ndarray
+) -> tuple[np.ndarray, str]:
+    """The solution with the test move, kept inside bounds, move limits and sums (repaired and
+    checked as any solution is), or the solution alone with the reason the move was dropped."""
+    candidate, why = builder.repair_and_check(solution + test_move, problem, builder.bounds(problem))
+    if candidate is None:
+        return solution, f"{DROPPED}: {why}"
+    worse = output_excess(builder, problem, candidate) > output_excess(builder, problem, solution) + 1e-9
+    if worse.any():
+        target = builder.catalog.targets[int(builder.out_row_target[int(np.argmax(worse))])]
+        return solution, f"{DROPPED}: it would take {target} past its limit"
+    return candidate, ""
+
+
+class IdentificationSolver:
+    """The controller's QP for mode IDENTIFY: the region widened by the design's reach, and each
+    accepted solution with the sequence's next test move superimposed (or dropped, with why).
+
+    ``solve`` returns the solution and the designed test move; a recording holds the designed move,
+    so an audit re-solves the tick and superimposes the same move (:func:`superimpose`)."""
+
+    def __init__(
+        self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None
+    ) -> None:
+        design = config.identification
+        region = widened(validity, catalog, design.reach_moves * config.max_move_per_tick) if validity else None
+        self.controller = OsqpController(config, catalog, gain, region)
+        fixed = {row.group for row in self.controller.builder.sum_rows if row.equals_signal}
+        self.sequence = GbnSequence(catalog, design, fixed)
+        self.max_move = config.max_move_per_tick
+        self.dropped = 0  # ticks whose test move was dropped
+
+    def solve(self, problem: TickProblem) -> tuple[QPSolution, np.ndarray]:
+        solution = self.controller.solve(problem)
+        move = self.sequence.next_move(self.max_move)  # the sequence runs on, whatever this tick does
+        if not solution.accepted:
+            return solution, move
+        solution = with_test_move(self.controller.builder, problem, solution, move)
+        self.dropped += DROPPED in solution.reason
+        return solution, move
+
+
+def with_test_move(builder: QPBuilder, problem: TickProblem, solution: QPSolution, move: np.ndarray) -> QPSolution:
+    """An accepted solution with ``move`` superimposed (values, objective and reason updated)."""
+    values, why = superimpose(builder, problem, solution.values, move)
+    objective = builder.objective(builder.gain @ values + problem.offset, values, problem.u_now)
+    reason = "; ".join(r for r in (solution.reason, why or "test move superimposed") if r)
+    return replace(solution, values=values, objective=objective, reason=reason)

@@ -1,0 +1,64 @@
+"""Test moves for identification: designed, bounded, and never a command outside the limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from boiler_ctrl.core.catalog import catalog_from_document
+from boiler_ctrl.core.config import StepTestDesign, config_from_document
+from boiler_ctrl.core.identification import GbnSequence, superimpose, widened
+from boiler_ctrl.core.model import ValidityRegion
+from boiler_ctrl.core.qp import OsqpController
+from test.conftest import small_catalog_document
+from test.core.test_qp import BASE_CONFIG, _random_problem
+
+
+@pytest.fixture
+def plant():  # type: ignore[no-untyped-def]
+    catalog = catalog_from_document(small_catalog_document())
+    return catalog, config_from_document(dict(BASE_CONFIG), catalog)
+
+
+def test_gbn_moves_are_bounded_keep_fixed_sums_and_switch_as_designed(plant):
+    catalog, config = plant
+    signal = StepTestDesign(amplitude_moves=0.5, switch_probability=0.1, seed=3)
+    sequence = GbnSequence(catalog, signal, fixed_sum_groups={"coal_feeders"})
+    moves = np.array([sequence.next_move(config.max_move_per_tick) for _ in range(2000)])
+    feeders = [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
+    dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
+    np.testing.assert_allclose(moves[:, feeders].sum(axis=1), 0.0, atol=1e-9)  # the master's total is kept
+    assert np.all(np.abs(moves) <= signal.amplitude_moves * config.max_move_per_tick * 2 + 1e-12)
+    assert np.abs(moves[:, dampers].sum(axis=1)).max() > 0  # total air is tested too (common mode)
+    flips = np.mean(np.sign(moves[1:, dampers[0]]) != np.sign(moves[:-1, dampers[0]]))
+    assert 0.05 < flips < 0.35  # mean hold of a few ticks: a GBN, not white noise
+
+
+def test_a_test_move_never_leaves_bounds_move_limits_or_sums(plant):
+    catalog, config = plant
+    rng = np.random.default_rng(2)
+    sequence = GbnSequence(catalog, StepTestDesign(amplitude_moves=1.0, seed=4), {"coal_feeders"})
+    kept = 0
+    for _ in range(40):
+        gain, problem = _random_problem(catalog, rng)
+        controller = OsqpController(config, catalog, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        values, why = superimpose(
+            controller.builder, problem, solution.values, sequence.next_move(config.max_move_per_tick)
+        )
+        limits = controller.builder.bounds(problem)
+        assert controller.builder.verify(values, problem, limits) == ""
+        assert why.startswith("test move dropped") or why == ""
+        kept += why == ""
+    assert kept > 20  # most ticks carry their test move
+
+
+def test_the_region_widens_by_the_reach_on_each_side_and_for_each_sum(plant):
+    catalog, _ = plant
+    n = len(catalog.controllables)
+    region = ValidityRegion(np.full(n, 10.0), np.full(n, 20.0), {"air_throttles": (80.0, 100.0)})
+    grown = widened(region, catalog, np.full(n, 1.0))
+    assert np.all(grown.lower == 9.0) and np.all(grown.upper == 21.0)
+    members = len(catalog.groups["air_throttles"].members)
+    assert grown.group_sums["air_throttles"] == (80.0 - members, 100.0 + members)
