@@ -340,7 +340,7 @@ def run(
             **compensated_scores,
         },
         "zone1_plot_signal": zone1_label,
-        "rbf_train_rows": RBF_TRAIN_ROWS,
+        "rbf_train_rows": min(RBF_TRAIN_ROWS, int(train_rows.size)),
         "machine": machine_info(),
     }
     write_results(out, results, _markdown(results, groups))
@@ -378,8 +378,9 @@ def _markdown(results: dict[str, Any], groups: dict[str, np.ndarray]) -> str:
         + (f" (paper: {', '.join(paper_comp)})." if paper_comp else "."),
         "",
         "Persistence and ridge are scored on the test rows of SVR (linear) C.",
-        f"SVR (RBF) is fitted on the most recent {results['rbf_train_rows']} training rows (exact kernel SVR is O(n^2)).",
-        "Split: " + ", ".join(f"{k} {v}" for k, v in results["split"].items()),
+        f"SVR (RBF) is fitted on at most the most recent {results['rbf_train_rows']} training rows (exact kernel SVR is O(n^2)).",
+        "Split (history rows, before rows without a complete lag window or with bad data are left out): "
+        + ", ".join(f"{k} {v}" for k, v in results["split"].items()),
         "",
     ]
     return "\n".join(lines)

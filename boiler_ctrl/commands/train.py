@@ -29,6 +29,7 @@ from boiler_ctrl.core.training import (
 from boiler_ctrl.io.staging import complete_or_nothing
 
 VALIDATION_FRACTION = 0.15
+COVERAGE_WARNING = 0.5  # rows x interval below this share of the span: mostly gaps
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -96,22 +97,34 @@ def train_and_save(
     started = time.perf_counter()
     resampled_from: dict[str, Any] | None = None
     if allow_resample and abs(history.interval_s() - catalog.tick_s) > 0.1 * catalog.tick_s:
-        read = history.provenance.read if history.provenance is not None else len(history)
-        resampled_from = {"read": read, "data_interval_s": history.interval_s()}
+        provenance = history.provenance
+        resampled_from = {
+            "read": provenance.read if provenance is not None else len(history),
+            "dropped_while_reading": dict(provenance.dropped) if provenance is not None else {},
+            "data_interval_s": history.interval_s(),
+        }
         history = resample(history, catalog.tick_s)
         history = PlantHistory(
             history.names, history.stamps_ns, history.values, Provenance(f"{source} resampled", len(history), {})
         )
     check_interval(history, catalog)
+    span_s = (int(history.stamps_ns[-1]) - int(history.stamps_ns[0])) / 1e9
     print(
         f"data: {len(history)} rows from {iso_from_ns(int(history.stamps_ns[0]))} to "
-        f"{iso_from_ns(int(history.stamps_ns[-1]))}, every {history.interval_s():g} s (check the time format)"
+        f"{iso_from_ns(int(history.stamps_ns[-1]))}, every {history.interval_s():g} s"
     )
+    covered = len(history) * history.interval_s() / max(span_s, 1e-9)
+    if covered < COVERAGE_WARNING:
+        print(
+            f"WARNING: the rows cover {100 * covered:.0f} % of the time they span: most of it is gaps. "
+            "A day and month read the wrong way round (--time-format) looks like this.",
+            file=sys.stderr,
+        )
     train_rows, val_rows = split_rows(history, [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION])
     with progress_bar(search_steps(data_type, catalog, lags), "grid search") as advance:
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
     all_rows = split_rows(history, [1.0])[0]
-    model = fit_models(history, catalog, search, data_type, all_rows, source=source)
+    model = fit_models(history, catalog, search, data_type, all_rows, source=source, resampled_from=resampled_from)
     elapsed_s = time.perf_counter() - started
     print(format_fit_table(model))
     print(format_rows(model.training["rows"], resampled_from))
@@ -202,4 +215,8 @@ def format_rows(rows: dict[str, Any], resampled_from: dict[str, Any] | None = No
         )
     lines.append(f"rows: {rows['read']} read, {rows['used']} used, {rows['read'] - rows['used']} dropped")
     lines += [f"  {count:>7} dropped: {reason}" for reason, count in rows["dropped"].items()]
+    for kind, signals in rows.get("bad_cells_by_signal", {}).items():
+        if signals:
+            listed = ", ".join(f"{name} ({n})" for name, n in sorted(signals.items(), key=lambda item: -item[1]))
+            lines.append(f"  cells {kind.replace('_', ' ')}: {listed}")
     return "\n".join(lines)

@@ -259,9 +259,11 @@ def fit_models(
     fit_rows: np.ndarray,
     *,
     source: str,
+    resampled_from: dict[str, Any] | None = None,
 ) -> LinearModelSet:
     """Refit every target with its chosen hyperparameters on ``fit_rows`` to ``FIT_TOL`` and
-    package the model, with the validation, the baselines and the row accounting in it."""
+    package the model, with the validation, the baselines and the row accounting in it
+    (``resampled_from``: how the source was read before it was resampled to the tick)."""
     layout = FeatureLayout.for_catalog(catalog, data_type, search.lags)
     ts = _rows(training_set(history, catalog, layout), fit_rows)
     scaled = Scaled.of(ts)
@@ -307,6 +309,7 @@ def fit_models(
                 "iterations": int(fit.iterations.max()),
             },
             "validation_rows": search.validation_rows,
+            **({"resampled_from": resampled_from} if resampled_from is not None else {}),
         },
     )
 
@@ -335,7 +338,17 @@ def row_accounting(history: PlantHistory, catalog: Catalog, used: TrainingSet) -
     if no_window:
         dropped[NO_WINDOW] = no_window
     read = provenance.read if provenance is not None else len(history)
-    return {"read": int(read), "used": int(used.rows.size), "dropped": dropped}
+    with np.errstate(invalid="ignore"):
+        bad = {
+            "not_a_number": ~np.isfinite(history.values),
+            "out_of_range": (history.values < catalog.valid_min) | (history.values > catalog.valid_max),
+        }
+    # where the bad cells are: per signal, how many rows (a row may count under several signals)
+    signals = {
+        kind: {name: int(n) for name, n in zip(catalog.names, mask.sum(axis=0).tolist(), strict=True) if n}
+        for kind, mask in bad.items()
+    }
+    return {"read": int(read), "used": int(used.rows.size), "dropped": dropped, "bad_cells_by_signal": signals}
 
 
 def split_rows(history: PlantHistory, fractions: Sequence[float]) -> list[np.ndarray]:

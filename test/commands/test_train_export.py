@@ -111,6 +111,8 @@ def test_an_odd_export_trains_through_the_tag_map_with_exact_counts(tmp_path, se
     used = _expected_used(problems, stamps, result["lags"])
     assert rows["used"] == used
     assert rows["read"] == rows["used"] + sum(dropped.values())
+    cells = rows["bad_cells_by_signal"]  # where the bad cells were (one per bad row here)
+    assert sum(cells["not_a_number"].values()) == 20 and cells["out_of_range"] == {"o2_a": 5}
     assert result["data_interval_s"] == TICK_S and result["tick_s"] == TICK_S
     assert set(result["targets"]) == set(catalog.targets)
     for name, target in result["targets"].items():
