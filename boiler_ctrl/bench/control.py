@@ -93,6 +93,16 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     return facts
 
 
+def outside_trained_range(run: LoopResult, model: LinearModelSet) -> float:
+    """Share of commands with a controllable outside the range the model was identified on."""
+    if not run.commands or model.validity is None:
+        return 0.0
+    commands = np.array([c for _, c, _ in run.commands])
+    tol = 1e-9
+    outside = (commands < model.validity.lower - tol) | (commands > model.validity.upper + tol)
+    return float(outside.any(axis=1).mean())
+
+
 def changes(base: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
     return {
         k: (100.0 * (run[k] - base[k]) / base[k] if k in RELATIVE else run[k] - base[k])
@@ -120,6 +130,8 @@ def run_seed(
     }
     online = np.logical_and.reduce([run.online for run in runs.values()])
     facts = {name: run_facts(catalog, config, run, online) for name, run in runs.items()}
+    for name, model in models.items():
+        facts[name]["commands_outside_trained_range_fraction"] = outside_trained_range(runs[name], model)
     change = {name: changes(facts["base"], facts[name]) for name in runs if name != "base"}
     fraction = {
         name: {
@@ -271,14 +283,15 @@ def _markdown(results: dict[str, Any]) -> str:
             )
     lines += [
         "",
-        "| seed | run | true O2 below floor (share of ticks) | commands | outside limits | plant-side largest move / limit (under command; incl. sheds to base) | solver holds |",
-        "|---|---|---|---|---|---|---|",
+        "| seed | run | true O2 below floor (share of ticks) | commands | outside limits | outside the trained range | plant-side largest move / limit (under command; incl. sheds to base) | solver holds |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for s in results["per_seed"]:
         for name, r in s["runs"].items():
             lines.append(
                 f"| {s['seed']} | {name} | {r['o2_below_min_fraction']:.3f} | {r['commands']} | "
-                f"{r['commands_outside_limits']} | {r['plant_largest_move_over_limit']:.3f}; "
+                f"{r['commands_outside_limits']} | {r.get('commands_outside_trained_range_fraction', math.nan):.3f} | "
+                f"{r['plant_largest_move_over_limit']:.3f}; "
                 f"{r['plant_largest_move_over_limit_incl_sheds']:.3f} ("
                 + ", ".join(f"{g} {v:.3f}" for g, v in r["plant_largest_move_over_limit_by_group"].items())
                 + f") | {r['solver_holds']} |"

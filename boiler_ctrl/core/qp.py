@@ -263,10 +263,12 @@ class QPBuilder:
         )
 
     def box(self, u_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds and validity box intersected with the move limits around ``u_now``. Outside the
-        validity box a value may stay where it is or move back, never further out."""
-        lower = np.maximum(self.lower, np.minimum(self.valid_lower, u_now))
-        upper = np.minimum(self.upper, np.maximum(self.valid_upper, u_now))
+        """Bounds and validity box intersected with the move limits around ``u_now``. A value
+        outside the validity box is steered back: it moves a full move limit towards the box (or
+        onto its edge) each tick, so a DCS that moved it out (a master rescaling the feeders, a
+        restart) does not leave it where the model was never identified."""
+        lower = np.maximum(self.lower, np.minimum(self.valid_lower, u_now + self.moves))
+        upper = np.minimum(self.upper, np.maximum(self.valid_upper, u_now - self.moves))
         return np.maximum(lower, u_now - self.moves), np.minimum(upper, u_now + self.moves)
 
     def bounds(self, problem: TickProblem) -> TickBounds:

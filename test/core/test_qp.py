@@ -340,3 +340,24 @@ def test_an_output_floor_is_held_with_its_margin_of_error_spreads(plant):
         assert solution.accepted, solution.reason
         predicted = gain @ solution.values + offset
         np.testing.assert_allclose(predicted[4:], floor, atol=1e-3)
+
+
+def test_a_value_outside_the_validity_region_is_steered_back_by_up_to_a_move(plant):
+    """The outside report: under a DCS master that rescales the feeders, "outside the region: hold
+    or move back" let them ratchet out of the trained range and stay there. Now the box itself
+    moves such a value back: a full move limit per tick, or onto the edge when that is nearer."""
+    catalog, config = plant
+    rng = np.random.default_rng(6)
+    gain, problem = _random_problem(catalog, rng)
+    u_now = problem.u_now.copy()
+    far, near = catalog.controllables.index("damper_0"), catalog.controllables.index("damper_1")
+    lower, upper = catalog.controllable_lower.copy(), catalog.controllable_upper.copy()
+    lower[[far, near]], upper[[far, near]] = 35.0, 75.0  # dampers: bounds 15-95, trained 35-75
+    move = config.max_move_per_tick
+    u_now[far] = upper[far] + 3 * move[far]  # three moves above the region
+    u_now[near] = lower[near] - 0.25 * move[near]  # a quarter move below it
+    validity = ValidityRegion(lower, upper, {})
+    solution = OsqpController(config, catalog, gain, validity).solve(TickProblem(problem.offset, u_now, problem.frame))
+    assert solution.accepted, solution.reason
+    assert solution.values[far] <= u_now[far] - move[far] + 1e-9  # a full move back
+    assert solution.values[near] >= lower[near] - 1e-9  # back onto the region
