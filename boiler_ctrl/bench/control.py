@@ -253,7 +253,12 @@ def run(
 
 def _markdown(results: dict[str, Any]) -> str:
     lines = [
-        f"# Control benchmark: the controller against the true-gain QP ({results['days']:g} days per seed)",
+        f"# Control benchmark: the controller against the true-gain QP ({results['days']:g} plant days per seed)",
+        "",
+        "Changes are from base control on the same seed: in % for the spread, side difference and mean O2, "
+        "in degC for the mean temperature. Plant-side moves: the largest change of an applied value "
+        "between two ticks under command, over its move limit (then including sheds to base control; "
+        "the feeders' include the DCS fuel master rescaling them to its demand).",
         "",
         f"Model: {results['model']}. O2 floor {results['o2_floor_pct']:g} % (true process O2, either side).",
     ]
@@ -265,8 +270,12 @@ def _markdown(results: dict[str, Any]) -> str:
             f"signal {ident['signal']}), {ident['commands']} commands, {ident['commands_outside_limits']} outside "
             f"limits, {ident['test_moves_dropped']} test moves dropped, true O2 below floor on "
             f"{ident['o2_below_min_fraction']:.3f} of ticks; then retrained on history + identification "
-            f"(lags {ident['retrained_lags']}). Validity of group sums before {ident['validity_before']}, after "
-            f"{ident['validity_after']}.",
+            f"(lags {ident['retrained_lags']}). Trained range of each group's sum before -> after: "
+            + ", ".join(
+                f"{g} [{lo:.1f}, {hi:.1f}] -> [{ident['validity_after'][g][0]:.1f}, {ident['validity_after'][g][1]:.1f}]"
+                for g, (lo, hi) in ident["validity_before"].items()
+            )
+            + ".",
         ]
     first = results["per_seed"][0]
     controllers = list(first["fraction_of_oracle_by_run"])

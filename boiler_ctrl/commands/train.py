@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train = sub.add_parser(
         "train",
         help="fit one linear epsilon-SVR per target from a bag or historian CSV; write MODEL.json",
-        description="Chronological split (last 15%% for validation), grid search over lags, C and epsilon with "
+        description="Chronological split (last 15% for validation), grid search over lags, C and epsilon with "
         "every candidate scored on the same validation rows, then a refit on all the history. Prints per target "
         "the model's validation MSE beside persistence and ridge on the same rows, and every dropped row by reason.",
     )

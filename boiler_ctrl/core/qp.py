@@ -32,6 +32,7 @@ CHECK_TOL = 1e-9
 SLACK_LINEAR = 1e3
 SLACK_QUADRATIC = 1e3
 INACCURATE_RESIDUAL_MAX = 1e-5
+RESCALED_ITER_FACTOR = 4  # the last pass's iteration budget, in max_iter (rare: a few ms)
 CERT_RESIDUAL = 1e-7  # primal and dual residual a certified point must meet (normalised units)
 
 
@@ -434,12 +435,7 @@ class OsqpController:
         self._n_constraints = b.A.shape[0]
         self._n_variables = n
         self._solver = osqp.OSQP()
-        self._solver.setup(
-            b.P,
-            np.zeros(n),
-            b.A,
-            np.full(b.A.shape[0], -np.inf),
-            np.full(b.A.shape[0], np.inf),
+        self._settings: dict[str, Any] = dict(
             verbose=False,
             polishing=True,
             warm_starting=True,  # only within a tick: the refinement continues the first pass
@@ -451,9 +447,15 @@ class OsqpController:
             rho=settings.rho,
             check_termination=settings.check_termination,
         )
+        self._solver.setup(
+            b.P, np.zeros(n), b.A, np.full(b.A.shape[0], -np.inf), np.full(b.A.shape[0], np.inf), **self._settings
+        )
 
     def update_settings(self, **settings: float) -> None:
         self._solver.update_settings(**settings)
+        self._settings.update(
+            {"time_limit" if k == "time_limit" else k: v for k, v in settings.items() if k in self._settings}
+        )
 
     @staticmethod
     def _certified_gap(result: Any, tolerance: float) -> float:
@@ -477,7 +479,12 @@ class OsqpController:
         solver = self._solver
         solver.update(q=q, l=lo, u=hi)
         solver.update_settings(rho=settings.rho)  # undo the previous tick's rho adaptation
-        solver.warm_start(x=np.zeros(self._n_variables), y=np.zeros(self._n_constraints))
+        # start at the move box's nearest point to "no move": when the box excludes holding (a value
+        # steered back into the validity region), a start outside it cost ADMM thousands of iterations
+        start = np.zeros(self._n_variables)
+        n_u = self.builder.n_u
+        start[:n_u] = np.clip(0.0, lo[:n_u], hi[:n_u])
+        solver.warm_start(x=start, y=np.zeros(self._n_constraints))
         result = solver.solve(raise_error=False)
         iterations = int(result.info.iter)
         gap = self._certified_gap(result, settings.optimality_tol)
@@ -490,8 +497,30 @@ class OsqpController:
             solver.update_settings(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel)
         iterations += int(refined.info.iter)
         if int(refined.info.status_val) in _SOLVED or int(result.info.status_val) not in _SOLVED:
+            if int(refined.info.status_val) not in _SOLVED:
+                return self._rescaled(q, lo, hi, refined, iterations)
             return refined, iterations, self._certified_gap(refined, settings.optimality_tol)
         return result, iterations, gap  # the refinement did not finish: the first pass stands
+
+    def _rescaled(
+        self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, failed: Any, iterations: int
+    ) -> tuple[Any, int, float]:
+        """A last pass by an OSQP set up for this tick's own q. OSQP scales the cost once, from
+        the q it is set up with; set up with q = 0 (fast on ordinary ticks) the scale is far off
+        on a tick with an active soft output limit, where a hard tick needed 48,395 iterations and
+        4,950 with its own scale. Returns the failed result when this pass does not solve either."""
+        import osqp
+
+        b = self.builder
+        fresh = osqp.OSQP()
+        fresh.setup(
+            b.P, q, b.A, lo, hi, **{**self._settings, "max_iter": RESCALED_ITER_FACTOR * self._settings["max_iter"]}
+        )
+        result = fresh.solve(raise_error=False)
+        iterations += int(result.info.iter)
+        if int(result.info.status_val) not in _SOLVED:
+            return failed, iterations, math.inf
+        return result, iterations, self._certified_gap(result, self.config.solver.optimality_tol)
 
     def solve(self, problem: TickProblem) -> QPSolution:
         start = time.perf_counter()

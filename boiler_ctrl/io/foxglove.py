@@ -9,10 +9,12 @@ from typing import Any
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.topics import clean_namespace
 
 
 def _topic(namespace: str, name: str) -> str:
-    return f"{namespace.rstrip('/')}/{name}" if namespace else f"/{name}"
+    """The full name a recording holds: ``unit2`` and ``/unit2`` alike give ``/unit2/<name>``."""
+    return f"{clean_namespace(namespace)}/{name}"
 
 
 def _plot(title: str, paths: list[tuple[str, str]]) -> dict[str, Any]:

@@ -161,9 +161,15 @@ def serve(
             command = np.array([outputs.values[n] for n in controllables])
             echo = outputs.echo_stamp_ns
             # the echo is Float64 seconds: near 1.8e9 s a float64 holds microseconds, not nanoseconds
-            answers = outputs.first_arrival >= scan_published and (echo is None or abs(echo - stamp) < 1_000_000)
-            scans[-1]["command_answers_scan"] = bool(answers)
-            scans[-1]["echo_stamp_ns"] = outputs.echo_stamp_ns
+            if echo is not None and abs(echo - stamp) >= 1_000_000:
+                # a command in flight when this scan began answers the scan before: a DCS that
+                # reads the echo refuses it (the bridge cannot, it had not seen this scan yet)
+                scans[-1]["command_refused_stale"] = int(echo)
+                command = None
+            else:
+                answers = outputs.first_arrival >= scan_published
+                scans[-1]["command_answers_scan"] = bool(answers)
+                scans[-1]["echo_stamp_ns"] = echo
     heartbeats += outputs.heartbeats
     node.destroy_node()
     rclpy.try_shutdown()

@@ -24,6 +24,8 @@ def discovery_settings(
 ) -> tuple[dict[str, str], str]:
     """(variables to set, the log line) for ``choice`` (None: the environment's, else LOCALHOST).
     Raises ConfigError for an unknown choice or ``static`` without peers."""
+    if choice is None and peers:
+        raise ConfigError("--peers goes with --discovery static")
     if choice is None:
         if env.get(RANGE):
             return {}, f"discovery: {RANGE}={env[RANGE]} (from the environment)"

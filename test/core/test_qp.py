@@ -361,3 +361,21 @@ def test_a_value_outside_the_validity_region_is_steered_back_by_up_to_a_move(pla
     assert solution.accepted, solution.reason
     assert solution.values[far] <= u_now[far] - move[far] + 1e-9  # a full move back
     assert solution.values[near] >= lower[near] - 1e-9  # back onto the region
+
+
+def test_a_tick_the_first_passes_cannot_finish_gets_a_pass_scaled_for_its_own_cost(plant):
+    """OSQP scales the cost at setup; set up once with q = 0, a tick with an active soft output
+    limit once needed 48,395 iterations (4,950 with its own scale) and ended as a max_iter hold."""
+    catalog, _ = plant
+    document = copy.deepcopy(BASE_CONFIG)
+    document["solver"] = {"eps_abs": 1e-5, "eps_rel": 1e-5, "max_iter": 40}
+    config = config_from_document(document, catalog)
+    rng = np.random.default_rng(3)
+    solved_late = 0
+    for _ in range(20):
+        gain, problem = _random_problem(catalog, rng)
+        solution = OsqpController(config, catalog, gain).solve(problem)
+        if solution.iterations > 2 * 40:  # both ordinary passes ran out
+            assert solution.accepted, solution.reason
+            solved_late += 1
+    assert solved_late > 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.io.foxglove import layout
@@ -14,8 +16,9 @@ def test_the_committed_layout_is_made_from_the_catalog(catalog):
     assert committed == layout(catalog)  # regenerate with: boiler-ctrl layout --out config/foxglove_layout.json
 
 
-def test_a_namespaced_layout_points_at_the_unit_topics(catalog):
-    document = layout(catalog, "/unit2")
+@pytest.mark.parametrize("namespace", ["unit2", "/unit2", "/unit2/"])
+def test_a_namespaced_layout_points_at_the_unit_topics(catalog, namespace):
+    document = layout(catalog, namespace)
     paths = [p["value"] for panel in document["configById"].values() for p in panel.get("paths", [])]
     assert paths and all(
         p.startswith(f"/unit2/{topics.PLANT_FRAME}") or p.startswith(f"/unit2/{topics.SETPOINT}") for p in paths

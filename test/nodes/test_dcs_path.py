@@ -76,13 +76,17 @@ def assert_frames_from_one_scan(report: dict[str, Any], run_dir: Path) -> None:
         assert not mixed.size, f"frame {frame.sequence}: {mixed.size} good values from another scan"
 
 
-def assert_safe_at_the_plant(report: dict[str, Any], supervised_at_least: int) -> None:
+def assert_safe_at_the_plant(report: dict[str, Any], supervised_at_least: int, late_scans: int = 0) -> None:
+    """Moves within limits at the plant; every command the plant applied answers the scan it came
+    in; at most one command in flight per late scan, refused by its echo."""
     moves = applied_moves(report, CATALOG.max_move_per_tick)
     assert moves.size >= supervised_at_least, f"only {moves.size} scans supervised"
     assert moves.max() <= 1.0 + 1e-9, f"the plant moved {moves.max():.2f} move limits in one scan"
     answered = [s["command_answers_scan"] for s in report["scans"] if "command_answers_scan" in s]
     late = [i for i, ok in enumerate(answered) if not ok]
     assert not late, f"{len(late)} commands did not answer the scan they came in (first: command {late[0]})"
+    refused = [i for i, s in enumerate(report["scans"]) if "command_refused_stale" in s]
+    assert len(refused) <= late_scans, f"{len(refused)} commands answered an older scan (scans {refused})"
 
 
 def test_start_up_while_the_first_scan_trickles_in(model_file, tmp_path):
@@ -109,7 +113,10 @@ def test_a_tag_that_stops_for_four_scans(model_file, tmp_path, tag):
 def test_a_late_scan_gets_no_command_from_the_scan_before(model_file, tmp_path):
     report = drive(model_file, tmp_path / "run", "--wait-for-controller", "--late", "25", "--late", "40")
     assert_frames_from_one_scan(report, tmp_path / "run")
-    assert_safe_at_the_plant(report, supervised_at_least=TICKS - 10)
+    # a late scan can catch the bridge's answer to the scan before in flight: the echo refuses it
+    assert_safe_at_the_plant(report, supervised_at_least=TICKS - 10, late_scans=2)
+    refused = [i for i, s in enumerate(report["scans"]) if "command_refused_stale" in s]
+    assert all(i in (26, 41) for i in refused), refused  # only right after the late scans
 
 
 def test_the_audit_sees_the_plant_side_and_fails_a_lagging_plant(model_file, tmp_path):
