@@ -479,8 +479,8 @@ class OsqpController:
         solver = self._solver
         solver.update(q=q, l=lo, u=hi)
         solver.update_settings(rho=settings.rho)  # undo the previous tick's rho adaptation
-        # start at the move box's nearest point to "no move": when the box excludes holding (a value
-        # steered back into the validity region), a start outside it cost ADMM thousands of iterations
+        # start at the move box's nearest point to "no move" (holding lies outside the box when a
+        # value is steered back into the validity region), every tick the same way
         start = np.zeros(self._n_variables)
         n_u = self.builder.n_u
         start[:n_u] = np.clip(0.0, lo[:n_u], hi[:n_u])
