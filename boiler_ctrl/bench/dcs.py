@@ -100,6 +100,7 @@ def _one_run(models: Path, work: Path, ticks: int, seed: int, delay: float, max_
     moves = applied_moves(dcs, max_move)
     mixed = _frames_from_other_scans(dcs, work / "run")
     late = sum(not s["command_answers_scan"] for s in dcs["scans"] if "command_answers_scan" in s)
+    refused = sum("command_refused_stale" in s for s in dcs["scans"])  # in flight at a new scan, refused by echo
     audit = audit_run(work / "run")
     return {
         "seed": seed,
@@ -109,6 +110,7 @@ def _one_run(models: Path, work: Path, ticks: int, seed: int, delay: float, max_
         "largest_plant_move_moves": float(moves.max(initial=0.0)),
         "frames_with_values_from_another_scan": mixed,
         "commands_not_answering_their_scan": late,
+        "commands_refused_as_stale": refused,
         "in_phase": mixed == 0 and late == 0,
         "audit": audit.verdict,
         "audit_plant_side": audit.plant_side,
@@ -140,14 +142,15 @@ def _markdown(results: dict[str, Any], runs: int) -> str:
         f"{runs} runs of {results['ticks_per_run']} ticks; the DCS side starts 0-3 s after the controller, "
         "never waits for it, and trickles its tags in one by one.",
         "",
-        "| run | start delay (s) | ticks served | supervised | largest plant move (limits) | mixed frames | late commands | in phase | audit |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| run | start delay (s) | ticks served | supervised | largest plant move (limits) | mixed frames | late commands | refused as stale | in phase | audit |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for i, r in enumerate(results["runs"]):
         lines.append(
             f"| {i + 1} | {r['start_delay_s']:.2f} | {r['ticks_served']} | {r['ticks_supervised']} | "
             f"{r['largest_plant_move_moves']:.3f} | {r['frames_with_values_from_another_scan']} | "
-            f"{r['commands_not_answering_their_scan']} | {'yes' if r['in_phase'] else 'NO'} | {r['audit']} |"
+            f"{r['commands_not_answering_their_scan']} | {r['commands_refused_as_stale']} | "
+            f"{'yes' if r['in_phase'] else 'NO'} | {r['audit']} |"
         )
     lines += [
         "",

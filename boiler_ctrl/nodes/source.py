@@ -19,12 +19,13 @@ from typing import Any
 
 import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import CLOCK_QOS, TICK_QOS, catalog_of, declare_parameters
+from boiler_ctrl.nodes.common import CLOCK_QOS, OK, TICK_QOS, catalog_of, declare_parameters, diagnostics
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
 FAULT_KINDS = (
@@ -119,6 +120,7 @@ class FrameSource(Node):
         self.stats_file = self.params["stats_file"]
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)
         self.sequence = 0
         self.finished = False
@@ -197,6 +199,11 @@ class FrameSource(Node):
         if self.sequence == 0:
             self.first_sent_at = self.sent_at
         self.frame_pub.publish(msg)
+        self.diag_pub.publish(
+            diagnostics(
+                self, OK, "frames published", self.last_published_ns, frames=self.sequence + 1, timeouts=self.timeouts
+            )
+        )
         self.sequence += 1
         if self.stats_file and self.sequence % 10 == 0:
             Path(self.stats_file).write_text(json.dumps({"ticks": self.sequence, "running": True}))

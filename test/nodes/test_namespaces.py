@@ -9,13 +9,25 @@ import sys
 
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.audit.report import EXIT_VERIFIED
+from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.msgtypes import typestore_for
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.discovery import RANGE, discovery_settings
 
 DAYS = 0.3
+
+
+def recorded(run_dir, topic):  # type: ignore[no-untyped-def]
+    """The decoded messages on ``topic`` (any namespace) of a recording."""
+    out = []
+    for path in recording_files(run_dir):
+        scan = scan_mcap(path)
+        store = typestore_for(scan.definitions)
+        out += [store.deserialize_cdr(m.data, m.schema) for m in scan.messages if topics.relative(m.topic) == topic]
+    return out
 
 
 def _run(model_file, tmp_path, unit: str, seed: int, env: dict[str, str]) -> subprocess.Popen[str]:
@@ -45,6 +57,9 @@ def test_two_units_on_one_domain_do_not_cross(model_file, tmp_path):
         frames[unit] = record.frames
         report = audit_run(tmp_path / unit)
         assert report.exit_code == EXIT_VERIFIED, report.failures[:5]
+        # diagnostics: one status per node, named by its full name, the unit's own only
+        statuses = {s.name for d in recorded(tmp_path / unit, topics.DIAGNOSTICS) for s in d.status}
+        assert statuses == {f"/{unit}/{node}" for node in ("plant_sim", "predictor", "optimizer", "setpoint")}
     common = sorted(set(frames["unit1"]) & set(frames["unit2"]))
     assert common and any((frames["unit1"][s] != frames["unit2"][s]).any() for s in common)  # two plants
 
