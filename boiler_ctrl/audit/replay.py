@@ -27,7 +27,7 @@ from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION
 from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
-from boiler_ctrl.core.identification import IdentificationSolver, with_test_move
+from boiler_ctrl.core.identification import identification_controller, with_test_move
 from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, spread_from
 from boiler_ctrl.core.qp import OsqpController, QPBuilder, TickProblem, objective_value
 from boiler_ctrl.core.validation import FrameValidator, InputState
@@ -67,12 +67,8 @@ class Replay:
         """A controller as the optimizer node makes it at start-up (in mode IDENTIFY: with the
         region widened by the design's reach), without a wall-clock limit."""
         identity, gain = self.identity, self.predictor.affine.gain
-        if identify:
-            controller = IdentificationSolver(
-                identity.config, identity.catalog, gain, identity.model.validity
-            ).controller
-        else:
-            controller = OsqpController(identity.config, identity.catalog, gain, identity.model.validity)
+        make = identification_controller if identify else OsqpController
+        controller = make(identity.config, identity.catalog, gain, identity.model.validity)
         controller.update_settings(time_limit=NO_TIME_LIMIT_S)
         return controller
 

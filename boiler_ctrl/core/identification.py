@@ -87,6 +87,14 @@ def superimpose(
     return candidate, ""
 
 
+def identification_controller(
+    config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None
+) -> OsqpController:
+    """The controller's QP with the validity region widened by the design's reach."""
+    reach = config.identification.reach_moves * config.max_move_per_tick
+    return OsqpController(config, catalog, gain, widened(validity, catalog, reach) if validity else None)
+
+
 class IdentificationSolver:
     """The controller's QP for mode IDENTIFY: the region widened by the design's reach, and each
     accepted solution with the sequence's next test move superimposed (or dropped, with why).
@@ -97,11 +105,9 @@ class IdentificationSolver:
     def __init__(
         self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None
     ) -> None:
-        design = config.identification
-        region = widened(validity, catalog, design.reach_moves * config.max_move_per_tick) if validity else None
-        self.controller = OsqpController(config, catalog, gain, region)
+        self.controller = identification_controller(config, catalog, gain, validity)
         fixed = {row.group for row in self.controller.builder.sum_rows if row.equals_signal}
-        self.sequence = GbnSequence(catalog, design, fixed)
+        self.sequence = GbnSequence(catalog, config.identification, fixed)
         self.max_move = config.max_move_per_tick
         self.dropped = 0  # ticks whose test move was dropped
 

@@ -453,9 +453,7 @@ class OsqpController:
 
     def update_settings(self, **settings: float) -> None:
         self._solver.update_settings(**settings)
-        self._settings.update(
-            {"time_limit" if k == "time_limit" else k: v for k, v in settings.items() if k in self._settings}
-        )
+        self._settings.update({k: v for k, v in settings.items() if k in self._settings})  # for the rescaled pass
 
     @staticmethod
     def _certified_gap(result: Any, tolerance: float) -> float:

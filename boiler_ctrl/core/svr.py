@@ -55,10 +55,14 @@ class SvrProblem:
         self.reg[self.p, self.p] = 0.0  # the intercept is not regularised
         self._factors: dict[int, tuple[np.ndarray, bool]] = {}
 
-    def primal(self, theta: np.ndarray, y: np.ndarray, c: np.ndarray, eps: np.ndarray) -> np.ndarray:
-        """P per column at ``theta`` (p + 1, columns) for the columns' targets ``y`` (n, columns)."""
+    def primal(
+        self, theta: np.ndarray, y: np.ndarray, c: np.ndarray, eps: np.ndarray, fitted: np.ndarray | None = None
+    ) -> np.ndarray:
+        """P per column at ``theta`` (p + 1, columns) for the columns' targets ``y`` (n, columns);
+        ``fitted`` is ``A theta`` when the caller has it already."""
         w = theta[: self.p]
-        loss = np.maximum(np.abs(y - self.a @ theta) - eps, 0.0).sum(axis=0)
+        fitted = self.a @ theta if fitted is None else fitted
+        loss = np.maximum(np.abs(y - fitted) - eps, 0.0).sum(axis=0)
         return np.asarray(0.5 * np.sum(w * w, axis=0) + c * loss)
 
     def dual(self, alpha: np.ndarray, y: np.ndarray, eps: np.ndarray) -> np.ndarray:
@@ -125,7 +129,7 @@ class SvrProblem:
             if iteration % BALANCE_EVERY == 0:
                 u = self._balance(fitted, z, z_old, u, y, steps)
             if iteration % CHECK_EVERY == 0 or iteration == max_iter:
-                self._check(active, theta, u, y, c, eps, _rho(steps), best, iteration)
+                self._check(active, theta, fitted, u, y, c, eps, _rho(steps), best, iteration)
                 keep = best.gap[active] > tol
                 if not keep.all():
                     active, theta, z, u, y, c, eps, steps = (
@@ -155,10 +159,10 @@ class SvrProblem:
         steps += move
         return np.asarray(u / _rho(move))  # the scaled multiplier u = lambda / rho follows rho
 
-    def _check(self, active, theta, u, y, c, eps, rho, best, iteration) -> None:  # type: ignore[no-untyped-def]
+    def _check(self, active, theta, fitted, u, y, c, eps, rho, best, iteration) -> None:  # type: ignore[no-untyped-def]
         """The certified gap: the lowest primal seen (an upper bound on the optimum) against the
         dual at ADMM's multipliers made feasible (a lower bound)."""
-        primal = self.primal(theta, y, c, eps)
+        primal = self.primal(theta, y, c, eps, fitted)
         lower = self.dual(self.feasible_dual(-rho * u, c), y, eps)
         better = primal < best.primal[active]
         best.primal[active[better]], best.theta[:, active[better]] = primal[better], theta[:, better]

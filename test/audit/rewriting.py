@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from mcap.writer import CompressionType, Writer
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.hashing import sha256_json
@@ -38,6 +39,31 @@ def rewrite(
     if keep_metadata:
         shutil.copy(src / "metadata.yaml", dst / "metadata.yaml")
     return dst
+
+
+def write_mcap(
+    path: Path,
+    attachments: dict[str, bytes],
+    records: Iterable[tuple[str, str, str, int, bytes]],
+    compression: CompressionType = CompressionType.NONE,
+    library: str = "boiler_ctrl tests",
+) -> None:
+    """An MCAP written with the mcap library directly (not the project's recorder): ``records``
+    are (topic, schema name, message definition text, log time ns, CDR bytes)."""
+    with path.open("wb") as stream:
+        writer = Writer(stream, compression=compression)
+        writer.start(profile="ros2", library=library)
+        for name, data in attachments.items():
+            writer.add_attachment(0, 0, name, "application/json", data)
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        for i, (topic, schema, definition, log_time_ns, data) in enumerate(records):
+            if schema not in schemas:
+                schemas[schema] = writer.register_schema(schema, "ros2msg", definition.encode())
+            if topic not in channels:
+                channels[topic] = writer.register_channel(topic, "cdr", schemas[schema])
+            writer.add_message(channels[topic], log_time_ns, data, log_time_ns, i)
+        writer.finish()
 
 
 def edit(topic: str, nth: int, change: Callable[[Any], None]) -> Callable[[Messages], Messages]:

@@ -9,13 +9,13 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from mcap.writer import CompressionType, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import project_types, typestore
+from test.audit.rewriting import write_mcap
 
 OLD_DEFINITIONS = {
     topics.PLANT_FRAME_TYPE: """std_msgs/Header header
@@ -62,22 +62,14 @@ def test_a_recording_in_the_first_format_still_verifies(genuine, tmp_path):
     scan = scan_mcap(next(genuine.glob("*.mcap")))
     run = tmp_path / "run"
     run.mkdir()
-    with (run / "run.mcap").open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.NONE)
-        writer.start(profile="ros2", library="boiler_ctrl 0.1.0")
-        for name, data in scan.attachments.items():
-            writer.add_attachment(0, 0, name, "application/json", data)
-        schemas: dict[str, int] = {}
-        channels: dict[str, int] = {}
-        for i, m in enumerate(scan.messages):
-            schema, msg = _to_old(topics.relative(m.topic), m.schema, now.deserialize_cdr(m.data, m.schema), old)
-            if schema not in schemas:
-                text = old.generate_msgdef(schema, ros_version=2)[0]
-                schemas[schema] = writer.register_schema(schema, "ros2msg", text.encode())
-            if m.topic not in channels:
-                channels[m.topic] = writer.register_channel(m.topic, "cdr", schemas[schema])
-            writer.add_message(channels[m.topic], m.log_time_ns, old.serialize_cdr(msg, schema), m.log_time_ns, i)
-        writer.finish()
+
+    def in_old_format(m):  # type: ignore[no-untyped-def]
+        schema, msg = _to_old(topics.relative(m.topic), m.schema, now.deserialize_cdr(m.data, m.schema), old)
+        definition = old.generate_msgdef(schema, ros_version=2)[0]
+        return m.topic, schema, definition, m.log_time_ns, old.serialize_cdr(msg, schema)
+
+    records = (in_old_format(m) for m in scan.messages)
+    write_mcap(run / "run.mcap", scan.attachments, records, library="boiler_ctrl 0.1.0")
     metadata = yaml.safe_load((genuine / "metadata.yaml").read_text())
     for entry in metadata["rosbag2_bagfile_information"]["topics_with_message_count"]:
         if entry["topic_metadata"]["name"] == topics.MODE:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import pytest
 import yaml
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.core import topics
@@ -34,6 +34,7 @@ from test.audit.rewriting import (
     swap,
     values,
     widen_bounds,
+    write_mcap,
 )
 
 
@@ -165,22 +166,11 @@ def test_a_zstd_compressed_copy_verifies(genuine, tmp_path):
     run.mkdir()
     scan = scan_mcap(next(genuine.glob("*.mcap")))
     store = typestore()
-    with (run / "run.mcap").open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library="mcap compress")
-        for name, data in scan.attachments.items():
-            writer.add_attachment(0, 0, name, "application/json", data)
-        schemas: dict[str, int] = {}
-        channels: dict[str, int] = {}
-        for i, m in enumerate(scan.messages):
-            if m.schema not in schemas:
-                schemas[m.schema] = writer.register_schema(
-                    m.schema, "ros2msg", store.generate_msgdef(m.schema, ros_version=2)[0].encode()
-                )
-            if m.topic not in channels:
-                channels[m.topic] = writer.register_channel(m.topic, "cdr", schemas[m.schema])
-            writer.add_message(channels[m.topic], m.log_time_ns, m.data, m.log_time_ns, i)
-        writer.finish()
+    records = (
+        (m.topic, m.schema, store.generate_msgdef(m.schema, ros_version=2)[0], m.log_time_ns, m.data)
+        for m in scan.messages
+    )
+    write_mcap(run / "run.mcap", scan.attachments, records, CompressionType.ZSTD, "mcap compress")
     metadata = yaml.safe_load((genuine / "metadata.yaml").read_text())
     metadata["rosbag2_bagfile_information"]["relative_file_paths"] = ["run.mcap"]
     (run / "metadata.yaml").write_text(yaml.safe_dump(metadata))
