@@ -78,6 +78,12 @@ class DcsBridgeNode(Node):
         self.create_timer(TIMER_PERIOD_S, self._on_timer, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.dropped_commands = 0
         self.readback_state: tuple[int, bool] | None = None
+        self.stopped = False
+
+    def stop_frames(self) -> None:
+        """Assemble no more frames (the run is ending); commands answering frames already out are
+        still forwarded."""
+        self.stopped = True
 
     def _on_clock(self, msg: ClockMsg) -> None:
         self._emit(self.assembler.on_clock(stamp_ns(msg.clock), time.monotonic()))
@@ -92,6 +98,8 @@ class DcsBridgeNode(Node):
         self._emit(self.assembler.on_timer(now_ns(self), time.monotonic()))
 
     def _emit(self, frames: list[AssembledFrame]) -> None:
+        if self.stopped:
+            return
         for frame in frames:
             msg = frame_to_msg(self.catalog, frame.stamp_ns, self.sequence, frame.values, frame.quality, frame.age_s)
             self.frame_pub.publish(msg)

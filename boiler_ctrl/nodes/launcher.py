@@ -46,6 +46,10 @@ from boiler_ctrl.nodes.parameters import check_parameters
 from boiler_ctrl.nodes.sensor_replay import csv_parameters
 from boiler_ctrl.nodes.source import FrameSource
 
+SETTLE_TIMEOUT_S = 5.0  # a clean stop waits this long (wall) at most for the frames in flight
+PROCESS_SETTLE_S = 1.0  # --processes: between stopping the frames' source and the controller
+SOURCE_NODES = ("plant_sim", "sensor_replay", "dcs_bridge")
+
 
 @dataclass(frozen=True)
 class RunOptions:
@@ -333,9 +337,24 @@ def _spin(
         if options.ticks and setpoint.ticks >= options.ticks:
             break
         executor.spin_once(timeout_sec=0.1)
-    drain_until = time.monotonic() + 0.3  # let the last tick's messages reach the recorder
-    while rclpy.ok() and time.monotonic() < drain_until:
+    _stop_cleanly(executor, nodes, setpoint)
+
+
+def _stop_cleanly(executor: Any, nodes: list[Node], setpoint: Any) -> None:
+    """No frame goes in any more; the frames in flight are decided and every message is recorded
+    (or ``SETTLE_TIMEOUT_S`` passed, said in the log) before the graph is shut down."""
+    for node in nodes:
+        if hasattr(node, "stop_frames"):
+            node.stop_frames()
+    deadline = time.monotonic() + SETTLE_TIMEOUT_S
+    while rclpy.ok() and not setpoint.settled():
+        if time.monotonic() > deadline:
+            setpoint.get_logger().warning(
+                f"stopping after {SETTLE_TIMEOUT_S:.0f} s with the latest frame undecided or messages unrecorded"
+            )
+            break
         executor.spin_once(timeout_sec=0.02)
+    executor.spin_once(timeout_sec=0.02)  # the last diagnostics
 
 
 def _setpoint_of(nodes: list[Node]) -> Any:
@@ -436,14 +455,11 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
             time.sleep(0.1)
         failed = False
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in procs.values():
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        # the frames' side first, so the controller can decide and record what is in flight
+        sources = [p for name, p in procs.items() if name in SOURCE_NODES]
+        if _interrupt(sources):
+            time.sleep(PROCESS_SETTLE_S)
+        _interrupt([p for name, p in procs.items() if name not in SOURCE_NODES])
         for s, handler in previous.items():
             signal.signal(s, handler)
         report.wall_s = time.monotonic() - started
@@ -456,6 +472,19 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         if failed and new_recording and options.record is not None:
             discard_unused_recording(Path(options.record))
     return report
+
+
+def _interrupt(procs: list[subprocess.Popen[bytes]]) -> bool:
+    """SIGINT each running process and wait for it (killed after 10 s); True if any was running."""
+    running = [p for p in procs if p.poll() is None]
+    for proc in running:
+        proc.send_signal(signal.SIGINT)
+    for proc in procs:
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+    return bool(running)
 
 
 def _watch(

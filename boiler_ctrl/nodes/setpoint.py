@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,10 @@ class SetpointNode(LifecycleNode):
         self.readback: Readback | None = None
         self.published_mode: tuple[Mode, str] | None = None
         self.ticks, self.commands = self._served_before()
+        # what this node took in and sent out, and what its recorder has written, per relative topic
+        self.handled: Counter[str] = Counter()
+        self.recorded: Counter[str] = Counter()
+        self.latest_decided_ns = -1
         if self.autostart:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise BoilerCtrlError("setpoint: configure failed (see the log above)")
@@ -130,7 +135,11 @@ class SetpointNode(LifecycleNode):
                 full_name = self.resolve_topic_name(topic)
                 self.raw_subs.append(
                     self.create_subscription(
-                        msg_type, topic, lambda data, t=full_name, n=type_name: self._record(t, n, data), qos, raw=True
+                        msg_type,
+                        topic,
+                        lambda data, r=topic, t=full_name, n=type_name: self._record(r, t, n, data),
+                        qos,
+                        raw=True,
                     )
                 )
         return TransitionCallbackReturn.SUCCESS
@@ -170,12 +179,26 @@ class SetpointNode(LifecycleNode):
             self.recorder.close()
             self.recorder = None
 
+    def settled(self) -> bool:
+        """True when the latest frame has its decision and the recorder has written everything
+        this node took in or sent out (and a prediction for each solution): what a clean stop
+        waits for, once the source has stopped, before the recording closes."""
+        if self.recorder is None:
+            return True
+        return (
+            self.latest_decided_ns >= self.latest_frame_ns
+            and all(self.recorded[topic] >= count for topic, count in self.handled.items())
+            and self.recorded[topics.PREDICTION] >= self.recorded[topics.SOLUTION]
+        )
+
     # --- callbacks ---------------------------------------------------------------------------
-    def _record(self, topic: str, type_name: str, data: bytes) -> None:
+    def _record(self, relative: str, topic: str, type_name: str, data: bytes) -> None:
         if self.recorder is not None:
             self.recorder.write(topic, type_name, now_ns(self), data)
+            self.recorded[relative] += 1
 
     def on_frame(self, msg: PlantFrame) -> None:
+        self.handled[topics.PLANT_FRAME] += 1
         try:
             frame = msg_to_frame(self.catalog, msg)
         except BoilerCtrlError:
@@ -202,6 +225,7 @@ class SetpointNode(LifecycleNode):
 
     def on_solution(self, msg: Solution) -> None:
         self.last_solution_ns = now_ns(self)
+        self.handled[topics.SOLUTION] += 1
         if not self.active or self.gate is None:
             return
         source = stamp_ns(msg.source_stamp)
@@ -226,7 +250,10 @@ class SetpointNode(LifecycleNode):
         if decision.publish:
             self.command_pub.publish(out)
             self.commands += 1
+            self.handled[topics.SETPOINT] += 1
         self.decision_pub.publish(out)
+        self.handled[topics.DECISION] += 1
+        self.latest_decided_ns = max(self.latest_decided_ns, source)
         self._publish_diagnostics(decision.publish, decision.reason, decision.heartbeat, msg, now)
         self.ticks += 1
         if self.recorder is not None:

@@ -124,6 +124,7 @@ class FrameSource(Node):
         self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)
         self.sequence = 0
         self.finished = False
+        self.stopped = False  # stop_frames(): the run is ending, no frame goes out any more
         self.pending_ns: int | None = None
         self.sent_at = 0.0
         self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
@@ -154,6 +155,11 @@ class FrameSource(Node):
         """``(stamp_ns, values, quality)`` of the next frame, or None when there are no more."""
         raise NotImplementedError
 
+    def stop_frames(self) -> None:
+        """Publish no more frames: the first step of a clean stop, so that what is in flight can be
+        decided and recorded before the recording closes."""
+        self.stopped = True
+
     def _on_timer(self) -> None:
         if self.finished:
             return
@@ -180,6 +186,8 @@ class FrameSource(Node):
                 self._publish_next()
 
     def _publish_next(self) -> None:
+        if self.stopped:
+            return
         item = self.next_frame()
         if item is None:
             self.finished = True

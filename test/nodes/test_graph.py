@@ -100,6 +100,7 @@ def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
     record = read_run(run_dir, catalog)
     assert len(record.frames) > 5
     assert np.all(np.isfinite(np.array(list(record.frames.values()))))
+    assert set(record.frames) == set(record.decisions)  # the frame in flight at Ctrl-C was decided
 
 
 def test_nothing_at_run_time_imports_scikit_learn(model_file, tmp_path):
@@ -202,3 +203,18 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
     finally:
         shutdown_graph(nodes)
         rclpy.try_shutdown()
+
+
+def test_a_run_stopped_after_n_ticks_stops_there_with_every_frame_decided(catalog, model_file, tmp_path):
+    """``--ticks N`` ends the run at N: no more frames go into the graph once it stops, and the
+    frames already in flight are decided and recorded before the recording closes."""
+    from boiler_ctrl.audit import audit_run
+
+    report = run_in_process(
+        RunOptions(source="sim", models=model_file, days=1.0, seed=3, record=tmp_path / "run", mode="ON", ticks=10)
+    )
+    assert 10 <= report.ticks <= 11, f"{report.ticks} ticks served for --ticks 10"
+    record = read_run(tmp_path / "run", catalog)
+    assert set(record.frames) == set(record.decisions)
+    audit = audit_run(tmp_path / "run")
+    assert audit.verdict == "VERIFIED", audit.failures[:5]
