@@ -1,0 +1,206 @@
+"""Re-identification from the controller's own recordings: a validity region that grows only by a
+bounded step, and only where the compensated prediction errors stayed small.
+
+A retrained model's data region (where the merged history and recordings went) is only a
+proposal. Each side of each controllable's range, and of each controllable group's sum, may move
+outwards by at most ``max_step_fraction`` of the previous span per re-identification, and only
+when the recordings hold at least ``min_ticks`` ticks beyond that side whose compensated
+prediction errors were no worse than ``max_error_ratio`` times those of the ticks inside the
+previous region. A side that does not qualify keeps its previous limit; a side the data no longer
+reaches shrinks freely (that only makes the controller more careful). Every side's decision is
+kept with its reason, for the model's provenance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.model import ValidityRegion
+
+
+@dataclass(frozen=True)
+class GrowthPolicy:
+    max_step_fraction: float = 0.1  # of the previous span, per side, per re-identification
+    max_error_ratio: float = 1.5  # error RMS beyond a side / inside the previous region
+    min_ticks: int = 20  # ticks beyond a side needed as evidence
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.max_step_fraction <= 1.0 and self.max_error_ratio > 0 and self.min_ticks >= 1):
+            raise DataError(
+                "region growth: max step fraction must be in [0, 1], the error ratio above 0 and min ticks at least 1"
+            )
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """The recordings' ticks: the controllables as applied and the compensated prediction error.
+
+    ``u`` (ticks, controllables) in units; ``error`` (ticks,) the RMS over targets of the
+    compensated one-tick prediction error, each target's in units of its validation RMS.
+    """
+
+    u: np.ndarray
+    error: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.u.ndim != 2 or self.error.shape != (self.u.shape[0],):
+            raise DataError(f"region evidence: u {self.u.shape} and error {self.error.shape} do not match")
+
+
+class Verdict(Enum):
+    GREW = "grew"  # moved outwards, by the data's reach or the step, whichever is smaller
+    HELD = "held"  # the data went beyond, the evidence did not allow it
+    SHRANK = "shrank"  # the data no longer reaches the previous limit
+    SAME = "same"
+
+
+@dataclass(frozen=True)
+class SideDecision:
+    name: str  # a controllable, or "sum of GROUP"
+    side: str  # "low" or "high"
+    previous: float
+    proposed: float
+    granted: float
+    ticks_beyond: int
+    error_ratio: float  # nan without ticks beyond
+    verdict: Verdict
+    reason: str
+
+    def document(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "side": self.side,
+            "previous": self.previous,
+            "proposed": self.proposed,
+            "granted": self.granted,
+            "ticks_beyond": self.ticks_beyond,
+            "error_ratio": None if np.isnan(self.error_ratio) else self.error_ratio,
+            "verdict": self.verdict.value,
+            "reason": self.reason,
+        }
+
+
+def _rms(values: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
+
+
+def compensated_errors(
+    gain: np.ndarray, offset: np.ndarray, u_next: np.ndarray, y_next: np.ndarray, scale: np.ndarray
+) -> np.ndarray:
+    """Per tick, the RMS over targets of ``(y_next - (gain @ u_next + offset)) / scale``.
+
+    ``gain`` (ticks, targets, controllables), ``offset`` (ticks, targets): each tick's recorded
+    affine prediction; ``u_next`` (ticks, controllables) and ``y_next`` (ticks, targets): what the
+    next frame showed; ``scale`` (targets,): each target's validation RMS. Returns (ticks,).
+    """
+    predicted = np.einsum("tkc,tc->tk", gain, u_next) + offset
+    return np.asarray(np.sqrt(np.mean(((y_next - predicted) / scale) ** 2, axis=1)))
+
+
+@dataclass(frozen=True)
+class _Side:
+    """One side's limits and the recorded ticks beyond its previous limit."""
+
+    name: str
+    side: str  # "low" or "high"
+    previous: float
+    proposed: float
+    span: float  # the previous range's width
+    ticks: int
+    error_ratio: float  # nan without ticks beyond
+
+    def decide(self, policy: GrowthPolicy) -> SideDecision:
+        outward = self.proposed < self.previous if self.side == "low" else self.proposed > self.previous
+        if not outward:
+            verdict = Verdict.SAME if self.proposed == self.previous else Verdict.SHRANK
+            return self._decision(self.proposed, verdict, "the data reach no further")
+        if self.ticks < policy.min_ticks:
+            return self._decision(
+                self.previous, Verdict.HELD, f"{self.ticks} ticks beyond in the recordings, {policy.min_ticks} needed"
+            )
+        if not self.error_ratio <= policy.max_error_ratio:
+            reason = f"errors beyond {self.error_ratio:.2f} x those inside, at most {policy.max_error_ratio:g} allowed"
+            return self._decision(self.previous, Verdict.HELD, reason)
+        step = policy.max_step_fraction * self.span
+        if self.side == "low":
+            granted = max(self.proposed, self.previous - step)
+        else:
+            granted = min(self.proposed, self.previous + step)
+        bounded = "by the step" if granted != self.proposed else "to the data"
+        reason = f"{self.ticks} ticks beyond, errors {self.error_ratio:.2f} x those inside; grown {bounded}"
+        return self._decision(granted, Verdict.GREW, reason)
+
+    def _decision(self, granted: float, verdict: Verdict, reason: str) -> SideDecision:
+        return SideDecision(
+            self.name, self.side, self.previous, self.proposed, granted, self.ticks, self.error_ratio, verdict, reason
+        )
+
+
+def _range(
+    name: str,
+    previous: tuple[float, float],
+    proposed: tuple[float, float],
+    values: np.ndarray,
+    errors: Callable[[np.ndarray], float],
+) -> tuple[_Side, _Side]:
+    """Both sides of one range; ``errors(mask)`` is the error ratio of the ticks in ``mask``."""
+    span = previous[1] - previous[0]
+    below, above = values < previous[0], values > previous[1]
+    return (
+        _Side(name, "low", previous[0], proposed[0], span, int(below.sum()), errors(below)),
+        _Side(name, "high", previous[1], proposed[1], span, int(above.sum()), errors(above)),
+    )
+
+
+def grown_region(
+    previous: ValidityRegion, proposed: ValidityRegion, evidence: Evidence, catalog: Catalog, policy: GrowthPolicy
+) -> tuple[ValidityRegion, tuple[SideDecision, ...]]:
+    """The region the new model may use, and every side's decision. Raises DataError when the
+    evidence has no tick inside the previous region to compare with."""
+    u = evidence.u
+    inside = np.all((u >= previous.lower) & (u <= previous.upper), axis=1)
+    inside_rms = _rms(evidence.error[inside])
+    if not inside.any() or not inside_rms > 0:
+        raise DataError("region growth: no recorded tick inside the previous region to compare the errors with")
+
+    def errors(mask: np.ndarray) -> float:
+        return _rms(evidence.error[mask]) / inside_rms if mask.any() else float("nan")
+
+    def limits(region: ValidityRegion, i: int) -> tuple[float, float]:
+        return float(region.lower[i]), float(region.upper[i])
+
+    ranges = [
+        _range(name, limits(previous, i), limits(proposed, i), u[:, i], errors)
+        for i, name in enumerate(catalog.controllables)
+    ]
+    groups = [g for g in catalog.groups.values() if g.role is Role.CONTROLLABLE and g.name in previous.group_sums]
+    for g in groups:
+        total = u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1)
+        ranges.append(
+            _range(f"sum of {g.name}", previous.group_sums[g.name], proposed.group_sums[g.name], total, errors)
+        )
+    decisions = []
+    for low_side, high_side in ranges:
+        low, high = low_side.decide(policy), high_side.decide(policy)
+        # a range the data left entirely on one side would invert: it keeps its previous limits
+        decisions.append((_kept(low), _kept(high)) if low.granted > high.granted else (low, high))
+    n = len(catalog.controllables)
+    region = ValidityRegion(
+        lower=np.array([low.granted for low, _ in decisions[:n]]),
+        upper=np.array([high.granted for _, high in decisions[:n]]),
+        group_sums={g.name: (low.granted, high.granted) for g, (low, high) in zip(groups, decisions[n:], strict=True)},
+    )
+    return region, tuple(d for pair in decisions for d in pair)
+
+
+def _kept(decision: SideDecision) -> SideDecision:
+    return replace(
+        decision, granted=decision.previous, verdict=Verdict.HELD, reason="the data moved past the whole previous range"
+    )
