@@ -3,20 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from boiler_ctrl.commands.common import add_history_source, history_of
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import Catalog, load_catalog
-from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.errors import ConfigError, DataError
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
-from boiler_ctrl.core.model import LinearModelSet, save_model
+from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
+from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, compensated_errors, grown_region
 from boiler_ctrl.core.training import (
     DEFAULT_LAGS,
     check_interval,
@@ -26,6 +31,8 @@ from boiler_ctrl.core.training import (
     search_steps,
     split_rows,
 )
+from boiler_ctrl.io.recording import recording_files
+from boiler_ctrl.io.run_reader import RunRecord, prediction_pairs, read_run
 from boiler_ctrl.io.staging import complete_or_nothing
 
 VALIDATION_FRACTION = 0.15
@@ -53,6 +60,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="store_true",
         help="fail (exit 2, no model written) when a target's model does not beat persistence",
     )
+    retrain = train.add_argument_group(
+        "re-identification",
+        "learn from the controller's own recordings too; with --previous, the validity region may grow beyond the "
+        "previous model's only by a bounded step per side, and only where the recorded compensated prediction errors "
+        "beyond it stayed small",
+    )
+    retrain.add_argument("--recording", action="append", default=[], help="a controller recording (run directory)")
+    retrain.add_argument("--previous", help="the model in force: its region is the start for the bounded growth")
+    retrain.add_argument(
+        "--max-region-step", type=float, default=GrowthPolicy.max_step_fraction, help="of the previous span, per side"
+    )
+    retrain.add_argument(
+        "--max-error-ratio",
+        type=float,
+        default=GrowthPolicy.max_error_ratio,
+        help="compensated error RMS beyond a side / inside the previous region, at most",
+    )
+    retrain.add_argument(
+        "--min-evidence-ticks", type=int, default=GrowthPolicy.min_ticks, help="recorded ticks beyond a side needed"
+    )
     train.add_argument(
         "--resample",
         action="store_true",
@@ -64,6 +91,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def handle(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
     history = history_of(args, catalog)
+    update = None
+    if args.previous or args.recording:
+        update = RegionUpdate(
+            recordings=tuple(Path(r) for r in args.recording),
+            previous=load_model(args.previous, catalog) if args.previous else None,
+            policy=GrowthPolicy(args.max_region_step, args.max_error_ratio, args.min_evidence_ticks),
+        )
     train_and_save(
         history,
         catalog,
@@ -74,8 +108,65 @@ def handle(args: argparse.Namespace) -> int:
         report=Path(args.report) if args.report else None,
         require_beat_persistence=args.require_beat_persistence,
         allow_resample=args.resample,
+        update=update,
     )
     return 0
+
+
+@dataclass(frozen=True)
+class RegionUpdate:
+    """Re-identification: the controller's recordings to learn from too and, with ``previous``,
+    the model whose region grows by the policy."""
+
+    recordings: tuple[Path, ...]
+    previous: LinearModelSet | None
+    policy: GrowthPolicy
+
+    def __post_init__(self) -> None:
+        if self.previous is not None and not self.recordings:
+            raise ConfigError("--previous needs --recording: the region grows only on recorded evidence")
+
+    def merged(self, history: PlantHistory, catalog: Catalog) -> tuple[PlantHistory, list[RunRecord], list[Any]]:
+        """The history with every recording's frames (a stamp in both: the history's row), the
+        records, and what each recording was (files and their SHA-256, frames)."""
+        records = [read_run(run, catalog) for run in self.recordings]
+        stamps = [history.stamps_ns, *(r.frame_stamps() for r in records)]
+        values = [history.values, *(np.array([r.frames[int(t)] for t in r.frame_stamps()]) for r in records)]
+        merged = PlantHistory.from_unsorted(
+            catalog.names,
+            np.concatenate(stamps),
+            np.vstack([v.reshape(-1, len(catalog.names)) for v in values]),
+            source=f"{history.provenance.source if history.provenance else 'history'} + {len(records)} recordings",
+        )
+        described = [
+            {
+                "run": str(run),
+                "frames": len(record.frames),
+                "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in recording_files(run)},
+                "models_in_force": sorted({info.model_sha256 for info in record.run_info}),
+            }
+            for run, record in zip(self.recordings, records, strict=True)
+        ]
+        return merged, records, described
+
+    def region(
+        self, model: LinearModelSet, records: list[RunRecord], catalog: Catalog
+    ) -> tuple[ValidityRegion, dict[str, Any]]:
+        """The region the retrained model may use, and the decisions for its provenance."""
+        if self.previous is None:
+            return model.validity, {"rule": "the data's region (no --previous)"}
+        parts = [prediction_pairs(r, catalog) for r in records]
+        gain, offset, u_next, y_next = (np.concatenate([p[k] for p in parts]) for k in range(4))
+        scale = np.sqrt([fit.validation_mse for fit in self.previous.fits])
+        evidence = Evidence(u_next, compensated_errors(gain, offset, u_next, y_next, scale))
+        grown, decisions = grown_region(self.previous.validity, model.validity, evidence, catalog, self.policy)
+        return grown, {
+            "rule": "bounded growth from the previous model's region",
+            "previous_model_sha256": self.previous.sha256,
+            "policy": asdict(self.policy),
+            "evidence_ticks": int(evidence.error.size),
+            "sides": [d.document() for d in decisions if d.verdict is not Verdict.SAME],
+        }
 
 
 def train_and_save(
@@ -89,6 +180,7 @@ def train_and_save(
     report: Path | None = None,
     require_beat_persistence: bool = False,
     allow_resample: bool = False,
+    update: RegionUpdate | None = None,
 ) -> LinearModelSet:
     """Check the data's interval against the tick (or resample), search on a chronological split,
     refit on all the history, print the fit table and the row accounting, write ``report`` and
@@ -107,6 +199,10 @@ def train_and_save(
         history = PlantHistory(
             history.names, history.stamps_ns, history.values, Provenance(f"{source} resampled", len(history), {})
         )
+    records: list[RunRecord] = []
+    recordings: list[Any] = []
+    if update is not None:
+        history, records, recordings = update.merged(history, catalog)
     check_interval(history, catalog)
     span_s = (int(history.stamps_ns[-1]) - int(history.stamps_ns[0])) / 1e9
     print(
@@ -125,6 +221,12 @@ def train_and_save(
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
     all_rows = split_rows(history, [1.0])[0]
     model = fit_models(history, catalog, search, data_type, all_rows, source=source, resampled_from=resampled_from)
+    if update is not None:
+        region, decided = update.region(model, records, catalog)
+        model = replace(
+            model, validity=region, training={**model.training, "recordings": recordings, "region": decided}
+        )
+        print(format_region(decided))
     elapsed_s = time.perf_counter() - started
     print(format_fit_table(model))
     print(format_rows(model.training["rows"], resampled_from))
@@ -202,6 +304,16 @@ def format_fit_table(model: LinearModelSet) -> str:
         lines.append(
             f"| {name} | {fit.c:g} | {fit.epsilon:g} | {fit.validation_mse:.4g} | {fit.validation_mape_pct:.3f} | "
             f"{fit.persistence_mse:.4g} | {fit.ridge_mse:.4g} | {'yes' if fit.beats_persistence else 'NO'} |"
+        )
+    return "\n".join(lines)
+
+
+def format_region(decided: dict[str, Any]) -> str:
+    lines = [f"validity region: {decided['rule']}"]
+    for side in decided.get("sides", []):
+        lines.append(
+            f"  {side['name']} {side['side']}: {side['verdict']} {side['previous']:.4g} -> {side['granted']:.4g} "
+            f"(data {side['proposed']:.4g}): {side['reason']}"
         )
     return "\n".join(lines)
 

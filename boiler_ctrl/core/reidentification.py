@@ -5,15 +5,14 @@ A retrained model's data region (where the merged history and recordings went) i
 proposal. Each side of each controllable's range, and of each controllable group's sum, may move
 outwards by at most ``max_step_fraction`` of the previous span per re-identification, and only
 when the recordings hold at least ``min_ticks`` ticks beyond that side whose compensated
-prediction errors were no worse than ``max_error_ratio`` times those of the ticks inside the
-previous region. A side that does not qualify keeps its previous limit; a side the data no longer
+prediction errors were no worse than ``max_error_ratio`` times those of the ticks where that
+range's value was inside its previous limits. A side that does not qualify keeps its previous limit; a side the data no longer
 reaches shrinks freely (that only makes the controller more careful). Every side's decision is
 kept with its reason, for the model's provenance.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from enum import Enum
 from typing import Any
@@ -28,7 +27,7 @@ from boiler_ctrl.core.model import ValidityRegion
 @dataclass(frozen=True)
 class GrowthPolicy:
     max_step_fraction: float = 0.1  # of the previous span, per side, per re-identification
-    max_error_ratio: float = 1.5  # error RMS beyond a side / inside the previous region
+    max_error_ratio: float = 1.5  # error RMS beyond a side / inside the previous range
     min_ticks: int = 20  # ticks beyond a side needed as evidence
 
     def __post_init__(self) -> None:
@@ -125,6 +124,8 @@ class _Side:
             return self._decision(
                 self.previous, Verdict.HELD, f"{self.ticks} ticks beyond in the recordings, {policy.min_ticks} needed"
             )
+        if np.isnan(self.error_ratio):
+            return self._decision(self.previous, Verdict.HELD, "no tick inside the previous range to compare with")
         if not self.error_ratio <= policy.max_error_ratio:
             reason = f"errors beyond {self.error_ratio:.2f} x those inside, at most {policy.max_error_ratio:g} allowed"
             return self._decision(self.previous, Verdict.HELD, reason)
@@ -144,47 +145,40 @@ class _Side:
 
 
 def _range(
-    name: str,
-    previous: tuple[float, float],
-    proposed: tuple[float, float],
-    values: np.ndarray,
-    errors: Callable[[np.ndarray], float],
+    name: str, previous: tuple[float, float], proposed: tuple[float, float], values: np.ndarray, error: np.ndarray
 ) -> tuple[_Side, _Side]:
-    """Both sides of one range; ``errors(mask)`` is the error ratio of the ticks in ``mask``."""
+    """Both sides of one range; the errors beyond a side are compared with those of the ticks
+    where this range's value was inside its previous limits."""
     span = previous[1] - previous[0]
     below, above = values < previous[0], values > previous[1]
+    inside_rms = _rms(error[~below & ~above])
+
+    def ratio(mask: np.ndarray) -> float:
+        return _rms(error[mask]) / inside_rms if mask.any() and inside_rms > 0 else float("nan")
+
     return (
-        _Side(name, "low", previous[0], proposed[0], span, int(below.sum()), errors(below)),
-        _Side(name, "high", previous[1], proposed[1], span, int(above.sum()), errors(above)),
+        _Side(name, "low", previous[0], proposed[0], span, int(below.sum()), ratio(below)),
+        _Side(name, "high", previous[1], proposed[1], span, int(above.sum()), ratio(above)),
     )
 
 
 def grown_region(
     previous: ValidityRegion, proposed: ValidityRegion, evidence: Evidence, catalog: Catalog, policy: GrowthPolicy
 ) -> tuple[ValidityRegion, tuple[SideDecision, ...]]:
-    """The region the new model may use, and every side's decision. Raises DataError when the
-    evidence has no tick inside the previous region to compare with."""
-    u = evidence.u
-    inside = np.all((u >= previous.lower) & (u <= previous.upper), axis=1)
-    inside_rms = _rms(evidence.error[inside])
-    if not inside.any() or not inside_rms > 0:
-        raise DataError("region growth: no recorded tick inside the previous region to compare the errors with")
-
-    def errors(mask: np.ndarray) -> float:
-        return _rms(evidence.error[mask]) / inside_rms if mask.any() else float("nan")
-
-    def limits(region: ValidityRegion, i: int) -> tuple[float, float]:
-        return float(region.lower[i]), float(region.upper[i])
-
+    """The region the new model may use, and every side's decision. Raises DataError without
+    any recorded tick to judge by."""
+    u, error = evidence.u, evidence.error
+    if not error.size:
+        raise DataError("region growth: the recordings hold no valid prediction followed by its frame")
     ranges = [
-        _range(name, limits(previous, i), limits(proposed, i), u[:, i], errors)
+        _range(name, (float(previous.lower[i]), float(previous.upper[i])), _limits(proposed, i), u[:, i], error)
         for i, name in enumerate(catalog.controllables)
     ]
     groups = [g for g in catalog.groups.values() if g.role is Role.CONTROLLABLE and g.name in previous.group_sums]
     for g in groups:
         total = u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1)
         ranges.append(
-            _range(f"sum of {g.name}", previous.group_sums[g.name], proposed.group_sums[g.name], total, errors)
+            _range(f"sum of {g.name}", previous.group_sums[g.name], proposed.group_sums[g.name], total, error)
         )
     decisions = []
     for low_side, high_side in ranges:
@@ -198,6 +192,10 @@ def grown_region(
         group_sums={g.name: (low.granted, high.granted) for g, (low, high) in zip(groups, decisions[n:], strict=True)},
     )
     return region, tuple(d for pair in decisions for d in pair)
+
+
+def _limits(region: ValidityRegion, i: int) -> tuple[float, float]:
+    return float(region.lower[i]), float(region.upper[i])
 
 
 def _kept(decision: SideDecision) -> SideDecision:

@@ -66,3 +66,26 @@ def _store(record: RunRecord, catalog: Catalog, topic: str, msg: Any) -> None:
         record.commands[_ns(msg.source_stamp)] = np.asarray(msg.values, dtype=float)
     elif topic == topics.RUN_INFO:
         record.run_info.append(msg)
+
+
+def prediction_pairs(record: RunRecord, catalog: Catalog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Each valid recorded prediction with the frame one tick after it (within half a tick):
+    ``gain`` (n, targets, controllables), ``offset`` (n, targets), and that frame's controllables
+    ``u_next`` (n, controllables) and targets ``y_next`` (n, targets), in units."""
+    u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+    stamps = record.frame_stamps()
+    tick_ns, rows = int(catalog.tick_s * NS_PER_S), []
+    for stamp, msg in sorted(record.predictions.items()):
+        if not msg.valid or tuple(msg.target_names) != catalog.targets:
+            continue
+        k = int(np.searchsorted(stamps, stamp + tick_ns - tick_ns // 2))
+        if k >= stamps.size or abs(int(stamps[k]) - stamp - tick_ns) > tick_ns // 2:
+            continue
+        nxt = record.frames[int(stamps[k])]
+        gain = np.asarray(msg.gain, dtype=float).reshape(len(catalog.targets), len(catalog.controllables))
+        rows.append((gain, np.asarray(msg.offset, dtype=float), nxt[u_cols], nxt[y_cols]))
+    if not rows:
+        shape = (len(catalog.targets), len(catalog.controllables))
+        return np.zeros((0, *shape)), np.zeros((0, shape[0])), np.zeros((0, shape[1])), np.zeros((0, shape[0]))
+    gains, offsets, u_next, y_next = (np.array(part) for part in zip(*rows, strict=True))
+    return gains, offsets, u_next, y_next

@@ -82,11 +82,19 @@ def test_too_few_ticks_beyond_are_no_evidence_and_a_shrinking_side_is_free(small
     assert decision(decisions, small_catalog.controllables[0], "low").verdict is Verdict.SHRANK
 
 
-def test_no_tick_inside_the_previous_region_is_refused(small_catalog):
+def test_without_ticks_inside_to_compare_with_nothing_grows_and_without_ticks_it_is_refused(small_catalog):
     n = len(small_catalog.controllables)
     far = Evidence(np.full((30, n), 50.0), np.ones(30))
-    with pytest.raises(DataError, match="no recorded tick inside"):
-        grown_region(region(small_catalog, 10, 20), region(small_catalog, 10, 60), far, small_catalog, GrowthPolicy())
+    grown, decisions = grown_region(
+        region(small_catalog, 10, 20), region(small_catalog, 10, 60), far, small_catalog, GrowthPolicy()
+    )
+    assert np.all(grown.upper == 20.0)
+    assert all("no tick inside" in d.reason for d in decisions if d.side == "high")
+    with pytest.raises(DataError, match="no valid prediction"):
+        grown_region(
+            region(small_catalog, 10, 20), region(small_catalog, 10, 60), Evidence(np.zeros((0, n)), np.zeros(0)),
+            small_catalog, GrowthPolicy(),
+        )  # fmt: skip
 
 
 def test_compensated_errors_are_scaled_per_target():

@@ -1,0 +1,70 @@
+"""Re-identification through ``train``: history and the controller's own recording of an
+identification run; the region grows from the previous model's by at most the step per side,
+every side's decision and the data it came from are in the new model's provenance."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from boiler_ctrl.commands.cli import main as cli
+from boiler_ctrl.core.catalog import Role, load_catalog
+from boiler_ctrl.core.model import load_model
+from boiler_ctrl.io.bag import write_history_bag
+from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+from boiler_ctrl.twin.plant import TwinParams
+from boiler_ctrl.twin.simulate import simulate_history
+
+STEP = 0.1
+
+
+@pytest.fixture(scope="module")
+def retrained(model_file, tmp_path_factory):  # type: ignore[no-untyped-def]
+    catalog = load_catalog()
+    root = tmp_path_factory.mktemp("retrain")
+    # the history ends before the recording begins, as on a plant
+    before = TwinParams(start_ns=TwinParams().start_ns - 11 * 86_400 * 10**9)
+    bag = write_history_bag(root / "history", simulate_history(catalog, 10, seed=31, params=before))
+    run = root / "identify"
+    run_in_process(RunOptions(source="sim", models=model_file, days=1.5, seed=21, record=run, mode="IDENTIFY"))
+    out = root / "model2.json"
+    args = ["train", "--bag", str(bag), "--recording", str(run), "--previous", str(model_file), "--out", str(out)]
+    assert cli([*args, "--lags", "2", "--max-region-step", str(STEP)]) == 0
+    return catalog, load_model(model_file), load_model(out), run
+
+
+def test_the_region_grows_by_at_most_the_step_on_each_side(retrained):
+    catalog, previous, model, _ = retrained
+    old, new = previous.validity, model.validity
+    span = old.upper - old.lower
+    assert np.all(new.lower >= old.lower - STEP * span - 1e-9)
+    assert np.all(new.upper <= old.upper + STEP * span + 1e-9)
+    for g in catalog.groups.values():
+        if g.role is Role.CONTROLLABLE:
+            (lo, hi), (new_lo, new_hi) = old.group_sums[g.name], new.group_sums[g.name]
+            assert new_lo >= lo - STEP * (hi - lo) - 1e-9 and new_hi <= hi + STEP * (hi - lo) + 1e-9
+
+
+def test_the_new_model_says_which_data_which_model_and_why_each_side_moved(retrained):
+    _, previous, model, _ = retrained
+    region = model.training["region"]
+    assert region["previous_model_sha256"] == previous.sha256
+    assert region["evidence_ticks"] > 200
+    assert region["sides"], "the identification run went beyond the region somewhere"
+    assert all(s["verdict"] in ("grew", "held", "shrank") and s["reason"] for s in region["sides"])
+    assert any(s["ticks_beyond"] > 0 for s in region["sides"])
+    (recording,) = model.training["recordings"]
+    assert recording["models_in_force"] == [previous.sha256]
+    assert all(len(sha) == 64 for sha in recording["files"].values()) and recording["frames"] >= 300
+    json.dumps(model.training)  # the provenance is plain JSON
+
+
+def test_previous_without_a_recording_is_refused(model_file, tmp_path, capsys):
+    catalog = load_catalog()
+    bag = write_history_bag(tmp_path / "history", simulate_history(catalog, 1, seed=5))
+    code = cli(["train", "--bag", str(bag), "--previous", str(model_file), "--out", str(tmp_path / "m.json")])
+    assert code == 2
+    assert "--previous needs --recording" in capsys.readouterr().err
+    assert not (tmp_path / "m.json").exists()
