@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -101,3 +102,40 @@ def model_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("model") / "model.json"
     save_model(model, path)
     return path
+
+
+@dataclass(frozen=True)
+class Reidentified:
+    """A model's life on the twin: trained on 10 days of history (``model_file``), a day of
+    identification recorded with it, a model re-identified from both with a bounded step, and
+    a run with that model recorded after."""
+
+    catalog: Catalog
+    previous: Any  # LinearModelSet
+    model: Any
+    model_path: Path
+    identify_run: Path
+    next_run: Path
+    step: float
+
+
+@pytest.fixture(scope="session")
+def reidentified(model_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Reidentified:
+    from boiler_ctrl.commands.cli import main as cli
+    from boiler_ctrl.core.model import load_model
+    from boiler_ctrl.io.bag import write_history_bag
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+    from boiler_ctrl.twin.simulate import simulate_history
+
+    catalog, step = load_catalog(), 0.1
+    root = tmp_path_factory.mktemp("reidentified")
+    bag = write_history_bag(root / "history", simulate_history(catalog, 10, seed=31))  # model_file's history
+    identify = root / "identify"
+    options = RunOptions(source="sim", models=model_file, days=1.5, seed=21, record=identify, mode="IDENTIFY")
+    run_in_process(replace(options, start_day=12.0))
+    out = root / "model2.json"
+    args = ["train", "--bag", str(bag), "--recording", str(identify), "--previous", str(model_file), "--out", str(out)]
+    assert cli([*args, "--lags", "2", "--max-region-step", str(step)]) == 0
+    after = root / "after"
+    run_in_process(replace(options, models=out, days=0.3, mode="ON", record=after, start_day=14.0))
+    return Reidentified(catalog, load_model(model_file), load_model(out), out, identify, after, step)

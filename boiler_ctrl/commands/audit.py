@@ -1,12 +1,16 @@
-"""``boiler-ctrl audit RUN_DIR``: re-decide and check every tick of a recording, from the recording alone."""
+"""``boiler-ctrl audit RUN_DIR...``: re-decide and check every tick of each recording, from the
+recording alone; with several, also the lineage of the models they ran."""
 
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from boiler_ctrl.audit import audit_run, write_html
+from boiler_ctrl.audit.lineage import check_lineage
+from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.io.signing import load_public_key
 
 
@@ -14,9 +18,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     audit = sub.add_parser(
         "audit",
         help="re-decide and check every tick of a recording, from the recording alone",
-        description="Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed.",
+        description="Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed. "
+        "With several recordings of one unit, each is audited and the models they ran are checked as a lineage: "
+        "when each took effect, that a re-identified model follows its parent, and that the recordings it learned "
+        "from are the ones given, byte for byte, and ended before it took effect. The worst status is returned.",
     )
-    audit.add_argument("run_dir", help="recording directory (rosbag2 with MCAP; metadata.yaml optional)")
+    audit.add_argument("run_dir", nargs="+", help="recording directory (rosbag2 with MCAP; metadata.yaml optional)")
     audit.add_argument("--json", help="write the report as JSON here")
     audit.add_argument("--html", help="write the report with pictures as HTML here")
     audit.add_argument(
@@ -27,17 +34,35 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def handle(args: argparse.Namespace) -> int:
     key = load_public_key(args.verify_key) if args.verify_key else None
-    report = audit_run(Path(args.run_dir), key)
-    doc = report.document()
-    print(f"{args.run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
-    print(f"  signature: {report.signature}")
-    for label in ("failures", "gaps", "mode_changes", "restarts"):
+    if len(args.run_dir) > 1 and args.html:
+        raise ConfigError("--html takes one recording")
+    documents, codes = [], []
+    for run_dir in args.run_dir:
+        report = audit_run(Path(run_dir), key)
+        doc = report.document()
+        print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
+        print(f"  signature: {report.signature}")
+        _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
+        documents.append(doc)
+        codes.append(report.exit_code)
+        if args.html:
+            write_html(report, Path(args.html))
+    out: dict[str, Any] = documents[0]
+    if len(args.run_dir) > 1:
+        lineage = check_lineage([Path(r) for r in args.run_dir])
+        print(f"model lineage over {len(args.run_dir)} recordings: {lineage.verdict}")
+        lineage_doc = lineage.document()
+        _print_findings(lineage_doc, ("changes", "failures", "gaps"))
+        out = {"recordings": documents, "lineage": lineage_doc}
+        codes.append(lineage.exit_code)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+    return max(codes)
+
+
+def _print_findings(doc: dict[str, Any], labels: tuple[str, ...]) -> None:
+    for label in labels:
         for item in doc[label][:10]:
             print(f"  {label[:-1]}: {item}")
         if len(doc[label]) > 10:
             print(f"  ... {len(doc[label]) - 10} more {label}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
-    if args.html:
-        write_html(report, Path(args.html))
-    return report.exit_code

@@ -25,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--models", type=Path, required=True, help="model file from 'boiler-ctrl train'")
     run.add_argument("--days", type=float, default=14.0, help="plant days on the twin (--source sim)")
     run.add_argument("--seed", type=int, default=1, help="twin disturbance seed")
+    run.add_argument(
+        "--start-day", type=float, default=0.0, help="the twin's clock starts this many days after 2026-01-01"
+    )
     run.add_argument("--speed", type=float, default=0.0, help="plant time per wall time; 0 = as fast as it goes")
     run.add_argument("--ticks", type=int, default=0, help="stop once this many ticks were served (any source)")
     run.add_argument("--wall-limit-s", type=float, default=0.0, help="stop after this many wall seconds (any source)")
@@ -71,6 +74,7 @@ def handle(args: argparse.Namespace) -> int:
         bag=args.bag,
         csv=args.csv,
         days=args.days,
+        start_day=args.start_day,
         seed=args.seed,
         speed=args.speed,
         record=args.record,

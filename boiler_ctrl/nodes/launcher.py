@@ -59,6 +59,7 @@ class RunOptions:
     csv: Path | None = None
     days: float = 14.0
     seed: int = 1
+    start_day: float = 0.0  # sim: the twin's clock starts this many days after 2026-01-01
     speed: float = 0.0
     record: Path | None = None
     mode: str = "ON"
@@ -96,8 +97,8 @@ class RunOptions:
             clean_namespace(self.namespace)
         except ValueError as err:
             raise ConfigError(f"--namespace: {err}") from err
-        if self.ticks < 0 or self.wall_limit_s < 0:
-            raise ConfigError("--ticks and --wall-limit-s must not be negative")
+        if self.ticks < 0 or self.wall_limit_s < 0 or self.start_day < 0:
+            raise ConfigError("--ticks, --wall-limit-s and --start-day must not be negative")
         if not Path(self.models).is_file():
             raise ConfigError(f"{self.models}: no such model file (make one with 'boiler-ctrl train')")
         model = load_model(Path(self.models))
@@ -199,7 +200,12 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
         "fault": options.fault,
     }
     if options.source == "sim":
-        nodes["plant_sim"] = {**source, "days": float(options.days), "seed": int(options.seed)}
+        nodes["plant_sim"] = {
+            **source,
+            "days": float(options.days),
+            "seed": int(options.seed),
+            "start_day": float(options.start_day),
+        }
     elif options.source in ("bag", "csv"):
         nodes["sensor_replay"] = {
             **source,

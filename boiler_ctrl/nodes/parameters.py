@@ -93,6 +93,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         *SOURCE,
         Param("days", 14.0, "plant days to run", 0.001, 3650.0),
         Param("seed", 1, "disturbance seed", 0, 2**31 - 1),
+        Param("start_day", 0.0, "plant days after 2026-01-01T00:00Z at which the twin's clock starts", 0.0, 36500.0),
         Param("heartbeat_timeout_ticks", 2, "ticks without a command before base control", 1, 1000),
     ),
     "sensor_replay": (

@@ -12,9 +12,10 @@ import numpy as np
 from boiler_ctrl_msgs.msg import SetpointCommand
 
 from boiler_ctrl.core import topics
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.nodes.common import TICK_QOS, run
 from boiler_ctrl.nodes.source import FrameSource
-from boiler_ctrl.twin.plant import BoilerTwin
+from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 from boiler_ctrl.twin.simulate import ticks_for_days
 
 
@@ -22,7 +23,13 @@ class PlantSimNode(FrameSource):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
         self.heartbeat_timeout_ticks = self.params["heartbeat_timeout_ticks"]
-        self.twin = BoilerTwin(self.catalog, ticks_for_days(self.catalog, self.params["days"]), self.params["seed"])
+        start_ns = TwinParams().start_ns + round(self.params["start_day"] * 86_400 * NS_PER_S)
+        self.twin = BoilerTwin(
+            self.catalog,
+            ticks_for_days(self.catalog, self.params["days"]),
+            self.params["seed"],
+            TwinParams(start_ns=start_ns),
+        )
         self.command: np.ndarray | None = None
         self.since_command = self.heartbeat_timeout_ticks
         self.applied_commands = 0

@@ -7,48 +7,27 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from boiler_ctrl.commands.cli import main as cli
 from boiler_ctrl.core.catalog import Role, load_catalog
-from boiler_ctrl.core.model import load_model
 from boiler_ctrl.io.bag import write_history_bag
-from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
-from boiler_ctrl.twin.plant import TwinParams
 from boiler_ctrl.twin.simulate import simulate_history
 
-STEP = 0.1
 
-
-@pytest.fixture(scope="module")
-def retrained(model_file, tmp_path_factory):  # type: ignore[no-untyped-def]
-    catalog = load_catalog()
-    root = tmp_path_factory.mktemp("retrain")
-    # the history ends before the recording begins, as on a plant
-    before = TwinParams(start_ns=TwinParams().start_ns - 11 * 86_400 * 10**9)
-    bag = write_history_bag(root / "history", simulate_history(catalog, 10, seed=31, params=before))
-    run = root / "identify"
-    run_in_process(RunOptions(source="sim", models=model_file, days=1.5, seed=21, record=run, mode="IDENTIFY"))
-    out = root / "model2.json"
-    args = ["train", "--bag", str(bag), "--recording", str(run), "--previous", str(model_file), "--out", str(out)]
-    assert cli([*args, "--lags", "2", "--max-region-step", str(STEP)]) == 0
-    return catalog, load_model(model_file), load_model(out), run
-
-
-def test_the_region_grows_by_at_most_the_step_on_each_side(retrained):
-    catalog, previous, model, _ = retrained
+def test_the_region_grows_by_at_most_the_step_on_each_side(reidentified):
+    catalog, previous, model, step = reidentified.catalog, reidentified.previous, reidentified.model, reidentified.step
     old, new = previous.validity, model.validity
     span = old.upper - old.lower
-    assert np.all(new.lower >= old.lower - STEP * span - 1e-9)
-    assert np.all(new.upper <= old.upper + STEP * span + 1e-9)
+    assert np.all(new.lower >= old.lower - step * span - 1e-9)
+    assert np.all(new.upper <= old.upper + step * span + 1e-9)
     for g in catalog.groups.values():
         if g.role is Role.CONTROLLABLE:
             (lo, hi), (new_lo, new_hi) = old.group_sums[g.name], new.group_sums[g.name]
-            assert new_lo >= lo - STEP * (hi - lo) - 1e-9 and new_hi <= hi + STEP * (hi - lo) + 1e-9
+            assert new_lo >= lo - step * (hi - lo) - 1e-9 and new_hi <= hi + step * (hi - lo) + 1e-9
 
 
-def test_the_new_model_says_which_data_which_model_and_why_each_side_moved(retrained):
-    _, previous, model, _ = retrained
+def test_the_new_model_says_which_data_which_model_and_why_each_side_moved(reidentified):
+    previous, model = reidentified.previous, reidentified.model
     region = model.training["region"]
     assert region["previous_model_sha256"] == previous.sha256
     assert region["evidence_ticks"] > 200
