@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +28,7 @@ from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.kpis import limit_violations, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet, save_model
+from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, compensated_errors, grown_region
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows
 from boiler_ctrl.twin.closed_loop import IdentifyPolicy, LoopResult, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
@@ -36,6 +38,7 @@ KPIS = ("zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct", "m
 RELATIVE = {"zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct"}  # in %; temperature in degC
 RUNS = ("base", "controller", "true_gain_qp")
 IDENTIFIED = "controller_identified"  # the controller retrained on history plus identification
+REIDENTIFIED = "controller_reidentified"  # then a second identification, the region grown by the bounded step
 IDENTIFY_SEED = 999  # the identification run's disturbances: not one of the evaluated seeds
 FLOOR_RESOLUTION_PCT = 1e-3  # "below the floor" means by more than this: the yardstick sits on it
 
@@ -77,6 +80,7 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
         for g in catalog.groups.values()
         if g.role is Role.CONTROLLABLE
     }
+    facts["plant_move_split_by_group"] = _move_split(catalog, config, run)
     facts["commands"] = len(run.commands)
     facts["commands_outside_limits"] = (
         limit_violations(
@@ -91,6 +95,24 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     facts["solver_holds"] = len(run.solver_holds)
     facts["tick_reasons"] = dict(run.reasons)
     return facts
+
+
+def _move_split(catalog: Catalog, config: ControllerConfig, run: LoopResult) -> dict[str, dict[str, float]]:
+    """Per group, over its move limit: the largest move the controller asked for (its command
+    against the values it saw) and the largest change the plant's base control added to a command
+    when it applied it (a fuel master rescaling the feeders to its demand)."""
+    under = [(i, c, u) for i, c, u in run.commands if i + 1 < len(run.frames)]
+    if not under:
+        return {}
+    u_cols = catalog.columns(catalog.controllables)
+    asked = np.array([np.abs(c - u) for _, c, u in under]) / config.max_move_per_tick
+    added = np.array([np.abs(run.frames[i + 1, u_cols] - c) for i, c, _ in under]) / config.max_move_per_tick
+    split = {}
+    for g in catalog.groups.values():
+        if g.role is Role.CONTROLLABLE:
+            idx = [catalog.controllables.index(m) for m in g.members]
+            split[g.name] = {"commanded": float(asked[:, idx].max()), "base_control_added": float(added[:, idx].max())}
+    return split
 
 
 def outside_trained_range(run: LoopResult, model: LinearModelSet) -> float:
@@ -158,9 +180,12 @@ def identify(
     days: float,
     seed: int,
     progress: Callable[[int], None] | None = None,
-) -> tuple[LinearModelSet, dict[str, Any]]:
+    growth: GrowthPolicy | None = None,
+) -> tuple[LinearModelSet, dict[str, Any], PlantHistory]:
     """``days`` of identification mode on the twin (seed ``seed``, after the history ends), then
-    the models retrained on the history and the identification run together, as ``train`` does."""
+    the models retrained on the history and the identification run together, as ``train`` does
+    (with ``growth``, as ``train --previous``: the region grows from ``model``'s by the policy).
+    Returns the model, the facts and the merged history."""
     start_ns = int(history.stamps_ns[-1]) + 86_400 * 10**9
     policy = IdentifyPolicy(catalog, config, model)
     run = run_loop(catalog, config, None, days, seed, TwinParams(start_ns=start_ns), progress, policy=policy)
@@ -175,12 +200,28 @@ def identify(
     train, val = split_rows(merged, [0.85, 0.15])
     search = grid_search(merged, catalog, DataType.C, train, val)
     retrained = fit_models(merged, catalog, search, DataType.C, split_rows(merged, [1.0])[0], source="identified")
+    if growth is not None:
+        region, decisions = grown_region(
+            model.validity, retrained.validity, _evidence(catalog, model, run, policy), catalog, growth
+        )
+        retrained = replace(retrained, validity=region)
+        facts["region_sides"] = {v.value: sum(d.verdict is v for d in decisions) for v in Verdict}
     facts["retrained_lags"] = search.lags
-    facts["validity_before"] = model.validity.document(catalog.controllables)["group_sums"] if model.validity else {}
-    facts["validity_after"] = (
-        retrained.validity.document(catalog.controllables)["group_sums"] if retrained.validity else {}
-    )
-    return retrained, facts
+    facts["validity_before"] = model.validity.document(catalog.controllables)["group_sums"]
+    facts["validity_after"] = retrained.validity.document(catalog.controllables)["group_sums"]
+    return retrained, facts, merged
+
+
+def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: IdentifyPolicy) -> Evidence:
+    """The identification run's compensated one-tick errors, as ``train`` takes them from a recording."""
+    u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+    index = {int(t): i for i, t in enumerate(run.stamps_ns)}
+    ticks = [(index[t] + 1, offset) for t, offset in policy.offsets.items() if index[t] + 1 < len(run.stamps_ns)]
+    gain = np.broadcast_to(policy.predictor.affine.gain, (len(ticks), *policy.predictor.affine.gain.shape))
+    nxt = run.frames[[i for i, _ in ticks]]
+    scale = np.sqrt([fit.validation_mse for fit in model.fits])
+    errors = compensated_errors(gain, np.array([o for _, o in ticks]), nxt[:, u_cols], nxt[:, y_cols], scale)
+    return Evidence(nxt[:, u_cols], errors)
 
 
 def run(
@@ -194,20 +235,37 @@ def run(
     model_source: str = "",
     history: PlantHistory | None = None,
     identify_days: float = 0.0,
+    reidentify_days: float = 0.0,
 ) -> dict[str, Any]:
     """Every seed with the given model and, with ``identify_days`` and the ``history`` the model
-    was trained on, also with the model retrained after an identification run."""
+    was trained on, also with the model retrained after an identification run; with
+    ``reidentify_days``, also after a second one with that model, its region grown by the
+    bounded step of ``train --previous``."""
     out.mkdir(parents=True, exist_ok=True)
     models = {"controller": model}
     identification: dict[str, Any] | None = None
     if identify_days > 0:
         if history is None:
             raise ValueError("identification needs the history the model was trained on")
-        models[IDENTIFIED], identification = identify(
+        models[IDENTIFIED], identification, merged = identify(
             catalog, config, model, history, identify_days, IDENTIFY_SEED, progress
         )
         identification.update(days=identify_days, seed=IDENTIFY_SEED, signal=config.identification.__dict__)
         identification["model_sha256"] = save_model(models[IDENTIFIED], out / "identified_model.json")
+        if reidentify_days > 0:
+            models[REIDENTIFIED], again, _ = identify(
+                catalog,
+                config,
+                models[IDENTIFIED],
+                merged,
+                reidentify_days,
+                IDENTIFY_SEED + 1,
+                progress,
+                GrowthPolicy(),
+            )
+            again.update(days=reidentify_days, seed=IDENTIFY_SEED + 1, growth=GrowthPolicy().__dict__)
+            again["model_sha256"] = save_model(models[REIDENTIFIED], out / "reidentified_model.json")
+            identification["reidentification"] = again
     per_seed = []
     for seed in seeds:
         result, runs = run_seed(catalog, config, models, days, seed, progress)
@@ -277,6 +335,18 @@ def _markdown(results: dict[str, Any]) -> str:
             )
             + ".",
         ]
+        again = ident.get("reidentification")
+        if again:
+            lines += [
+                "",
+                f"Re-identification: {again['days']:g} more plant days in identification mode with the identified "
+                f"model (twin seed {again['seed']}), {again['commands_outside_limits']} commands outside limits, true "
+                f"O2 below floor on {again['o2_below_min_fraction']:.3f} of ticks; retrained with the region grown "
+                f"from the identified model's by at most {again['growth']['max_step_fraction']:g} of its span per "
+                f"side where the errors beyond stayed within {again['growth']['max_error_ratio']:g} x: sides "
+                + ", ".join(f"{k} {v}" for k, v in again["region_sides"].items())
+                + ".",
+            ]
     first = results["per_seed"][0]
     controllers = list(first["fraction_of_oracle_by_run"])
     head = "| seed | KPI | " + " | ".join(f"{c} change" for c in controllers) + " | true-gain QP change | "
@@ -305,11 +375,32 @@ def _markdown(results: dict[str, Any]) -> str:
                 + ", ".join(f"{g} {v:.3f}" for g, v in r["plant_largest_move_over_limit_by_group"].items())
                 + f") | {r['solver_holds']} |"
             )
+    lines += [
+        "",
+        "Plant-side moves split, over the move limit, largest per group: what the controller commanded against "
+        "the values it saw, and what the plant's base control added when it applied the command.",
+        "",
+        "| seed | run | " + " | ".join(f"{g} commanded; base control added" for g in _groups_of(results)) + " |",
+        "|---|---|" + "---|" * len(_groups_of(results)),
+    ]
+    for s in results["per_seed"]:
+        for name, r in s["runs"].items():
+            split = r.get("plant_move_split_by_group", {})
+            if split:
+                cells = " | ".join(
+                    f"{split[g]['commanded']:.3f}; {split[g]['base_control_added']:.3f}" for g in _groups_of(results)
+                )
+                lines.append(f"| {s['seed']} | {name} | {cells} |")
     lines.append("")
     for name, avg in results["average"]["fraction_of_oracle"].items():
         lines.append(f"Average fraction of oracle, {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in avg.items()))
     lines.append("")
     return "\n".join(lines)
+
+
+def _groups_of(results: dict[str, Any]) -> list[str]:
+    runs = results["per_seed"][0]["runs"]
+    return list(next((r["plant_move_split_by_group"] for r in runs.values() if r["plant_move_split_by_group"]), {}))
 
 
 def _plot(catalog: Catalog, runs: dict[str, LoopResult], out: Path, seed: int) -> None:

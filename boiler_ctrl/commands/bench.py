@@ -81,6 +81,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="first run this many plant days in identification mode and retrain (needs --history)",
     )
     control.add_argument("--history", help="the bag the model was trained on (for --identify-days)")
+    control.add_argument(
+        "--reidentify-days",
+        type=float,
+        default=0.0,
+        help="then a second identification with the identified model and a region grown by the bounded step",
+    )
     control.set_defaults(handler=_control)
     bench_audit = bench_sub.add_parser(
         "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
@@ -102,7 +108,11 @@ def _control(args: argparse.Namespace) -> int:
     if args.identify_days and history is None:
         raise ConfigError("--identify-days needs --history (the bag the model was trained on)")
     per_tick = 86400 / catalog.tick_s
-    ticks = round((3 + bool(args.identify_days)) * len(seeds) * args.days * per_tick + args.identify_days * per_tick)
+    if args.reidentify_days and not args.identify_days:
+        raise ConfigError("--reidentify-days needs --identify-days")
+    runs_per_seed = 3 + bool(args.identify_days) + bool(args.reidentify_days)
+    identifying = args.identify_days + args.reidentify_days
+    ticks = round((runs_per_seed * len(seeds) * args.days + identifying) * per_tick)
     with progress_bar(ticks, "ticks") as advance:
         control.run(
             catalog,
@@ -115,6 +125,7 @@ def _control(args: argparse.Namespace) -> int:
             model_source=str(args.models),
             history=history,
             identify_days=args.identify_days,
+            reidentify_days=args.reidentify_days,
         )
     show_results(args.out)
     return 0

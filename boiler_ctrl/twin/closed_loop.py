@@ -57,6 +57,8 @@ class IdentifyPolicy:
     def __init__(self, catalog: Catalog, config: ControllerConfig, model: LinearModelSet) -> None:
         self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
         self.solver = IdentificationSolver(config, catalog, self.predictor.affine.gain, model.validity)
+        # each tick's compensated affine offset (predicted = gain @ u + offset), as a recording holds it
+        self.offsets: dict[int, np.ndarray] = {}
 
     @property
     def dropped(self) -> int:
@@ -66,6 +68,7 @@ class IdentifyPolicy:
         prediction = self.predictor.observe(stamp_ns, frame, usable)
         if prediction is None:
             return None
+        self.offsets[stamp_ns] = prediction.offset
         problem = TickProblem(prediction.offset, prediction.u_now, frame, prediction.error_spread)
         return self.solver.solve(problem)[0]
 

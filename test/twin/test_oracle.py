@@ -42,3 +42,26 @@ def test_bench_control_reports_every_run_and_the_fraction_of_oracle(catalog, mod
     # the yardstick balances the zones at least as well as the learned controller
     assert seed["change"]["true_gain_qp"]["zone_temperature_std_degc"] < 0
     assert (tmp_path / "seed_3.png").stat().st_size > 0 and (tmp_path / "results.md").exists()
+
+
+def test_bench_control_re_identifies_with_a_bounded_step_and_splits_the_plant_moves(catalog, model_file, tmp_path):
+    from boiler_ctrl.core.model import load_model
+    from boiler_ctrl.twin.simulate import simulate_history
+
+    config = load_config(catalog)
+    history = simulate_history(catalog, 10, seed=31)  # what model_file was trained on
+    model = load_model(model_file, catalog)
+    results = control.run(
+        catalog, config, model, 0.3, [3], tmp_path, history=history, identify_days=0.5, reidentify_days=0.5
+    )
+    seed = results["per_seed"][0]
+    assert control.REIDENTIFIED in seed["fraction_of_oracle_by_run"]
+    identified = load_model(tmp_path / "identified_model.json", catalog).validity
+    again = load_model(tmp_path / "reidentified_model.json", catalog).validity
+    span = identified.upper - identified.lower
+    assert np.all(again.upper <= identified.upper + 0.1 * span + 1e-9)
+    assert np.all(again.lower >= identified.lower - 0.1 * span - 1e-9)
+    for name, run in seed["runs"].items():
+        for group, split in run["plant_move_split_by_group"].items():
+            assert split["commanded"] <= 1.0 + 1e-9, (name, group, split)  # the controller's own moves
+    assert "Re-identification:" in (tmp_path / "results.md").read_text()
