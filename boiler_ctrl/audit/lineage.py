@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from boiler_ctrl.audit.identity import load_identity
-from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
+from boiler_ctrl.audit.report import AuditReport, exit_code_of, verdict_of
 from boiler_ctrl.audit.scan import scan_recording
 from boiler_ctrl.audit.ticks import group_ticks
 from boiler_ctrl.core.history import iso_from_ns
@@ -52,11 +52,11 @@ class LineageReport:
 
     @property
     def verdict(self) -> str:
-        return "FAILED" if self.failures else ("VERIFIED_WITH_GAPS" if self.gaps else "VERIFIED")
+        return verdict_of(bool(self.failures), bool(self.gaps))
 
     @property
     def exit_code(self) -> int:
-        return {"VERIFIED": EXIT_VERIFIED, "VERIFIED_WITH_GAPS": EXIT_GAPS}.get(self.verdict, EXIT_FAILED)
+        return exit_code_of(self.verdict)
 
     def document(self) -> dict[str, Any]:
         return {

@@ -13,6 +13,14 @@ OBJECTIVE_ABS_TOL = 1e-6  # objective units: another point is as good as the opt
 EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
 
 
+def verdict_of(failed: bool, gaps: bool) -> str:
+    return "FAILED" if failed else ("VERIFIED_WITH_GAPS" if gaps else "VERIFIED")
+
+
+def exit_code_of(verdict: str) -> int:
+    return {"VERIFIED": EXIT_VERIFIED, "VERIFIED_WITH_GAPS": EXIT_GAPS}.get(verdict, EXIT_FAILED)
+
+
 @dataclass
 class AuditReport:
     run_dir: str
@@ -51,13 +59,11 @@ class AuditReport:
 
     @property
     def verdict(self) -> str:
-        if self.failures:
-            return "FAILED"
-        return "VERIFIED_WITH_GAPS" if (self.gaps or self.restarts or not self.complete) else "VERIFIED"
+        return verdict_of(bool(self.failures), bool(self.gaps or self.restarts or not self.complete))
 
     @property
     def exit_code(self) -> int:
-        return {"VERIFIED": EXIT_VERIFIED, "VERIFIED_WITH_GAPS": EXIT_GAPS}.get(self.verdict, EXIT_FAILED)
+        return exit_code_of(self.verdict)
 
     def document(self) -> dict[str, Any]:
         return {
