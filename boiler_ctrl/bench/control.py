@@ -29,7 +29,7 @@ from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.kpis import limit_violations, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet, save_model
 from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, compensated_errors, grown_region
-from boiler_ctrl.core.training import fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import fit_models, grid_search, split_rows, split_rows_by_source
 from boiler_ctrl.twin.closed_loop import IdentifyPolicy, LoopResult, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
 from boiler_ctrl.twin.plant import TwinParams
@@ -80,7 +80,7 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
         for g in catalog.groups.values()
         if g.role is Role.CONTROLLABLE
     }
-    facts["plant_move_split_by_group"] = _move_split(catalog, config, run)
+    facts["plant_move_split_by_group"] = _move_split(catalog, config, run, online)
     facts["commands"] = len(run.commands)
     facts["commands_outside_limits"] = (
         limit_violations(
@@ -97,11 +97,14 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     return facts
 
 
-def _move_split(catalog: Catalog, config: ControllerConfig, run: LoopResult) -> dict[str, dict[str, float]]:
+def _move_split(
+    catalog: Catalog, config: ControllerConfig, run: LoopResult, online: np.ndarray
+) -> dict[str, dict[str, float]]:
     """Per group, over its move limit: the largest move the controller asked for (its command
     against the values it saw) and the largest change the plant's base control added to a command
     when it applied it (a fuel master rescaling the feeders to its demand)."""
-    under = [(i, c, u) for i, c, u in run.commands if i + 1 < len(run.frames)]
+    # the next tick applied the command (online both ticks: a trip or a shed is not a move)
+    under = [(i, c, u) for i, c, u in run.commands if i + 1 < len(run.frames) and online[i] and online[i + 1]]
     if not under:
         return {}
     u_cols = catalog.columns(catalog.controllables)
@@ -197,7 +200,7 @@ def identify(
         np.vstack([history.values, run.frames]),
         source="history + identification",
     )
-    train, val = split_rows(merged, [0.85, 0.15])
+    train, val = split_rows_by_source(merged, [int(run.stamps_ns[0])], [0.85, 0.15])
     search = grid_search(merged, catalog, DataType.C, train, val)
     retrained = fit_models(merged, catalog, search, DataType.C, split_rows(merged, [1.0])[0], source="identified")
     if growth is not None:

@@ -30,6 +30,7 @@ from boiler_ctrl.core.training import (
     resample,
     search_steps,
     split_rows,
+    split_rows_by_source,
 )
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.io.run_reader import RunRecord, prediction_pairs, read_run
@@ -142,6 +143,7 @@ class RegionUpdate:
             {
                 "run": str(run),
                 "frames": len(record.frames),
+                "starts_ns": int(record.frame_stamps()[0]) if record.frames else 0,
                 "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in recording_files(run)},
                 "models_in_force": sorted({info.model_sha256 for info in record.run_info}),
             }
@@ -216,7 +218,11 @@ def train_and_save(
             "A day and month read the wrong way round (--time-format) looks like this.",
             file=sys.stderr,
         )
-    train_rows, val_rows = split_rows(history, [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION])
+    fractions = [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION]
+    if update is not None:  # each source validated on its own last rows
+        train_rows, val_rows = split_rows_by_source(history, [int(r["starts_ns"]) for r in recordings], fractions)
+    else:
+        train_rows, val_rows = split_rows(history, fractions)
     with progress_bar(search_steps(data_type, catalog, lags), "grid search") as advance:
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
     all_rows = split_rows(history, [1.0])[0]

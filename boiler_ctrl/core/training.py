@@ -358,6 +358,24 @@ def split_rows(history: PlantHistory, fractions: Sequence[float]) -> list[np.nda
     return [np.arange(a, b) for a, b in itertools.pairwise(edges)]
 
 
+def split_rows_by_source(
+    history: PlantHistory, source_starts_ns: Sequence[int], fractions: Sequence[float]
+) -> list[np.ndarray]:
+    """Like :func:`split_rows`, within each source (from each start to the next) and joined: the
+    history and each recording keep their share of every block. Validating a history with a
+    recording appended on its last block alone would score the search's models only on the regime
+    they were not fitted on."""
+    bounds = sorted({int(s) for s in source_starts_ns})
+    segment = np.searchsorted(np.array(bounds, dtype=np.int64), history.stamps_ns, side="right")
+    parts: list[list[np.ndarray]] = [[] for _ in fractions]
+    for k in np.unique(segment):
+        rows = np.flatnonzero(segment == k)
+        edges = np.floor(np.cumsum([0.0, *fractions]) / sum(fractions) * rows.size).astype(int)
+        for part, (a, b) in zip(parts, itertools.pairwise(edges), strict=True):
+            part.append(rows[a:b])
+    return [np.concatenate(p) if p else np.zeros(0, dtype=int) for p in parts]
+
+
 def check_interval(history: PlantHistory, catalog: Catalog, tolerance: float = 0.1) -> None:
     """Refuse data whose sampling interval is not the catalog's tick (the model predicts one tick
     ahead: a tick of 432 s on 600 s data would be a model of the wrong thing). Raises DataError

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import io
 import struct
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -94,6 +95,9 @@ def scan_mcap(path: Path) -> ScanResult:
             if isinstance(record, (DataEnd, Footer)):
                 result.complete = True
                 result.ending = "complete (data end record reached)"
+                damage = _summary_damage(buf, end)
+                if damage:
+                    _damaged(result, damage)
                 return result
         result.ending = "cut off after the last complete record (no data end)"
     except CRCValidationError as err:
@@ -131,6 +135,25 @@ def _take(
         result.attachments[record.name] = bytes(record.data)
     elif isinstance(record, Metadata):
         result.metadata.append(ScannedMetadata(record.name, dict(record.metadata), len(result.messages)))
+
+
+FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, summary CRC
+FOOTER_OPCODE = 0x02
+
+
+def _summary_damage(buf: bytes, data_end: int) -> str:
+    """What is wrong with the summary section and footer after the data end ("" when sound): the
+    file must end in a footer and the magic, and the summary's CRC (when the writer gave one) must
+    hold. The messages are read from the data section; the summary is what readers index by."""
+    footer = len(buf) - len(MAGIC) - FOOTER_BYTES
+    if footer < data_end or not buf.endswith(MAGIC) or buf[footer] != FOOTER_OPCODE:
+        return "summary section: no footer and closing magic after the data end"
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", buf, footer + 9)
+    if summary_start and not data_end <= summary_start <= footer:
+        return f"summary section: the footer says it starts at byte {summary_start}, outside the file's summary"
+    if summary_start and summary_crc and zlib.crc32(buf[summary_start : footer + 9 + 16]) != summary_crc:
+        return "summary section: CRC validation failed"
+    return ""
 
 
 def _damaged(result: ScanResult, what: str) -> None:

@@ -150,6 +150,21 @@ def test_a_byte_flipped_in_the_middle_fails_and_is_not_taken_for_a_crash(genuine
     assert any("damaged" in f for f in report.failures), report.failures[:3]
 
 
+@pytest.mark.parametrize("from_end", [12, 40, 400], ids=["footer", "summary end", "summary index"])
+def test_a_byte_flipped_in_the_summary_section_fails(genuine, tmp_path, from_end):
+    """After the data end come the summary (the index readers such as ros2 bag and Foxglove go by)
+    and the footer with its CRC: damage there is damage too."""
+    run = tmp_path / "run"
+    shutil.copytree(genuine, run)
+    mcap = next(run.glob("*.mcap"))
+    data = bytearray(mcap.read_bytes())
+    data[len(data) - from_end] ^= 0x10
+    mcap.write_bytes(bytes(data))
+    report = audit_run(run)
+    assert report.verdict == "FAILED", report.gaps[:3]
+    assert any("summary section" in f for f in report.failures), report.failures[:3]
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.55, 0.8, 0.97])
 def test_a_cut_at_the_end_is_a_gap_and_never_verified(genuine, tmp_path, fraction):
     run = tmp_path / "run"

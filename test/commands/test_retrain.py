@@ -40,6 +40,15 @@ def test_the_new_model_says_which_data_which_model_and_why_each_side_moved(reide
     json.dumps(model.training)  # the provenance is plain JSON
 
 
+def test_the_search_is_validated_on_each_source_so_the_new_model_beats_persistence(reidentified):
+    """Validated on the last rows of the whole, the search saw almost none of the identification
+    regime and every target of the re-identified model lost to persistence (zone 1: MSE 646 vs
+    98); each source now keeps its share of the validation rows."""
+    model = reidentified.model
+    zones = [fit for name, fit in zip(model.targets, model.fits, strict=True) if name.startswith("zone")]
+    assert all(fit.beats_persistence for fit in zones), [(f.validation_mse, f.persistence_mse) for f in zones]
+
+
 def test_previous_without_a_recording_is_refused(model_file, tmp_path, capsys):
     catalog = load_catalog()
     bag = write_history_bag(tmp_path / "history", simulate_history(catalog, 1, seed=5))

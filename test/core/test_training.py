@@ -7,7 +7,7 @@ from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
-from boiler_ctrl.core.training import FIT_TOL, fit_linear_svr, fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import FIT_TOL, fit_linear_svr, fit_models, grid_search, split_rows, split_rows_by_source
 from test.conftest import small_catalog_document
 
 
@@ -106,3 +106,15 @@ def test_on_a_slow_process_with_few_rows_every_target_beats_persistence(small_ca
         model_mse = float(np.mean((ts.y[rows, k] - predicted[:, k]) ** 2))
         persistence_mse = float(np.mean((ts.y[rows, k] - now[:, k]) ** 2))
         assert model_mse < 0.9 * persistence_mse, (name, model_mse, persistence_mse)
+
+
+def test_each_source_keeps_its_share_of_the_validation_rows(small_catalog):
+    """History of 1000 rows and a recording of 200 after it: validating on the last 15 % of the
+    whole would be the recording alone; by source it is the last 15 % of each."""
+    names = small_catalog.names
+    stamps = np.concatenate([np.arange(1000), np.arange(2000, 2200)]) * 432 * NS_PER_S
+    history = PlantHistory(names, stamps, np.zeros((1200, len(names))))
+    train, val = split_rows_by_source(history, [2000 * 432 * NS_PER_S], [0.85, 0.15])
+    assert np.array_equal(np.sort(np.concatenate([train, val])), np.arange(1200))
+    assert (val < 1000).sum() == 150 and (val >= 1000).sum() == 30
+    assert val[val < 1000].min() == 850 and val[val >= 1000].min() == 1170
