@@ -55,6 +55,8 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     if identity is None:
         return report
     check_announcements(report, recording.messages, identity)
+    report.model_sha256 = identity.model.sha256
+    report.model_parent = identity.model.parent_sha256
     ticks = group_ticks(recording.messages)
     gaps = frame_gaps(ticks, identity.catalog.tick_s)
     replay = Replay(report, identity, gaps)

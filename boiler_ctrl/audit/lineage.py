@@ -10,8 +10,11 @@ the SHA-256 of each of their files. Over the recordings given, in the order they
 * each recording a model names must be one of those given, byte for byte (its file hashes), must
   have run the model it says it ran, and must have ended before the model it trained took effect.
 
-A model without a parent (first identification, a hand-made model) is listed as such; a named
-recording that is not among those given is a gap, not a failure.
+A model without a parent (first identification, a hand-made model) is listed as such. A named
+recording is matched by its files' hashes, wherever it lies now: one that is not among those
+given is a gap, and a failure when a recording of the same directory name is given with other
+bytes. A model "takes effect" with its first decision, advisory or not; the change says whether
+it commanded.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ class RunModel:
     model_sha256: str
     first_decision_ns: int
     last_decision_ns: int
+    commands: int  # 0: the model only advised (modes OFF, ADVISORY)
     file_hashes: frozenset[str]
     parent_sha256: str  # "" when the model names none
     trained_from: tuple[dict[str, Any], ...]
@@ -83,7 +87,8 @@ def run_model(run_dir: Path) -> RunModel | None:
     report = AuditReport(run_dir=str(run_dir))
     recording = scan_recording(report, run_dir)
     identity = load_identity(report, recording.attachments)
-    decided = [t.stamp_ns for t in group_ticks(recording.messages) if t.decision is not None]
+    ticks = group_ticks(recording.messages)
+    decided = [t.stamp_ns for t in ticks if t.decision is not None]
     if identity is None or not decided:
         return None
     training = identity.model.training
@@ -92,8 +97,9 @@ def run_model(run_dir: Path) -> RunModel | None:
         model_sha256=identity.model.sha256,
         first_decision_ns=min(decided),
         last_decision_ns=max(decided),
+        commands=sum(t.command is not None for t in ticks),
         file_hashes=frozenset(hashlib.sha256(p.read_bytes()).hexdigest() for p in recording_files(run_dir)),
-        parent_sha256=str(training.get("region", {}).get("previous_model_sha256", "")),
+        parent_sha256=identity.model.parent_sha256,
         trained_from=tuple(training.get("recordings", ())),
     )
 
@@ -122,15 +128,19 @@ def _check_change(report: LineageReport, before: RunModel | None, run: RunModel)
     if before is not None and before.model_sha256 == run.model_sha256:
         return
     when = iso_from_ns(run.first_decision_ns)
+    use = f"{run.commands} commands" if run.commands else "advisory only, no command"
     if not run.parent_sha256:
-        report.changes.append(f"{when}: model {run.model_sha256[:12]} ({run.run_dir}), no parent named")
+        report.changes.append(f"{when}: model {run.model_sha256[:12]} ({run.run_dir}; {use}), no parent named")
         return
+    sources = len(run.trained_from)
     report.changes.append(
-        f"{when}: model {run.model_sha256[:12]} ({run.run_dir}), re-identified from {run.parent_sha256[:12]} "
-        f"on {len(run.trained_from)} recordings"
+        f"{when}: model {run.model_sha256[:12]} ({run.run_dir}; {use}), re-identified from "
+        f"{run.parent_sha256[:12]} on {sources} recording{'s' if sources != 1 else ''}"
     )
     if before is None:
-        report.gaps.append(f"lineage: the parent {run.parent_sha256[:12]} of {run.run_dir} ran in no recording given")
+        report.gaps.append(
+            f"lineage: no recording given ran {run.parent_sha256[:12]}, the parent of {run.run_dir}, before it"
+        )
     elif before.model_sha256 != run.parent_sha256:
         report.failures.append(
             f"lineage: {run.run_dir} runs a model re-identified from {run.parent_sha256[:12]}, but the model in force "
@@ -153,4 +163,4 @@ def _check_source(report: LineageReport, run: RunModel, named: dict[str, Any]) -
         said = ", ".join(str(m)[:12] for m in named.get("models_in_force", []))
         report.failures.append(f"lineage: {label}, said to have run {said}, it ran {source.model_sha256[:12]}")
     if source.last_decision_ns >= run.first_decision_ns:
-        report.failures.append(f"lineage: {label}, which ran until after this model took effect")
+        report.failures.append(f"lineage: {label}, which had not ended when this model took effect")

@@ -37,6 +37,8 @@ class AuditReport:
     kpis: dict[str, float] = field(default_factory=dict)
     plant_side: dict[str, Any] = field(default_factory=dict)
     signature: str = ""
+    model_sha256: str = ""
+    model_parent: str = ""  # the model it was re-identified from ("" when none is named)
     tolerances: dict[str, float] = field(
         default_factory=lambda: {
             "prediction_relative": PREDICTION_TOL,
@@ -83,5 +85,7 @@ class AuditReport:
             "kpis": self.kpis,
             "plant_side": self.plant_side,
             "signature": self.signature,
+            "model_sha256": self.model_sha256,
+            "model_parent": self.model_parent,
             "tolerances": self.tolerances,
         }

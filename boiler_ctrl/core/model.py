@@ -137,6 +137,12 @@ class LinearModelSet:
         self.weights.setflags(write=False)
         self.intercepts.setflags(write=False)
 
+    @property
+    def parent_sha256(self) -> str:
+        """The model this one was re-identified from (``train --previous``); "" when none."""
+        region = self.training.get("region", {})
+        return str(region.get("previous_model_sha256", "")) if isinstance(region, dict) else ""
+
     def predict(self, features: np.ndarray) -> np.ndarray:
         """(n, features) or (features,) -> (n, targets) or (targets,)."""
         return np.asarray(features @ self.weights.T + self.intercepts)

@@ -78,6 +78,7 @@ class SetpointNode(LifecycleNode):
         self.handled: Counter[str] = Counter()
         self.recorded: Counter[str] = Counter()
         self.latest_decided_ns = -1
+        self.before_clock: list[tuple[str, str, bytes]] = []  # (topic, type, data) recorded at time 0
         if self.autostart:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise BoilerCtrlError("setpoint: configure failed (see the log above)")
@@ -176,6 +177,7 @@ class SetpointNode(LifecycleNode):
 
     def _close_recorder(self) -> None:
         if self.recorder is not None:
+            self._write_before_clock(0)  # the clock never started: kept at 0 rather than lost
             self.recorder.close()
             self.recorder = None
 
@@ -193,9 +195,21 @@ class SetpointNode(LifecycleNode):
 
     # --- callbacks ---------------------------------------------------------------------------
     def _record(self, relative: str, topic: str, type_name: str, data: bytes) -> None:
+        if self.recorder is None:
+            return
+        self.recorded[relative] += 1
+        now = now_ns(self)
+        if now == 0:  # sim time before the first /clock: logged at the plant's first time instead
+            self.before_clock.append((topic, type_name, data))
+            return
+        self._write_before_clock(now)
+        self.recorder.write(topic, type_name, now, data)
+
+    def _write_before_clock(self, log_time_ns: int) -> None:
         if self.recorder is not None:
-            self.recorder.write(topic, type_name, now_ns(self), data)
-            self.recorded[relative] += 1
+            for topic, type_name, data in self.before_clock:
+                self.recorder.write(topic, type_name, log_time_ns, data)
+        self.before_clock = []
 
     def on_frame(self, msg: PlantFrame) -> None:
         self.handled[topics.PLANT_FRAME] += 1

@@ -26,7 +26,7 @@ def test_a_re_identified_model_after_its_parent_and_its_data_verifies(reidentifi
 def test_its_data_not_given_is_a_gap(reidentified):
     lineage = check_lineage([reidentified.next_run])
     assert lineage.verdict == "VERIFIED_WITH_GAPS" and not lineage.failures
-    assert any("ran in no recording given" in g for g in lineage.gaps)
+    assert any("no recording given ran" in g for g in lineage.gaps)
     assert any("not among the recordings given" in g for g in lineage.gaps)
 
 
@@ -52,4 +52,4 @@ def test_a_model_running_before_its_training_data_ended_fails(reidentified, mode
     )
     lineage = check_lineage([reidentified.identify_run, early])
     assert any("overlap in time" in f for f in lineage.failures), lineage.failures
-    assert any("ran until after this model took effect" in f for f in lineage.failures), lineage.failures
+    assert any("had not ended when this model took effect" in f for f in lineage.failures), lineage.failures

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core import topics
@@ -218,3 +219,6 @@ def test_a_run_stopped_after_n_ticks_stops_there_with_every_frame_decided(catalo
     assert set(record.frames) == set(record.decisions)
     audit = audit_run(tmp_path / "run")
     assert audit.verdict == "VERIFIED", audit.failures[:5]
+    # what came before the first /clock is logged at the plant's first time, not at 0 (1970)
+    info = yaml.safe_load((tmp_path / "run" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["starting_time"]["nanoseconds_since_epoch"] == min(record.frames)
