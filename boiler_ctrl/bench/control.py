@@ -219,7 +219,11 @@ def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: 
     """The identification run's compensated one-tick errors, as ``train`` takes them from a recording."""
     u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
     index = {int(t): i for i, t in enumerate(run.stamps_ns)}
-    ticks = [(index[t] + 1, offset) for t, offset in policy.offsets.items() if index[t] + 1 < len(run.stamps_ns)]
+    ticks = [
+        (index[t] + 1, offset)
+        for t, offset in policy.offsets.items()
+        if index[t] + 1 < len(run.stamps_ns) and run.online[index[t] + 1]  # a trip is no evidence
+    ]
     gain = np.broadcast_to(policy.predictor.affine.gain, (len(ticks), *policy.predictor.affine.gain.shape))
     nxt = run.frames[[i for i, _ in ticks]]
     scale = np.sqrt([fit.validation_mse for fit in model.fits])

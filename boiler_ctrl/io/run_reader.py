@@ -13,6 +13,7 @@ from rosbags.rosbag2.errors import ReaderError
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import RecordingError
+from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.io.msgtypes import typestore
 
@@ -69,7 +70,7 @@ def _store(record: RunRecord, catalog: Catalog, topic: str, msg: Any) -> None:
 
 
 def prediction_pairs(record: RunRecord, catalog: Catalog) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Each valid recorded prediction with the frame one tick after it (within half a tick):
+    """Each valid recorded prediction with the usable frame one tick after it (within half a tick):
     ``gain`` (n, targets, controllables), ``offset`` (n, targets), and that frame's controllables
     ``u_next`` (n, controllables) and targets ``y_next`` (n, targets), in units."""
     u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
@@ -82,6 +83,8 @@ def prediction_pairs(record: RunRecord, catalog: Catalog) -> tuple[np.ndarray, n
         if k >= stamps.size or abs(int(stamps[k]) - stamp - tick_ns) > tick_ns // 2:
             continue
         nxt = record.frames[int(stamps[k])]
+        if not usable_mask(nxt[None, :], catalog)[0]:  # a trip or a bad frame is no evidence of the model
+            continue
         gain = np.asarray(msg.gain, dtype=float).reshape(len(catalog.targets), len(catalog.controllables))
         rows.append((gain, np.asarray(msg.offset, dtype=float), nxt[u_cols], nxt[y_cols]))
     if not rows:
