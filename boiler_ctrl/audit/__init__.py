@@ -57,6 +57,7 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     check_announcements(report, recording.messages, identity)
     report.model_sha256 = identity.model.sha256
     report.model_parent = identity.model.parent_sha256
+    report.model_recordings = len(identity.model.training.get("recordings", ()))
     ticks = group_ticks(recording.messages)
     gaps = frame_gaps(ticks, identity.catalog.tick_s)
     replay = Replay(report, identity, gaps)

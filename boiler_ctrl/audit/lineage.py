@@ -114,6 +114,12 @@ def check_lineage(run_dirs: Sequence[Path]) -> LineageReport:
         else:
             report.runs.append(run)
     report.runs.sort(key=lambda r: r.first_decision_ns)
+    seen: dict[frozenset[str], str] = {}
+    for run in list(report.runs):
+        if run.file_hashes in seen:  # the same files under two names: one recording given twice
+            report.failures.append(f"lineage: {run.run_dir} is {seen[run.file_hashes]} again (given twice)")
+            report.runs.remove(run)
+        seen.setdefault(run.file_hashes, run.run_dir)
     for before, after in zip(report.runs, report.runs[1:], strict=False):
         if after.first_decision_ns <= before.last_decision_ns:
             report.failures.append(f"lineage: {before.run_dir} and {after.run_dir} overlap in time")
@@ -133,6 +139,11 @@ def _check_change(report: LineageReport, before: RunModel | None, run: RunModel)
         report.changes.append(f"{when}: model {run.model_sha256[:12]} ({run.run_dir}; {use}), no parent named")
         return
     sources = len(run.trained_from)
+    if not sources:
+        report.failures.append(
+            f"lineage: {run.run_dir} runs a model re-identified from {run.parent_sha256[:12]} that names no "
+            "recording it learned from: the growth of its region cannot be checked"
+        )
     report.changes.append(
         f"{when}: model {run.model_sha256[:12]} ({run.run_dir}; {use}), re-identified from "
         f"{run.parent_sha256[:12]} on {sources} recording{'s' if sources != 1 else ''}"

@@ -39,6 +39,7 @@ class AuditReport:
     signature: str = ""
     model_sha256: str = ""
     model_parent: str = ""  # the model it was re-identified from ("" when none is named)
+    model_recordings: int = 0  # the recordings the model says it learned from
     tolerances: dict[str, float] = field(
         default_factory=lambda: {
             "prediction_relative": PREDICTION_TOL,
@@ -87,5 +88,6 @@ class AuditReport:
             "signature": self.signature,
             "model_sha256": self.model_sha256,
             "model_parent": self.model_parent,
+            "model_recordings": self.model_recordings,
             "tolerances": self.tolerances,
         }

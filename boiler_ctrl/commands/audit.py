@@ -43,9 +43,11 @@ def handle(args: argparse.Namespace) -> int:
         print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
         print(f"  signature: {report.signature}")
         _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
-        parent = report.model_parent
-        if parent and len(args.run_dir) == 1:
-            print(f"  model re-identified from {parent[:12]}: give the recordings it names to check its lineage")
+        if report.model_parent and len(args.run_dir) == 1:
+            print(
+                f"  model re-identified from {report.model_parent[:12]} on {report.model_recordings} named "
+                "recordings: audit it with them to check its lineage"
+            )
         documents.append(doc)
         codes.append(report.exit_code)
         if args.html:

@@ -53,3 +53,29 @@ def test_a_model_running_before_its_training_data_ended_fails(reidentified, mode
     lineage = check_lineage([reidentified.identify_run, early])
     assert any("overlap in time" in f for f in lineage.failures), lineage.failures
     assert any("had not ended when this model took effect" in f for f in lineage.failures), lineage.failures
+
+
+def test_one_recording_given_twice_is_named_so(reidentified, tmp_path):
+    copy = tmp_path / "copy"
+    shutil.copytree(reidentified.identify_run, copy)
+    lineage = check_lineage([reidentified.identify_run, copy, reidentified.next_run])
+    assert any("given twice" in f for f in lineage.failures), lineage.failures
+    assert not any("overlap" in f for f in lineage.failures), lineage.failures
+
+
+def test_a_model_grown_from_recordings_that_names_none_fails(reidentified, tmp_path):
+    """A model file rewritten (and re-hashed) without its recordings: its region grew on evidence
+    nobody can check any more."""
+    from dataclasses import replace
+
+    from boiler_ctrl.core.model import save_model
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    forged = replace(reidentified.model, training={**reidentified.model.training, "recordings": []})
+    save_model(forged, tmp_path / "forged.json")
+    run = tmp_path / "forged_run"
+    run_in_process(
+        RunOptions(source="sim", models=tmp_path / "forged.json", days=0.1, seed=21, record=run, start_day=16.0)
+    )
+    lineage = check_lineage([reidentified.identify_run, run])
+    assert any("names no recording it learned from" in f for f in lineage.failures), lineage.failures
