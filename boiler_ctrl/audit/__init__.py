@@ -32,6 +32,7 @@ from boiler_ctrl.audit.commands import CommandCheck
 from boiler_ctrl.audit.completeness import check_completeness, frame_gaps
 from boiler_ctrl.audit.html import write_html
 from boiler_ctrl.audit.identity import announced_source, check_announcements, load_identity
+from boiler_ctrl.audit.lineage import run_model_of
 from boiler_ctrl.audit.plant_side import check_plant_side
 from boiler_ctrl.audit.replay import Replay
 from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
@@ -55,10 +56,8 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     if identity is None:
         return report
     check_announcements(report, recording.messages, identity)
-    report.model_sha256 = identity.model.sha256
-    report.model_parent = identity.model.parent_sha256
-    report.model_recordings = len(identity.model.training.get("recordings", ()))
     ticks = group_ticks(recording.messages)
+    report.run_model = run_model_of(run_dir, identity, ticks)
     gaps = frame_gaps(ticks, identity.catalog.tick_s)
     replay = Replay(report, identity, gaps)
     replay.run(ticks)

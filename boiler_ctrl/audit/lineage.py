@@ -20,31 +20,17 @@ it commanded.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from boiler_ctrl.audit.identity import load_identity
-from boiler_ctrl.audit.report import AuditReport, exit_code_of, verdict_of
+from boiler_ctrl.audit.identity import Identity, load_identity
+from boiler_ctrl.audit.report import AuditReport, RunModel, exit_code_of, verdict_of
 from boiler_ctrl.audit.scan import scan_recording
-from boiler_ctrl.audit.ticks import group_ticks
+from boiler_ctrl.audit.ticks import Tick, group_ticks
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.io.recording import recording_files
-
-
-@dataclass(frozen=True)
-class RunModel:
-    """One recording and the model it ran."""
-
-    run_dir: str
-    model_sha256: str
-    first_decision_ns: int
-    last_decision_ns: int
-    commands: int  # 0: the model only advised (modes OFF, ADVISORY)
-    file_hashes: frozenset[str]
-    parent_sha256: str  # "" when the model names none
-    trained_from: tuple[dict[str, Any], ...]
 
 
 @dataclass
@@ -87,11 +73,14 @@ def run_model(run_dir: Path) -> RunModel | None:
     report = AuditReport(run_dir=str(run_dir))
     recording = scan_recording(report, run_dir)
     identity = load_identity(report, recording.attachments)
-    ticks = group_ticks(recording.messages)
+    return None if identity is None else run_model_of(run_dir, identity, group_ticks(recording.messages))
+
+
+def run_model_of(run_dir: Path, identity: Identity, ticks: Sequence[Tick]) -> RunModel | None:
+    """From a recording already scanned and grouped; None without any decision to place in time."""
     decided = [t.stamp_ns for t in ticks if t.decision is not None]
-    if identity is None or not decided:
+    if not decided:
         return None
-    training = identity.model.training
     return RunModel(
         run_dir=str(run_dir),
         model_sha256=identity.model.sha256,
@@ -100,15 +89,16 @@ def run_model(run_dir: Path) -> RunModel | None:
         commands=sum(t.command is not None for t in ticks),
         file_hashes=frozenset(hashlib.sha256(p.read_bytes()).hexdigest() for p in recording_files(run_dir)),
         parent_sha256=identity.model.parent_sha256,
-        trained_from=tuple(training.get("recordings", ())),
+        trained_from=tuple(identity.model.training.get("recordings", ())),
     )
 
 
-def check_lineage(run_dirs: Sequence[Path]) -> LineageReport:
-    """The lineage over ``run_dirs``. Raises RecordingError when a directory holds no recording."""
+def check_lineage(run_dirs: Sequence[Path], known: Mapping[str, RunModel] | None = None) -> LineageReport:
+    """The lineage over ``run_dirs``; ``known``: by directory, what an audit already found (the
+    others are scanned). Raises RecordingError when a directory holds no recording."""
     report = LineageReport()
     for run_dir in run_dirs:
-        run = run_model(Path(run_dir))
+        run = (known or {}).get(str(run_dir)) or run_model(Path(run_dir))
         if run is None:
             report.failures.append(f"lineage: {run_dir}: no model or no decision to place in time")
         else:

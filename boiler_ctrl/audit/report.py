@@ -21,6 +21,20 @@ def exit_code_of(verdict: str) -> int:
     return {"VERIFIED": EXIT_VERIFIED, "VERIFIED_WITH_GAPS": EXIT_GAPS}.get(verdict, EXIT_FAILED)
 
 
+@dataclass(frozen=True)
+class RunModel:
+    """One recording and the model it ran: what the lineage across recordings needs of it."""
+
+    run_dir: str
+    model_sha256: str
+    first_decision_ns: int
+    last_decision_ns: int
+    commands: int  # 0: the model only advised (modes OFF, ADVISORY)
+    file_hashes: frozenset[str]
+    parent_sha256: str  # "" when the model names none
+    trained_from: tuple[dict[str, Any], ...]
+
+
 @dataclass
 class AuditReport:
     run_dir: str
@@ -37,9 +51,7 @@ class AuditReport:
     kpis: dict[str, float] = field(default_factory=dict)
     plant_side: dict[str, Any] = field(default_factory=dict)
     signature: str = ""
-    model_sha256: str = ""
-    model_parent: str = ""  # the model it was re-identified from ("" when none is named)
-    model_recordings: int = 0  # the recordings the model says it learned from
+    run_model: RunModel | None = None  # None when the identity or every decision is missing
     tolerances: dict[str, float] = field(
         default_factory=lambda: {
             "prediction_relative": PREDICTION_TOL,
@@ -86,8 +98,8 @@ class AuditReport:
             "kpis": self.kpis,
             "plant_side": self.plant_side,
             "signature": self.signature,
-            "model_sha256": self.model_sha256,
-            "model_parent": self.model_parent,
-            "model_recordings": self.model_recordings,
+            "model_sha256": self.run_model.model_sha256 if self.run_model else "",
+            "model_parent": self.run_model.parent_sha256 if self.run_model else "",
+            "model_recordings": len(self.run_model.trained_from) if self.run_model else 0,
             "tolerances": self.tolerances,
         }

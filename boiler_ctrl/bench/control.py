@@ -28,7 +28,7 @@ from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.kpis import limit_violations, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet, save_model
-from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, compensated_errors, grown_region
+from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, grown_region, recorded_evidence
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows, split_rows_by_source
 from boiler_ctrl.twin.closed_loop import IdentifyPolicy, LoopResult, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
@@ -226,9 +226,7 @@ def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: 
     ]
     gain = np.broadcast_to(policy.predictor.affine.gain, (len(ticks), *policy.predictor.affine.gain.shape))
     nxt = run.frames[[i for i, _ in ticks]]
-    scale = np.sqrt([fit.validation_mse for fit in model.fits])
-    errors = compensated_errors(gain, np.array([o for _, o in ticks]), nxt[:, u_cols], nxt[:, y_cols], scale)
-    return Evidence(nxt[:, u_cols], errors)
+    return recorded_evidence(model, gain, np.array([o for _, o in ticks]), nxt[:, u_cols], nxt[:, y_cols])
 
 
 def run(

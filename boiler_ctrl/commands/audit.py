@@ -10,6 +10,7 @@ from typing import Any
 
 from boiler_ctrl.audit import audit_run, write_html
 from boiler_ctrl.audit.lineage import check_lineage
+from boiler_ctrl.audit.report import RunModel
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.io.signing import load_public_key
 
@@ -37,24 +38,28 @@ def handle(args: argparse.Namespace) -> int:
     if len(args.run_dir) > 1 and args.html:
         raise ConfigError("--html takes one recording")
     documents, codes = [], []
+    known: dict[str, RunModel] = {}  # what each audit found, so the lineage reads no file again
     for run_dir in args.run_dir:
         report = audit_run(Path(run_dir), key)
         doc = report.document()
         print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
         print(f"  signature: {report.signature}")
         _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
-        if report.model_parent and len(args.run_dir) == 1:
+        run = report.run_model
+        if run is not None and run.parent_sha256 and len(args.run_dir) == 1:
             print(
-                f"  model re-identified from {report.model_parent[:12]} on {report.model_recordings} named "
+                f"  model re-identified from {run.parent_sha256[:12]} on {len(run.trained_from)} named "
                 "recordings: audit it with them to check its lineage"
             )
+        if run is not None:
+            known[str(Path(run_dir))] = run
         documents.append(doc)
         codes.append(report.exit_code)
         if args.html:
             write_html(report, Path(args.html))
     out: dict[str, Any] = documents[0]
     if len(args.run_dir) > 1:
-        lineage = check_lineage([Path(r) for r in args.run_dir])
+        lineage = check_lineage([Path(r) for r in args.run_dir], known)
         print(f"model lineage over {len(args.run_dir)} recordings: {lineage.verdict}")
         lineage_doc = lineage.document()
         _print_findings(lineage_doc, ("changes", "failures", "gaps"))

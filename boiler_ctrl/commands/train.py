@@ -21,7 +21,7 @@ from boiler_ctrl.core.errors import ConfigError, DataError
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
-from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, compensated_errors, grown_region
+from boiler_ctrl.core.reidentification import GrowthPolicy, Verdict, grown_region, recorded_evidence
 from boiler_ctrl.core.training import (
     DEFAULT_LAGS,
     check_interval,
@@ -159,8 +159,7 @@ class RegionUpdate:
             return model.validity, {"rule": "the data's region (no --previous)"}
         parts = [prediction_pairs(r, catalog) for r in records]
         gain, offset, u_next, y_next = (np.concatenate([p[k] for p in parts]) for k in range(4))
-        scale = np.sqrt([fit.validation_mse for fit in self.previous.fits])
-        evidence = Evidence(u_next, compensated_errors(gain, offset, u_next, y_next, scale))
+        evidence = recorded_evidence(self.previous, gain, offset, u_next, y_next)
         grown, decisions = grown_region(self.previous.validity, model.validity, evidence, catalog, self.policy)
         return grown, {
             "rule": "bounded growth from the previous model's region",

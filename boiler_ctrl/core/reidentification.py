@@ -21,7 +21,7 @@ import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.model import ValidityRegion
+from boiler_ctrl.core.model import LinearModelSet, ValidityRegion
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,15 @@ class SideDecision:
 
 def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(values**2))) if values.size else float("nan")
+
+
+def recorded_evidence(
+    model: LinearModelSet, gain: np.ndarray, offset: np.ndarray, u_next: np.ndarray, y_next: np.ndarray
+) -> Evidence:
+    """The evidence of recorded predictions (shapes as :func:`compensated_errors`), each target's
+    error in units of ``model``'s validation RMS."""
+    scale = np.sqrt([fit.validation_mse for fit in model.fits])
+    return Evidence(u_next, compensated_errors(gain, offset, u_next, y_next, scale))
 
 
 def compensated_errors(

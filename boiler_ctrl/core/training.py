@@ -353,9 +353,7 @@ def row_accounting(history: PlantHistory, catalog: Catalog, used: TrainingSet) -
 
 def split_rows(history: PlantHistory, fractions: Sequence[float]) -> list[np.ndarray]:
     """History row indices cut into consecutive blocks in time."""
-    n = len(history)
-    edges = np.floor(np.cumsum([0.0, *fractions]) / sum(fractions) * n).astype(int)
-    return [np.arange(a, b) for a, b in itertools.pairwise(edges)]
+    return split_rows_by_source(history, (), fractions)
 
 
 def split_rows_by_source(
