@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SetpointCommand.msg"
   "msg/RunInfo.msg"
   "msg/ModeState.msg"
+  "msg/RecorderState.msg"
   "srv/SetMode.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

@@ -166,3 +166,56 @@ def test_the_core_imports_with_every_ros_package_made_unimportable():
 def test_the_checker_catches_what_it_is_for(sources, expected):
     found = violations(sources, top="p")
     assert any(expected in v for v in found), found
+
+
+# The shell is transport: message to record, stage, record to message. Numerical work is the
+# core's. Only the message conversions (and the DCS-side simulator, which stands in for the
+# plant's side of the wire, not the controller's) use numpy for anything but type annotations.
+NUMPY_ALLOWED_IN_SHELL = ("convert", "dcs_sim")
+
+
+def numpy_uses(source: str) -> list[int]:
+    """Lines where the numpy module is used outside a type annotation."""
+    tree = ast.parse(source)
+    aliases = {
+        alias.asname or alias.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+        if alias.name == "numpy"
+    }
+    in_annotation: set[int] = set()
+    for node in ast.walk(tree):
+        annotations: list[ast.expr | None] = []
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            annotations = [a.annotation for a in (*node.args.args, *node.args.kwonlyargs, *node.args.posonlyargs)]
+            annotations += [node.returns]
+        elif isinstance(node, ast.AnnAssign):
+            annotations = [node.annotation]
+        for annotation in annotations:
+            if annotation is not None:
+                in_annotation.update(id(n) for n in ast.walk(annotation))
+    return sorted(
+        node.lineno
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Name) and node.id in aliases and id(node) not in in_annotation
+    )
+
+
+def test_the_ros_shell_holds_no_numerical_logic_of_its_own():
+    sources, _ = package_sources(Path(boiler_ctrl.__file__).parent)
+    found = {
+        module: lines
+        for module, source in sources.items()
+        if layer_of(module) == SHELL and module.rsplit(".", 1)[-1] not in NUMPY_ALLOWED_IN_SHELL
+        for lines in [numpy_uses(source)]
+        if lines
+    }
+    assert found == {}, f"numpy used in the shell (move the computation into the core): {found}"
+
+
+def test_the_numpy_checker_tells_annotations_from_computation():
+    source = (
+        "import numpy as np\ndef f(x: np.ndarray) -> np.ndarray | None:\n    y: np.ndarray = x\n    return np.abs(y)\n"
+    )
+    assert numpy_uses(source) == [4]

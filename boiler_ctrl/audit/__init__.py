@@ -40,7 +40,7 @@ from boiler_ctrl.audit.scan import scan_recording
 from boiler_ctrl.audit.signatures import check_signatures
 from boiler_ctrl.audit.ticks import group_ticks
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.kpis import plant_kpis
+from boiler_ctrl.core.kpis import kpi_definitions, plant_kpis
 
 __all__ = ["EXIT_FAILED", "EXIT_GAPS", "EXIT_VERIFIED", "AuditReport", "audit_run", "write_html"]
 
@@ -52,20 +52,20 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     report = AuditReport(run_dir=str(run_dir))
     recording = scan_recording(report, run_dir)
     check_signatures(report, recording, verify_key)
-    identity = load_identity(report, recording.attachments)
-    if identity is None:
+    setup = load_identity(report, recording.attachments)
+    if setup is None:
         return report
-    check_announcements(report, recording.messages, identity)
+    check_announcements(report, recording.messages, setup)
     ticks = group_ticks(recording.messages)
-    report.run_model = run_model_of(run_dir, identity, ticks)
-    gaps = frame_gaps(ticks, identity.catalog.tick_s)
-    replay = Replay(report, identity, gaps)
+    report.run_model = run_model_of(run_dir, setup, ticks)
+    gaps = frame_gaps(ticks, setup.catalog.tick_s)
+    replay = Replay(report, setup, gaps)
     replay.run(ticks)
-    commands = CommandCheck(report, identity, replay.builder, replay.frame_values, replay.identifying.builder)
+    commands = CommandCheck(report, setup, replay.builder, replay.frame_values, replay.identify_builder)
     commands.run(ticks)
-    check_plant_side(report, ticks, identity, announced_source(recording.messages))
+    check_plant_side(report, ticks, setup, announced_source(recording.messages))
     check_completeness(report, recording, ticks, gaps, run_dir)
-    running = [v for v in replay.frame_values.values() if usable_mask(v, identity.catalog)[0]]
-    report.kpis = plant_kpis(identity.catalog, np.array(running)) if running else {}
-    report.series = {"catalog": identity.catalog, **replay.series, **commands.series}
+    running = [v for v in replay.frame_values.values() if usable_mask(v, setup.catalog)[0]]
+    report.kpis = plant_kpis(kpi_definitions(setup.catalog, setup.config), np.array(running)) if running else {}
+    report.series = {"catalog": setup.catalog, **replay.series, **commands.series}
     return report

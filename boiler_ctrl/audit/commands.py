@@ -1,7 +1,7 @@
-"""Step 5, check commands: every tick's decision follows from its recorded solution and mode, and
-every published command lies inside bounds, move limits and sums of the frame it answers, was
-published in mode ON and equals the solution it came from. A tick that published nothing must
-say why."""
+"""Step 5, check commands: every tick's decision follows from its recorded solution and mode (its
+reason code too, where the recording has codes), and every published command lies inside
+bounds, move limits and sums of the frame it answers, was published in a commanding mode (ON,
+IDENTIFY) and equals the solution it came from. A tick that published nothing must say why."""
 
 from __future__ import annotations
 
@@ -10,14 +10,14 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.audit.identity import Identity
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
-from boiler_ctrl.core.gate import COMMANDING, LATE, Mode, SetpointGate
+from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, SetpointGate
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
-
-BOUND_TOL = 1e-9
+from boiler_ctrl.core.reasons import LATE, ReasonCode, code_of
+from boiler_ctrl.core.setup import ControllerSetup
+from boiler_ctrl.core.validation import InputState
 
 
 class CommandCheck:
@@ -26,17 +26,15 @@ class CommandCheck:
     def __init__(
         self,
         report: AuditReport,
-        identity: Identity,
+        setup: ControllerSetup,
         builder: QPBuilder,
         frame_values: Mapping[Key, np.ndarray],
         identify_builder: QPBuilder | None = None,
     ) -> None:
-        self.report, self.identity, self.builder, self.frame_values = report, identity, builder, frame_values
+        self.report, self.setup, self.builder, self.frame_values = report, setup, builder, frame_values
         # mode IDENTIFY commands within the widened region: checked against that one
         self.identify_builder = identify_builder or builder
-        catalog = identity.catalog
-        self.u_cols = catalog.columns(catalog.controllables)
-        self.gate = SetpointGate(catalog, identity.config.max_move_per_tick, Mode.ON)
+        self.gate = SetpointGate(setup.limits, setup.catalog.tick_s, Mode.ON)
         self.last_mode: int | None = None
         self.series: dict[str, list[Any]] = {"command_stamps": [], "commands": []}
 
@@ -53,7 +51,8 @@ class CommandCheck:
             report.mode_changes.append(f"{where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
         self.last_mode = int(msg.mode)
         published = len(msg.values) > 0
-        label = "published" if published else (msg.reason.split(":")[0] or "no reason")
+        recorded_code = code_of(getattr(msg, "reason_code", 0))
+        label = recorded_code.name if recorded_code is not ReasonCode.UNSPECIFIED else _legacy_label(msg, published)
         report.status_counts[label] = report.status_counts.get(label, 0) + 1
         if not published and not msg.reason:
             report.failures.append(f"tick {where}: nothing published and no reason recorded")
@@ -67,16 +66,21 @@ class CommandCheck:
         self.gate.mode = Mode(msg.mode)
         sent_before = self.gate.last_command
         expected = self.gate.decide(
-            np.asarray(solution.values),
-            bool(solution.accepted),
-            solution.reason,
-            tick.stamp_ns,
-            tick.stamp_ns,
-            answered[self.u_cols],
+            GateInput(
+                tick.stamp_ns,
+                np.asarray(solution.values),
+                bool(solution.accepted),
+                code_of(getattr(solution, "reason_code", 0)),
+                solution.reason,
+                tick.stamp_ns,
+                answered[self.setup.u_cols],
+                input_state=InputState(int(solution.input_state)),
+            )
         )
         # the gate's last command is the one the recording says went out
         self.gate.last_command = (tick.stamp_ns, np.asarray(msg.values, dtype=float)) if published else sent_before
-        if expected.publish and not published and msg.reason.startswith(LATE):
+        late = recorded_code in LATE or (recorded_code is ReasonCode.UNSPECIFIED and msg.reason.startswith("late: "))
+        if late and not published:
             return  # held because a message came late: when messages came cannot be re-derived, holding is safe
         if expected.publish != published:
             what = (
@@ -87,6 +91,12 @@ class CommandCheck:
                 report.gaps.append(f"tick {where}: {what}; a restarted node refuses until it has seen a frame")
             else:
                 report.differ(tick.stamp_ns, what)
+        elif recorded_code is not ReasonCode.UNSPECIFIED and recorded_code is not expected.code:
+            report.differ(
+                tick.stamp_ns,
+                f"decision reason recorded {recorded_code.name} ({msg.reason}), the gate on the recorded solution "
+                f"says {expected.code.name} ({expected.reason})",
+            )
 
     def _command(self, tick: Tick) -> None:
         self.report.commands += 1
@@ -95,35 +105,39 @@ class CommandCheck:
         self.series["commands"].append(np.asarray(tick.command.values, dtype=float))
 
 
+def _legacy_label(msg: Any, published: bool) -> str:
+    """A decision recorded before reason codes: its reason's first words."""
+    return "published" if published else (msg.reason.split(":")[0] or "no reason")
+
+
 def check_command(
     report: AuditReport, msg: Any, source: int, frame: np.ndarray | None, solution: Any, check: CommandCheck
 ) -> None:
     """Mode ON, catalog names, inside bounds always; with its frame, inside move limits and sums
     too, and equal to its solution. A command whose frame was lost in a crash is a gap (it cannot
     be fully checked), anywhere else a failure."""
-    catalog = check.identity.catalog
+    setup = check.setup
     builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
     where = f"command at {iso_from_ns(source)}"
     values = np.asarray(msg.values, dtype=float)
     if msg.mode not in COMMANDING:
         report.failures.append(f"{where}: published in mode {Mode(msg.mode).name}, only ON or IDENTIFY may command")
-    if tuple(msg.names) != catalog.controllables or values.shape != (len(catalog.controllables),):
+    if tuple(msg.names) != setup.catalog.controllables or values.shape != (len(setup.catalog.controllables),):
         report.failures.append(f"{where}: names or length differ from the catalog's controllables")
         return
-    outside = np.flatnonzero(
-        (values < catalog.controllable_lower - BOUND_TOL) | (values > catalog.controllable_upper + BOUND_TOL)
-    )
-    if outside.size:
-        k = int(outside[0])
-        report.failures.append(f"{where}: outside limits: {catalog.controllables[k]} = {values[k]:.6g} outside bounds")
+    bounds = setup.limits.violation(values)
+    if bounds:
+        report.failures.append(f"{where}: outside limits: {bounds}")
+        report.commands_outside_limits += 1
     if frame is None:
         (report.gaps if report.interrupted else report.failures).append(f"{where}: answers no recorded frame")
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording
-    problem = TickProblem(np.zeros(len(catalog.targets)), frame[check.u_cols], frame)
+    problem = TickProblem.limits_only(setup, frame)
     why = builder.verify(values, problem, builder.bounds(problem))
-    if why and not outside.size:
+    if why and not bounds:
         report.failures.append(f"{where}: outside limits: {why}")
+        report.commands_outside_limits += 1
     if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"{where}: differs from the solution it answers")

@@ -55,6 +55,7 @@ def check_completeness(
             f"{(stamp - before) / NS_PER_S:.0f} s between frames at {iso_from_ns(before)} and {iso_from_ns(stamp)}"
         )
     _frame_sequence(report, ticks)
+    _setpoint_restarts(report, ticks)
     _answers(report, ticks)
     _heartbeats(report, ticks)
     _modes(report, recording, ticks)
@@ -86,6 +87,18 @@ def _frame_sequence(report: AuditReport, ticks: Sequence[Tick]) -> None:
         previous = number
 
 
+def _setpoint_restarts(report: AuditReport, ticks: Sequence[Tick]) -> None:
+    """A new setpoint instance on the decisions is a restart of that node (the tick it died in
+    has no decision)."""
+    instance: str | None = None
+    for tick in ticks:
+        if tick.decision is None:
+            continue
+        if instance is not None and tick.decision.header.frame_id != instance:
+            report.restarts.append(f"setpoint restarted ({tick.decision.header.frame_id})")
+        instance = tick.decision.header.frame_id
+
+
 def _answers(report: AuditReport, ticks: Sequence[Tick]) -> None:
     """Every frame the predictor saw has its prediction, solution and decision."""
     for tick in ticks:
@@ -103,6 +116,7 @@ def _answers(report: AuditReport, ticks: Sequence[Tick]) -> None:
 def _heartbeats(report: AuditReport, ticks: Sequence[Tick]) -> None:
     expected: int | None = None
     instance: str | None = None
+    file_index = 0
     for tick in ticks:
         decision, where = tick.decision, iso_from_ns(tick.stamp_ns)
         if decision is None:
@@ -116,10 +130,12 @@ def _heartbeats(report: AuditReport, ticks: Sequence[Tick]) -> None:
         count = int(decision.heartbeat)
         want = None if expected is None else expected + (1 if published else 0)
         if want is not None and count != want:
-            report.failures.append(
-                f"completeness: heartbeat {count} at {where}, {want} expected: a command is missing, extra or out of order"
-            )
-        expected = count
+            what = f"heartbeat {count} at {where}, {want} expected: a command is missing, extra or out of order"
+            if tick.decision_file != file_index and count > want:
+                report.gaps.append(f"completeness: {what} (lost while the recorder restarted)")
+            else:
+                report.failures.append(f"completeness: {what}")
+        expected, file_index = count, tick.decision_file
         if published and tick.command is None:
             _finding(
                 report, f"the decision of {where} published a command (heartbeat {count}) that is not in the recording"

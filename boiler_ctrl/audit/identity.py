@@ -11,47 +11,32 @@ unseen, which is what signed recordings are for.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
 
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.scan import RecordedMessage
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.catalog import Catalog, catalog_from_document
-from boiler_ctrl.core.config import ControllerConfig, config_from_document
 from boiler_ctrl.core.documents import parse_json
 from boiler_ctrl.core.errors import BoilerCtrlError, RecordingError
-from boiler_ctrl.core.model import LinearModelSet, model_from_json_text
+from boiler_ctrl.core.model import model_from_json_text
+from boiler_ctrl.core.setup import ControllerSetup, setup_from_documents
 from boiler_ctrl.io.recording import ATTACHMENT_CONFIG, ATTACHMENT_MODEL
 
 
-@dataclass(frozen=True)
-class Identity:
-    catalog: Catalog
-    config: ControllerConfig
-    model: LinearModelSet
-    config_document: dict[str, Any]  # the configuration attachment as written: controller and catalog
-
-
-def load_identity(report: AuditReport, attachments: dict[str, bytes]) -> Identity | None:
-    """Parse and check the attachments; None (with the failure in ``report``) when they do not hold."""
+def load_identity(report: AuditReport, attachments: dict[str, bytes]) -> ControllerSetup | None:
+    """The controller's setup from the attachments; None (with the failure in ``report``) when
+    they do not hold."""
     missing = [name for name in (ATTACHMENT_MODEL, ATTACHMENT_CONFIG) if name not in attachments]
     if missing:
         report.failures.append(f"integrity: the recording has no {' and no '.join(missing)} attachment")
         return None
     try:
-        model_text = attachments[ATTACHMENT_MODEL].decode()
-        config_doc = parse_json(
+        documents = parse_json(
             attachments[ATTACHMENT_CONFIG].decode(), "recording configuration attachment", RecordingError
         )
-        catalog = catalog_from_document(config_doc["catalog"], source="recording catalog")
-        config = config_from_document(config_doc["controller"], catalog, source="recording configuration")
-        model = model_from_json_text(model_text, "recording model attachment")
-        model.check_catalog(catalog, "recording model attachment")
-    except (BoilerCtrlError, KeyError, TypeError, UnicodeDecodeError) as err:
+        return setup_from_documents(attachments[ATTACHMENT_MODEL].decode(), documents, "recording")
+    except (BoilerCtrlError, UnicodeDecodeError) as err:
         report.failures.append(f"integrity: {err}")
         return None
-    return Identity(catalog, config, model, config_doc)
 
 
 def announced_source(messages: Sequence[RecordedMessage]) -> str:
@@ -59,16 +44,12 @@ def announced_source(messages: Sequence[RecordedMessage]) -> str:
     return next((str(getattr(m.msg, "source", "")) for m in messages if m.topic == topics.RUN_INFO), "")
 
 
-def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage], identity: Identity) -> None:
+def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage], setup: ControllerSetup) -> None:
     """Every run_info must announce exactly the attached model, configuration and catalog."""
     infos = [m.msg for m in messages if m.topic == topics.RUN_INFO]
     if not infos:
         report.failures.append("integrity: no /controller/run_info in the recording; the model in force is unknown")
-    attached = {
-        "model": identity.model.sha256,
-        "configuration": identity.config.sha256,
-        "catalog": identity.catalog.sha256,
-    }
+    attached = {"model": setup.model_sha256, "configuration": setup.config_sha256, "catalog": setup.catalog_sha256}
     for i, info in enumerate(infos):
         announced = {
             "model": info.model_sha256,
@@ -81,8 +62,8 @@ def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage]
         except BoilerCtrlError as err:
             report.failures.append(f"integrity: {err}")
             continue
-        if texts != identity.config_document:
-            which = [k for k in ("controller", "catalog") if texts.get(k) != identity.config_document.get(k)]
+        if texts != setup.documents:
+            which = [k for k in ("controller", "catalog") if texts.get(k) != setup.documents.get(k)]
             report.failures.append(f"integrity: run_info {i} holds another {' and '.join(which)} than the attachment")
         if announced_model != attached["model"]:
             report.failures.append(f"integrity: run_info {i} holds another model than the attachment")

@@ -25,11 +25,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from boiler_ctrl.audit.identity import Identity, load_identity
+from boiler_ctrl.audit.identity import load_identity
 from boiler_ctrl.audit.report import AuditReport, RunModel, exit_code_of, verdict_of
 from boiler_ctrl.audit.scan import scan_recording
 from boiler_ctrl.audit.ticks import Tick, group_ticks
 from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.io.recording import recording_files
 
 
@@ -72,24 +73,24 @@ def run_model(run_dir: Path) -> RunModel | None:
     """What one recording ran, or None when its identity cannot be read (its own audit says why)."""
     report = AuditReport(run_dir=str(run_dir))
     recording = scan_recording(report, run_dir)
-    identity = load_identity(report, recording.attachments)
-    return None if identity is None else run_model_of(run_dir, identity, group_ticks(recording.messages))
+    setup = load_identity(report, recording.attachments)
+    return None if setup is None else run_model_of(run_dir, setup, group_ticks(recording.messages))
 
 
-def run_model_of(run_dir: Path, identity: Identity, ticks: Sequence[Tick]) -> RunModel | None:
+def run_model_of(run_dir: Path, setup: ControllerSetup, ticks: Sequence[Tick]) -> RunModel | None:
     """From a recording already scanned and grouped; None without any decision to place in time."""
     decided = [t.stamp_ns for t in ticks if t.decision is not None]
     if not decided:
         return None
     return RunModel(
         run_dir=str(run_dir),
-        model_sha256=identity.model.sha256,
+        model_sha256=setup.model_sha256,
         first_decision_ns=min(decided),
         last_decision_ns=max(decided),
         commands=sum(t.command is not None for t in ticks),
         file_hashes=frozenset(hashlib.sha256(p.read_bytes()).hexdigest() for p in recording_files(run_dir)),
-        parent_sha256=identity.model.parent_sha256,
-        trained_from=tuple(identity.model.training.get("recordings", ())),
+        parent_sha256=setup.model.parent_sha256,
+        trained_from=tuple(setup.model.training.get("recordings", ())),
     )
 
 

@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.audit.identity import Identity
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
+from boiler_ctrl.core.setup import ControllerSetup
 
 READBACK_TOL_MOVES = 0.05  # a read-back this close to a command (in its move limits) applied it
 LAG_TICKS_LOOKED_AT = 3
@@ -35,15 +35,15 @@ MOVE_TOL = 1e-6
 OPEN_LOOP_SOURCES = ("bag", "csv")
 
 
-def check_plant_side(report: AuditReport, ticks: Sequence[Tick], identity: Identity, source: str) -> None:
+def check_plant_side(report: AuditReport, ticks: Sequence[Tick], setup: ControllerSetup, source: str) -> None:
     if source in OPEN_LOOP_SOURCES:
         report.plant_side = {"checked": False, "why": f"open loop ({source} replay): the plant applied nothing"}
         return
-    catalog = identity.catalog
-    tick_ns, limit = catalog.tick_s * NS_PER_S, identity.config.max_move_per_tick
+    catalog = setup.catalog
+    tick_ns, limit = catalog.tick_s * NS_PER_S, setup.limits.max_move
     scale = np.maximum(limit, 1e-12)
     u_cols = catalog.columns(catalog.controllables)
-    mastered = [np.array(s.members) for s in identity.config.sums if s.equals_signal is not None]
+    mastered = [np.array(s.members) for s in setup.config.sums if s.equals_signal is not None]
     framed = [t for t in ticks if t.frame is not None]
     side: dict[str, Any] = {"checked": True, "commands_checked": 0, "followed": 0, "not_followed": 0, "lagging": 0}
     moves: list[float] = []

@@ -22,19 +22,18 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.audit.identity import Identity
 from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
-from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
-from boiler_ctrl.core.identification import identification_controller, with_test_move
-from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, spread_from
-from boiler_ctrl.core.qp import OsqpController, QPBuilder, TickProblem, objective_value
-from boiler_ctrl.core.validation import FrameValidator, InputState
+from boiler_ctrl.core.predictor import AffinePrediction, spread_from
+from boiler_ctrl.core.qp import QPBuilder, TickProblem, objective_value
+from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode, code_of
+from boiler_ctrl.core.setup import ControllerSetup
+from boiler_ctrl.core.tick import NO_TIME_LIMIT_S, Observer, ReceivedFrame, TickInput, TickSolver
+from boiler_ctrl.core.validation import InputState
 
-# solver statuses of a recorded fallback that a replay may well solve: holding is always allowed
-SOLVER_GAVE_UP = ("max_iter", "time_limit", "solver_error")
-NO_TIME_LIMIT_S = 1e10  # OSQP's own "no limit"
+# solver statuses of a recorded fallback that a replay may well solve (recordings without codes)
+SOLVER_GAVE_UP_STATUS = ("max_iter", "time_limit", "solver_error")
 ROUNDING = 1e-9  # relative: the same objective computed two ways
 
 
@@ -46,31 +45,21 @@ class Replay:
         gaps_before: ticks whose frame follows a gap in the frames the predictor saw.
     """
 
-    def __init__(self, report: AuditReport, identity: Identity, gaps_before: Collection[Key]) -> None:
-        catalog, config, model = identity.catalog, identity.config, identity.model
-        self.report, self.identity, self.gaps_before = report, identity, gaps_before
-        self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
-        self.controller = self._controller()
-        self.identifying = self._controller(identify=True)
-        self.builder = self.controller.builder
-        self.validator = FrameValidator(catalog, config.inputs)
-        self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
+    def __init__(self, report: AuditReport, setup: ControllerSetup, gaps_before: Collection[Key]) -> None:
+        self.report, self.setup, self.gaps_before = report, setup, gaps_before
+        self.observer = Observer(setup)
+        self.solver = TickSolver(setup, time_limit_s=NO_TIME_LIMIT_S)
+        self.builder = self.solver.controller.builder
+        self.identify_builder = self.solver.identification.controller.builder
+        self.u_cols, self.y_cols = setup.u_cols, setup.y_cols
         self.frame_values: dict[Key, np.ndarray] = {}  # validated values as the controller used them
         self.series: dict[str, list[Any]] = {"stamps": [], "predicted": [], "actual": [], "objective": []}
         self._recomputed: dict[Key, AffinePrediction | None] = {}
-        self._problems: dict[Key, TickProblem] = {}
+        self._inputs: dict[Key, TickInput] = {}
         self._pending_offset: np.ndarray | None = None
         self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
         self._after_restart = False
-
-    def _controller(self, identify: bool = False) -> OsqpController:
-        """A controller as the optimizer node makes it at start-up (in mode IDENTIFY: with the
-        region widened by the design's reach), without a wall-clock limit."""
-        identity, gain = self.identity, self.predictor.affine.gain
-        make = identification_controller if identify else OsqpController
-        controller = make(identity.config, identity.catalog, gain, identity.model.validity)
-        controller.update_settings(time_limit=NO_TIME_LIMIT_S)
-        return controller
+        self._codes: dict[Key, ReasonCode] = {}  # the replay's reason code of each prediction
 
     def run(self, ticks: Iterable[Tick]) -> None:
         for tick in ticks:
@@ -83,28 +72,29 @@ class Replay:
 
     def _frame(self, tick: Tick) -> None:
         msg = tick.frame
-        quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8)
-        # the same validation the predictor ran, with the recorder's clock as "now"
-        checked = self.validator.check(
-            tuple(msg.names),
-            np.asarray(msg.values, dtype=float),
-            quality,
-            tick.stamp_ns,
-            tick.frame_log_ns,
-            np.asarray(getattr(msg, "age_s", ())),
+        # the same stage the predictor ran, with the recorder's clock as "now"
+        observation = self.observer.observe(
+            ReceivedFrame(
+                tick.stamp_ns,
+                tuple(msg.names),
+                np.asarray(msg.values, dtype=float),
+                np.frombuffer(bytes(msg.quality), dtype=np.uint8),
+                np.asarray(getattr(msg, "age_s", ())),
+                tick.frame_log_ns,
+            )
         )
-        values = checked.values
+        values = observation.values
         if tick.key in self.gaps_before and self.report.restarts:
             # frames lost while the recorder restarted: the predictor saw them, the replay cannot
             self._after_restart = True
         self.frame_values[tick.key] = values
         if self._pending_offset is not None and np.isfinite(values).all():
             self.series["stamps"].append(tick.stamp_ns)
-            self.series["predicted"].append(self.predictor.affine.gain @ values[self.u_cols] + self._pending_offset)
+            self.series["predicted"].append(self.setup.gain @ values[self.u_cols] + self._pending_offset)
             self.series["actual"].append(values[self.y_cols])
-        usable = checked.state is InputState.GOOD and bool(usable_mask(values, self.identity.catalog)[0])
-        prediction = self.predictor.observe(tick.stamp_ns, values, usable)
+        prediction = observation.prediction
         self._recomputed[tick.key] = prediction
+        self._codes[tick.key] = observation.code
         self._pending_offset = prediction.offset if prediction is not None else None
         self.report.ticks += 1
 
@@ -144,11 +134,20 @@ class Replay:
                 report.differ(tick.stamp_ns, f"recorded no prediction ({msg.reason}) where the replay has one")
         else:
             self._compare_prediction(tick, ours, recorded_offset)
+        recorded_code = code_of(getattr(msg, "reason_code", 0))
+        replayed_code = self._codes[tick.key]
+        if recorded_code not in (ReasonCode.UNSPECIFIED, replayed_code) and not self._after_restart:
+            report.differ(
+                tick.stamp_ns, f"prediction reason recorded {recorded_code.name}, the replay gives {replayed_code.name}"
+            )
         if msg.valid:
             frame = self.frame_values[tick.key]
             # each stage is re-derived from the recorded input of that stage
-            spread = spread_from(getattr(msg, "error_spread", None), len(self.identity.catalog.targets))
-            self._problems[tick.key] = TickProblem(recorded_offset, frame[self.u_cols], frame, spread)
+            spread = spread_from(getattr(msg, "error_spread", None), len(self.setup.catalog.targets))
+            compensation = np.asarray(msg.compensation, dtype=float)
+            u_now = frame[self.u_cols]
+            recorded = AffinePrediction(tick.stamp_ns, self.setup.gain, recorded_offset, compensation, spread, u_now)
+            self._inputs[tick.key] = TickInput(tick.stamp_ns, frame, recorded, InputState(int(msg.input_state)))
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)
@@ -169,7 +168,7 @@ class Replay:
                 worst = int(np.argmax(np.abs(recorded - replay)))
                 self.report.differ(
                     tick.stamp_ns,
-                    f"prediction of {self.identity.catalog.targets[worst]}: recorded {what} {recorded[worst]:.9g}, "
+                    f"prediction of {self.setup.catalog.targets[worst]}: recorded {what} {recorded[worst]:.9g}, "
                     f"replay {replay[worst]:.9g}",
                 )
                 return
@@ -178,8 +177,8 @@ class Replay:
         msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
         if self._restarted("optimizer", msg.header.frame_id):
             report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
-        problem = self._problems.get(tick.key)
-        if problem is None:
+        tick_input = self._inputs.get(tick.key)
+        if tick_input is None:
             if msg.accepted and tick.prediction is None:
                 # the recorder missed the prediction (a node restarting and DDS matching anew):
                 # this tick cannot be re-derived, but its command is still checked
@@ -190,13 +189,17 @@ class Replay:
                 report.differ(tick.stamp_ns, "an accepted solution without a valid prediction")
             return
         test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
-        controller = self.identifying if test_move.size else self.controller
-        ours = controller.solve(problem)
-        if ours.accepted and test_move.size:
-            # mode IDENTIFY: the same recorded test move on the re-solved tick
-            ours = with_test_move(controller.builder, problem, ours, test_move)
+        # mode IDENTIFY: the same recorded test move on the re-solved tick
+        ours = self.solver.solve(tick_input, test_move=test_move if test_move.size else None)
+        builder = self.identify_builder if test_move.size else self.builder
+        assert tick_input.prediction is not None and tick_input.frame is not None  # kept only for valid ones
+        problem = TickProblem.of(tick_input.prediction, tick_input.frame)
+        recorded_code = code_of(getattr(msg, "reason_code", 0))
+        gave_up = recorded_code in SOLVER_GAVE_UP or (
+            recorded_code is ReasonCode.UNSPECIFIED and msg.status in SOLVER_GAVE_UP_STATUS
+        )
         if bool(msg.accepted) != ours.accepted:
-            if ours.accepted and msg.status in SOLVER_GAVE_UP:
+            if ours.accepted and gave_up:
                 report.gaps.append(f"solver fallback at {where} ({msg.reason}) where a replay solves")
             else:
                 report.differ(
@@ -204,17 +207,21 @@ class Replay:
                     f"solution accepted={msg.accepted} ({msg.reason}), replay accepted={ours.accepted} ({ours.reason})",
                 )
         elif ours.accepted:
-            self._compare_solution(tick, problem, ours.values, ours.objective, controller.builder)
+            self._compare_solution(tick, problem, ours.values, ours.objective, builder)
             self.series["objective"].append((tick.stamp_ns, float(msg.objective)))
+        elif recorded_code is not ReasonCode.UNSPECIFIED and recorded_code is not ours.code and not gave_up:
+            report.differ(
+                tick.stamp_ns, f"solution reason recorded {recorded_code.name}, the replay gives {ours.code.name}"
+            )
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder
     ) -> None:
-        msg, config = tick.solution, self.identity.config
+        msg, config, limits = tick.solution, self.setup.config, self.setup.limits
         recorded_u = np.asarray(msg.values, dtype=float)
-        moves = np.abs(recorded_u - values) / np.maximum(config.max_move_per_tick, 1e-12)
+        moves = np.abs(recorded_u - values) / limits.move_scale
         recorded_objective = objective_value(
-            config, builder.gain @ recorded_u + problem.offset, recorded_u, problem.u_now
+            config, limits, builder.gain @ recorded_u + problem.offset, recorded_u, problem.u_now
         )
         feasible = builder.verify(recorded_u, problem, builder.bounds(problem)) == ""
         as_good = feasible and abs(recorded_objective - objective) <= OBJECTIVE_ABS_TOL
@@ -222,7 +229,7 @@ class Replay:
             j = int(np.argmax(moves))
             self.report.differ(
                 tick.stamp_ns,
-                f"solution {self.identity.catalog.controllables[j]}: recorded {msg.values[j]:.9g}, replay {values[j]:.9g}",
+                f"solution {self.setup.catalog.controllables[j]}: recorded {msg.values[j]:.9g}, replay {values[j]:.9g}",
             )
         elif abs(msg.objective - recorded_objective) > ROUNDING * max(1.0, abs(recorded_objective)):
             self.report.differ(

@@ -47,6 +47,7 @@ class AuditReport:
     first_difference: str = ""
     ticks: int = 0
     commands: int = 0
+    commands_outside_limits: int = 0  # commands outside bounds, move limits or sums of the frame they answer
     status_counts: dict[str, int] = field(default_factory=dict)
     kpis: dict[str, float] = field(default_factory=dict)
     plant_side: dict[str, Any] = field(default_factory=dict)
@@ -94,6 +95,7 @@ class AuditReport:
             "restarts": self.restarts,
             "ticks": self.ticks,
             "commands": self.commands,
+            "commands_outside_limits": self.commands_outside_limits,
             "ticks_per_status": self.status_counts,
             "kpis": self.kpis,
             "plant_side": self.plant_side,

@@ -27,6 +27,7 @@ class RecordedMessage:
     msg: Any  # the decoded message
     log_time_ns: int
     raw: ScannedMessage  # as stored (for the signature chain)
+    file_index: int = 0  # which file of the run holds it (a restarted recorder writes the next)
 
 
 @dataclass(frozen=True)
@@ -55,14 +56,14 @@ def scan_recording(report: AuditReport, run_dir: Path) -> Recording:
     files = recording_files(run_dir)
     if not files:
         raise RecordingError(f"{run_dir}: no .mcap file in the recording")
-    raw: list[ScannedMessage] = []
+    raw: list[tuple[int, ScannedMessage]] = []
     attachments: dict[str, bytes] = {}
     definitions: dict[str, str] = {}
     stored = []
     for i, path in enumerate(files):
         scan = scan_mcap(path)
         stored.append(RecordedFile(path.name, scan.messages, scan.metadata, scan.attachments))
-        raw += scan.messages
+        raw += [(i, m) for m in scan.messages]
         attachments = {**scan.attachments, **attachments}  # the first file's identity rules
         definitions = {**scan.definitions, **definitions}
         report.complete = scan.complete
@@ -87,16 +88,15 @@ def scan_recording(report: AuditReport, run_dir: Path) -> Recording:
 
 
 def _decode(
-    report: AuditReport, raw: list[ScannedMessage], definitions: dict[str, str]
+    report: AuditReport, raw: list[tuple[int, ScannedMessage]], definitions: dict[str, str]
 ) -> tuple[list[RecordedMessage], Counter[str]]:
     """With the recording's own message definitions: one written before a message changed decodes."""
     store = typestore_for(definitions)
     decoded, undecoded = [], Counter[str]()
-    for m in raw:
+    for file_index, m in raw:
         try:
-            decoded.append(
-                RecordedMessage(topics.relative(m.topic), store.deserialize_cdr(m.data, m.schema), m.log_time_ns, m)
-            )
+            msg = store.deserialize_cdr(m.data, m.schema)
+            decoded.append(RecordedMessage(topics.relative(m.topic), msg, m.log_time_ns, m, file_index))
         except Exception as err:  # a corrupt message payload must not end the audit
             undecoded[topics.relative(m.topic)] += 1
             report.failures.append(f"{m.topic}: message at byte {m.end_offset} does not decode ({type(err).__name__})")

@@ -30,6 +30,7 @@ class Tick:
     solution: Any = None
     decision: Any = None
     command: Any = None
+    decision_file: int = 0  # the file of the run that holds the decision
 
     @property
     def stamp_ns(self) -> int:
@@ -57,16 +58,18 @@ def group_ticks(messages: Iterable[RecordedMessage]) -> list[Tick]:
         return stamp, n
 
     ticks: dict[Key, Tick] = {}
-    answers: list[tuple[str, Key, Any]] = []
+    answers: list[tuple[str, Key, RecordedMessage]] = []
     for m in messages:
         if m.topic == topics.PLANT_FRAME:
             k = key(m.topic, stamp_ns(m.msg.header.stamp))
             ticks[k] = Tick(k, frame=m.msg, frame_log_ns=m.log_time_ns)
         elif m.topic in ANSWERS:
-            answers.append((m.topic, key(m.topic, stamp_ns(m.msg.source_stamp)), m.msg))
-    for topic, k, msg in answers:
+            answers.append((m.topic, key(m.topic, stamp_ns(m.msg.source_stamp)), m))
+    for topic, k, m in answers:
         tick = ticks.setdefault(k, Tick(k))
-        setattr(tick, _FIELD[topic], msg)
+        setattr(tick, _FIELD[topic], m.msg)
+        if topic == topics.DECISION:
+            tick.decision_file = m.file_index
     return list(ticks.values())
 
 

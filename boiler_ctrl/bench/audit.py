@@ -19,7 +19,9 @@ def run(models: Path, out: Path, days: float = 65.0) -> dict[str, Any]:
 
     with tempfile.TemporaryDirectory() as scratch:
         run_dir = Path(scratch) / "run"
-        recorded = run_in_process(RunOptions(source="sim", models=models, days=days, seed=65, record=run_dir))
+        recorded = run_in_process(
+            RunOptions(source="sim", models=models, days=days, seed=65, record=run_dir, mode="ON")
+        )
         size_mb = sum(p.stat().st_size for p in run_dir.iterdir()) / 2**20
         start = time.perf_counter()
         report = audit_run(run_dir)

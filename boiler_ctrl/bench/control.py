@@ -26,16 +26,15 @@ from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.config import ControllerConfig
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory
-from boiler_ctrl.core.kpis import limit_violations, plant_kpis
+from boiler_ctrl.core.kpis import Kpi, kpi_definitions, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet, save_model
 from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, grown_region, recorded_evidence
+from boiler_ctrl.core.setup import limits_of, setup_of
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows, split_rows_by_source
-from boiler_ctrl.twin.closed_loop import IdentifyPolicy, LoopResult, run_loop
+from boiler_ctrl.twin.closed_loop import LoopResult, ModelPolicy, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
 from boiler_ctrl.twin.plant import TwinParams
 
-KPIS = ("zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct", "mean_temperature_degc")
-RELATIVE = {"zone_temperature_std_degc", "o2_side_difference_pct", "mean_o2_pct"}  # in %; temperature in degC
 RUNS = ("base", "controller", "true_gain_qp")
 IDENTIFIED = "controller_identified"  # the controller retrained on history plus identification
 REIDENTIFIED = "controller_reidentified"  # then a second identification, the region grown by the bounded step
@@ -43,9 +42,15 @@ IDENTIFY_SEED = 999  # the identification run's disturbances: not one of the eva
 FLOOR_RESOLUTION_PCT = 1e-3  # "below the floor" means by more than this: the yardstick sits on it
 
 
+def objective_kpis(catalog: Catalog, config: ControllerConfig) -> tuple[Kpi, ...]:
+    """The KPIs the objective's terms ask for: what the fractions of the yardstick are of."""
+    return tuple(k for k in kpi_definitions(catalog, config) if k.objective)
+
+
 def o2_floor(catalog: Catalog, config: ControllerConfig) -> float:
-    """The configured lower limit of the flue O2 group (the highest of its members'), or NaN."""
-    o2 = set(catalog.groups["flue_o2"].members) if "flue_o2" in catalog.groups else set()
+    """The configured lower limit of the flue O2 analysers (catalog kind ``flue_o2``, whose true
+    process value the twin knows; the highest of their limits), or NaN."""
+    o2 = set(catalog.of_kind("flue_o2"))
     floors = [o.lower for o in config.outputs if catalog.targets[o.target] in o2 and math.isfinite(o.lower)]
     return max(floors) if floors else math.nan
 
@@ -56,7 +61,8 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     applied = run.frames[:, u_cols]
     commanded = np.zeros(len(applied), dtype=bool)
     commanded[[i + 1 for i, _, _ in run.commands if i + 1 < len(applied)]] = True  # applied from the command
-    moves = np.abs(np.diff(applied, axis=0)) / config.max_move_per_tick
+    limits = limits_of(catalog, config)
+    moves = np.abs(np.diff(applied, axis=0)) / limits.move_scale
     both = online[1:] & online[:-1]
     under_command = both & commanded[1:] & commanded[:-1]
     floor = o2_floor(catalog, config)
@@ -66,7 +72,7 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
         if math.isfinite(floor)
         else np.zeros(0, dtype=bool)
     )
-    facts: dict[str, Any] = dict(plant_kpis(catalog, run.frames[online]))
+    facts: dict[str, Any] = dict(plant_kpis(kpi_definitions(catalog, config), run.frames[online]))
     facts["o2_below_min_fraction"] = float(below.mean()) if below.size else math.nan
     # between two ticks the plant ran on commands; a shed to base control (a lost heartbeat) jumps
     # back to base control's own values, which the twin's base control does not make bumpless
@@ -83,12 +89,7 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     facts["plant_move_split_by_group"] = _move_split(catalog, config, run, online)
     facts["commands"] = len(run.commands)
     facts["commands_outside_limits"] = (
-        limit_violations(
-            catalog,
-            config.max_move_per_tick,
-            np.array([c for _, c, _ in run.commands]),
-            np.array([u for _, _, u in run.commands]),
-        )
+        limits.violating_rows(np.array([c for _, c, _ in run.commands]), np.array([u for _, _, u in run.commands]))
         if run.commands
         else 0
     )
@@ -107,9 +108,9 @@ def _move_split(
     under = [(i, c, u) for i, c, u in run.commands if i + 1 < len(run.frames) and online[i] and online[i + 1]]
     if not under:
         return {}
-    u_cols = catalog.columns(catalog.controllables)
-    asked = np.array([np.abs(c - u) for _, c, u in under]) / config.max_move_per_tick
-    added = np.array([np.abs(run.frames[i + 1, u_cols] - c) for i, c, _ in under]) / config.max_move_per_tick
+    u_cols, scale = catalog.columns(catalog.controllables), limits_of(catalog, config).move_scale
+    asked = np.array([np.abs(c - u) for _, c, u in under]) / scale
+    added = np.array([np.abs(run.frames[i + 1, u_cols] - c) for i, c, _ in under]) / scale
     split = {}
     for g in catalog.groups.values():
         if g.role is Role.CONTROLLABLE:
@@ -128,11 +129,12 @@ def outside_trained_range(run: LoopResult, model: LinearModelSet) -> float:
     return float(outside.any(axis=1).mean())
 
 
-def changes(base: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
+def changes(kpis: Sequence[Kpi], base: dict[str, Any], run: dict[str, Any]) -> dict[str, float]:
+    """Each KPI's change from base control: in % where it is relative, else in its unit."""
     return {
-        k: (100.0 * (run[k] - base[k]) / base[k] if k in RELATIVE else run[k] - base[k])
-        for k in KPIS
-        if k in base and k in run
+        k.key: (100.0 * (run[k.key] - base[k.key]) / base[k.key] if k.relative else run[k.key] - base[k.key])
+        for k in kpis
+        if k.key in base and k.key in run
     }
 
 
@@ -147,17 +149,21 @@ def run_seed(
     """Base control, the true-gain QP, and one controller run per model (``models``: run name ->
     model) on one seed; each controller's KPI changes as a fraction of the true-gain QP's."""
     runs = {
-        "base": run_loop(catalog, config, None, days, seed, progress=progress),
-        **{name: run_loop(catalog, config, model, days, seed, progress=progress) for name, model in models.items()},
-        "true_gain_qp": run_loop(
-            catalog, config, None, days, seed, progress=progress, policy=OraclePolicy(catalog, config)
-        ),
+        "base": run_loop(catalog, config, days, seed, progress=progress),
+        **{
+            name: run_loop(
+                catalog, config, days, seed, ModelPolicy(setup_of(catalog, config, model)), progress=progress
+            )
+            for name, model in models.items()
+        },
+        "true_gain_qp": run_loop(catalog, config, days, seed, OraclePolicy(catalog, config), progress=progress),
     }
     online = np.logical_and.reduce([run.online for run in runs.values()])
     facts = {name: run_facts(catalog, config, run, online) for name, run in runs.items()}
     for name, model in models.items():
         facts[name]["commands_outside_trained_range_fraction"] = outside_trained_range(runs[name], model)
-    change = {name: changes(facts["base"], facts[name]) for name in runs if name != "base"}
+    kpis = objective_kpis(catalog, config)
+    change = {name: changes(kpis, facts["base"], facts[name]) for name in runs if name != "base"}
     fraction = {
         name: {
             k: change[name][k] / change["true_gain_qp"][k] if change["true_gain_qp"][k] else math.nan
@@ -190,8 +196,8 @@ def identify(
     (with ``growth``, as ``train --previous``: the region grows from ``model``'s by the policy).
     Returns the model, the facts and the merged history."""
     start_ns = int(history.stamps_ns[-1]) + 86_400 * 10**9
-    policy = IdentifyPolicy(catalog, config, model)
-    run = run_loop(catalog, config, None, days, seed, TwinParams(start_ns=start_ns), progress, policy=policy)
+    policy = ModelPolicy(setup_of(catalog, config, model), identifying=True)
+    run = run_loop(catalog, config, days, seed, policy, TwinParams(start_ns=start_ns), progress)
     facts = run_facts(catalog, config, run, run.online)
     facts["test_moves_dropped"] = policy.dropped
     merged = PlantHistory.from_unsorted(
@@ -215,7 +221,7 @@ def identify(
     return retrained, facts, merged
 
 
-def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: IdentifyPolicy) -> Evidence:
+def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: ModelPolicy) -> Evidence:
     """The identification run's compensated one-tick errors, as ``train`` takes them from a recording."""
     u_cols, y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
     index = {int(t): i for i, t in enumerate(run.stamps_ns)}
@@ -224,7 +230,7 @@ def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: 
         for t, offset in policy.offsets.items()
         if index[t] + 1 < len(run.stamps_ns) and run.online[index[t] + 1]  # a trip is no evidence
     ]
-    gain = np.broadcast_to(policy.predictor.affine.gain, (len(ticks), *policy.predictor.affine.gain.shape))
+    gain = np.broadcast_to(policy.solver.setup.gain, (len(ticks), *policy.solver.setup.gain.shape))
     nxt = run.frames[[i for i, _ in ticks]]
     return recorded_evidence(model, gain, np.array([o for _, o in ticks]), nxt[:, u_cols], nxt[:, y_cols])
 
@@ -275,7 +281,7 @@ def run(
     for seed in seeds:
         result, runs = run_seed(catalog, config, models, days, seed, progress)
         per_seed.append(result)
-        _plot(catalog, runs, out / f"seed_{seed}.png", seed)
+        _plot(catalog, config, runs, out / f"seed_{seed}.png", seed)
     names = [n for n in runs if n != "base"]
     average = {
         "change": {
@@ -305,6 +311,7 @@ def run(
         "seeds": list(seeds),
         "model": model_source,
         "o2_floor_pct": o2_floor(catalog, config),
+        "kpi_units": {k.key: "%" if k.relative else k.unit for k in objective_kpis(catalog, config)},
         "identification": identification,
         "per_seed": per_seed,
         "average": average,
@@ -357,9 +364,10 @@ def _markdown(results: dict[str, Any]) -> str:
     head = "| seed | KPI | " + " | ".join(f"{c} change" for c in controllers) + " | true-gain QP change | "
     head += " | ".join(f"{c} fraction" for c in controllers) + " |"
     lines += ["", head, "|" + "---|" * (3 + 2 * len(controllers))]
+    units = results["kpi_units"]
     for s in results["per_seed"]:
         for k in s["fraction_of_oracle"]:
-            unit = "%" if k in RELATIVE else "degC"
+            unit = units[k]
             cells = " | ".join(f"{s['change'][c][k]:+.1f} {unit}" for c in controllers)
             fractions = " | ".join(f"{s['fraction_of_oracle_by_run'][c][k]:.2f}" for c in controllers)
             lines.append(
@@ -408,14 +416,15 @@ def _groups_of(results: dict[str, Any]) -> list[str]:
     return list(next((r["plant_move_split_by_group"] for r in runs.values() if r["plant_move_split_by_group"]), {}))
 
 
-def _plot(catalog: Catalog, runs: dict[str, LoopResult], out: Path, seed: int) -> None:
+def _plot(catalog: Catalog, config: ControllerConfig, runs: dict[str, LoopResult], out: Path, seed: int) -> None:
+    """The first balance term's spread and the true O2 per run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    group = catalog.groups.get("zone_temperatures")
-    zones = catalog.columns(group.members) if group is not None else np.zeros(0, dtype=int)
+    balance = config.balance[0] if config.balance else None
+    zones = catalog.columns([catalog.targets[t] for t in balance.targets]) if balance else np.zeros(0, dtype=int)
     names = list(runs)
     fig, axes = plt.subplots(2, len(names), figsize=(5 * len(names), 6), sharex=True, sharey="row")
     for col, name in enumerate(names):
@@ -427,7 +436,7 @@ def _plot(catalog: Catalog, runs: dict[str, LoopResult], out: Path, seed: int) -
         axes[1, col].plot(days, np.where(run.online[:, None], run.true_o2_pct, np.nan), lw=0.5)
         axes[0, col].set_title(name.replace("_", " "))
         axes[1, col].set_xlabel("plant days")
-    axes[0, 0].set_ylabel("zone temperature std (degC)")
+    axes[0, 0].set_ylabel(f"{balance.group} std" if balance else "")
     axes[1, 0].set_ylabel("true O2 per side (%)")
     fig.suptitle(f"seed {seed}: " + ", ".join(n.replace("_", " ") for n in names))
     fig.tight_layout()

@@ -35,6 +35,7 @@ def run(
                 seed=11,
                 speed=432 / paced_interval_s,
                 record=tmp / "paced",
+                mode="ON",
             )
         )
         lat = np.asarray(paced.latencies_s)
@@ -45,7 +46,9 @@ def run(
             "latency_p99_s": float(np.percentile(lat, 99)),
             "latency_max_s": float(lat.max()),
         }
-        fast = run_in_process(RunOptions(source="sim", models=models, days=days, seed=12, record=tmp / "fast"))
+        fast = run_in_process(
+            RunOptions(source="sim", models=models, days=days, seed=12, record=tmp / "fast", mode="ON")
+        )
         results["one_process"] = {
             "ticks": fast.ticks,
             "ticks_per_s": fast.ticks_per_s,
@@ -60,6 +63,7 @@ def run(
                 seed=13,
                 record=tmp / "procs",
                 stats_file=tmp / "stats.json",
+                mode="ON",
             )
         )
         results["processes"] = {

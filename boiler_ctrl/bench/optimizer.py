@@ -43,7 +43,7 @@ FEASIBLE_TOL = 1e-6
 def penalised_objective(builder: QPBuilder, u: np.ndarray, problem: TickProblem) -> float:
     """The objective every solver minimises: configured terms plus the soft output-limit penalty."""
     predicted = builder.gain @ u + problem.offset
-    value = objective_value(builder.config, predicted, u, problem.u_now)
+    value = objective_value(builder.config, builder.limits, predicted, u, problem.u_now)
     if builder.n_s:
         p = predicted[builder.out_targets]
         violation = np.maximum(0.0, np.maximum(builder.out_lower - p, p - builder.out_upper))
@@ -190,14 +190,11 @@ def run(
     _, _, test_rows = split_rows(history, [0.70, 0.15, 0.15])
     budget_s = float(catalog.tick_s) if heuristic_budget_s is None else heuristic_budget_s  # the paper's
     predictor = OnlinePredictor(model, catalog, config.compensation_window)
-    osqp_ctl = OsqpController(config, catalog, predictor.affine.gain, model.validity)
+    osqp_ctl = OsqpController(catalog, config, predictor.affine.gain, model.validity)
     builder = osqp_ctl.builder
-    zones = (
-        [catalog.targets.index(m) for m in catalog.groups["zone_temperatures"].members]
-        if "zone_temperatures" in catalog.groups
-        else []
-    )
-    o2 = [catalog.targets.index(m) for m in catalog.groups["flue_o2"].members] if "flue_o2" in catalog.groups else []
+    # the paper's open-loop quantities, where the catalog has them (targets of those kinds)
+    zones = [catalog.targets.index(m) for m in catalog.of_kind("zone_temperature") if m in catalog.targets]
+    o2 = [catalog.targets.index(m) for m in catalog.of_kind("flue_o2") if m in catalog.targets]
     target_cols = catalog.columns(catalog.targets)
 
     records: dict[str, dict[str, list[float]]] = {

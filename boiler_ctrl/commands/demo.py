@@ -16,10 +16,10 @@ import numpy as np
 
 from boiler_ctrl.commands.simulate import write_simulated_history
 from boiler_ctrl.commands.train import train_and_save
-from boiler_ctrl.core.catalog import Catalog, load_catalog
-from boiler_ctrl.core.config import ControllerConfig, load_config
+from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.kpis import compare, limit_violations, plant_kpis
+from boiler_ctrl.core.kpis import compare, kpi_definitions, plant_kpis
+from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.io.bag import read_history_bag
 from boiler_ctrl.io.run_reader import RunRecord, read_run
 from boiler_ctrl.twin.closed_loop import run_loop
@@ -37,49 +37,42 @@ def handle(args: argparse.Namespace) -> int:
     return 0 if result["commands_outside_limits"] == 0 else 1
 
 
+# the paper's open-loop figures, beside KPIs of the paper's quantities (measure, catalog kind)
 PAPER = {
-    "zone_temperature_std_degc": "-42.5 %",
-    "o2_side_difference_pct": "-61.5 %",
-    "mean_temperature_degc": "+32 degC",
-    "mean_o2_pct": "-38.6 %",
-}
-LABELS = {
-    "zone_temperature_std_degc": "zone temperature std (degC)",
-    "o2_side_difference_pct": "O2 side difference (pct)",
-    "mean_temperature_degc": "mean temperature (degC)",
-    "mean_o2_pct": "mean O2 (pct)",
-    "o2_p1_pct": "O2, 1st percentile (pct)",
-    "mean_nox_mgnm3": "mean NOx (mg/Nm3)",
+    ("std", "zone_temperature"): "-42.5 %",
+    ("difference", "flue_o2"): "-61.5 %",
+    ("mean", "zone_temperature"): "+32 degC",
+    ("mean", "flue_o2"): "-38.6 %",
 }
 
 
-def commands_outside_limits(catalog: Catalog, config: ControllerConfig, record: RunRecord) -> tuple[int, int]:
+def commands_outside_limits(setup: ControllerSetup, record: RunRecord) -> tuple[int, int]:
     """(commands, commands outside bounds or move limits against the frame each one answers)."""
-    u_cols = catalog.columns(catalog.controllables)
     stamps = [s for s in record.commands if s in record.frames]
     if not stamps:
         return 0, 0
     commands = np.array([record.commands[s] for s in stamps])
-    previous = np.array([record.frames[s][u_cols] for s in stamps])
-    return len(record.commands), limit_violations(catalog, config.max_move_per_tick, commands, previous) + (
-        len(record.commands) - len(stamps)
-    )
+    previous = np.array([record.frames[s][setup.u_cols] for s in stamps])
+    return len(record.commands), setup.limits.violating_rows(commands, previous) + (len(record.commands) - len(stamps))
 
 
-def kpi_table(catalog: Catalog, config: ControllerConfig, record: RunRecord, seed: int, days: float) -> dict[str, Any]:
+def kpi_table(setup: ControllerSetup, record: RunRecord, seed: int, days: float) -> dict[str, Any]:
+    catalog, config = setup.catalog, setup.config
+    kpis = kpi_definitions(catalog, config)
     stamps = record.frame_stamps()
-    base = run_loop(catalog, config, None, days, seed)
+    base = run_loop(catalog, config, days, seed)
     base_by_stamp = dict(zip(base.stamps_ns.tolist(), base.frames, strict=True))
     common = [s for s in stamps.tolist() if s in base_by_stamp]
     baseline = np.array([base_by_stamp[s] for s in common])
     controlled = np.array([record.frames[s] for s in common])
     running = usable_mask(baseline, catalog) & usable_mask(controlled, catalog)
-    n_commands, outside = commands_outside_limits(catalog, config, record)
+    n_commands, outside = commands_outside_limits(setup, record)
     latencies = [float(record.solutions[s].solve_time_s) for s in record.solutions if record.solutions[s].accepted]
     return {
         "ticks": len(common),
         "ticks_running": int(running.sum()),
-        "kpis": compare(plant_kpis(catalog, baseline[running]), plant_kpis(catalog, controlled[running])),
+        "kpis": compare(kpis, plant_kpis(kpis, baseline[running]), plant_kpis(kpis, controlled[running])),
+        "paper": {k.key: PAPER[(k.measure, k.kind)] for k in kpis if (k.measure, k.kind) in PAPER},
         "commands": n_commands,
         "commands_outside_limits": outside,
         "solve_time_p50_ms": float(np.percentile(latencies, 50) * 1e3) if latencies else float("nan"),
@@ -96,10 +89,9 @@ def format_table(result: dict[str, Any]) -> str:
         "|---|---|---|---|---|",
     ]
     for key, row in result["kpis"].items():
-        change = f"{row['change']:+.1f} degC" if key == "mean_temperature_degc" else f"{row['change_pct']:+.1f} %"
-        lines.append(
-            f"| {LABELS.get(key, key)} | {row['baseline']:.3f} | {row['controlled']:.3f} | {change} | {PAPER.get(key, '')} |"
-        )
+        change = f"{row['change_pct']:+.1f} %" if row["relative"] else f"{row['change']:+.1f} {row['unit']}"
+        paper = result["paper"].get(key, "")
+        lines.append(f"| {row['label']} | {row['baseline']:.3f} | {row['controlled']:.3f} | {change} | {paper} |")
     lines += [
         f"| commands outside bounds or move limits | | {result['commands_outside_limits']} of {result['commands']} | | must be 0 |",
         f"| tick latency frame-to-decision p50 / p99 (ms) | | {result.get('latency_p50_ms', float('nan')):.2f} / {result.get('latency_p99_ms', float('nan')):.2f} | | |",
@@ -108,24 +100,30 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def plot_series(catalog: Catalog, stamps: np.ndarray, baseline: np.ndarray, controlled: np.ndarray, out: Path) -> None:
+def plot_series(
+    setup: ControllerSetup, stamps: np.ndarray, baseline: np.ndarray, controlled: np.ndarray, out: Path
+) -> None:
+    """Each balance term's group, base control beside controlled."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    catalog = setup.catalog
     days = (stamps - stamps[0]) / 86_400e9
-    groups = [g for g in ("zone_temperatures", "flue_o2") if g in catalog.groups]
-    fig, axes = plt.subplots(len(groups), 2, figsize=(14, 4 * len(groups)), sharex=True, sharey="row", squeeze=False)
-    for r, group in enumerate(groups):
-        cols = catalog.columns(catalog.groups[group].members)
+    groups = [(b.group, [catalog.targets[t] for t in b.targets]) for b in setup.config.balance]
+    fig, axes = plt.subplots(
+        max(len(groups), 1), 2, figsize=(14, 4 * max(len(groups), 1)), sharex=True, sharey="row", squeeze=False
+    )
+    for r, (group, members) in enumerate(groups):
+        cols = catalog.columns(members)
         for c, (label, data) in enumerate((("baseline (base control)", baseline), ("controlled", controlled))):
             ax = axes[r, c]
             for k, col in enumerate(cols):
-                ax.plot(days, data[:, col], lw=0.6, label=catalog.groups[group].members[k])
+                ax.plot(days, data[:, col], lw=0.6, label=members[k])
             ax.set_title(f"{group}: {label}")
             ax.grid(alpha=0.3)
-            ax.set_ylabel(catalog.signal(catalog.groups[group].members[0]).unit)
+            ax.set_ylabel(catalog.signal(members[0]).unit)
         axes[r, 1].legend(fontsize=7, ncol=2, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("plant days")
@@ -142,7 +140,6 @@ def run_demo(
 
     out.mkdir(parents=True, exist_ok=True)
     catalog = load_catalog()
-    config = load_config(catalog)
     history, model, record = out / "history", out / "model.json", out / "closed_loop"
     if not history.exists():
         print(f"== simulate {history_days:g} days of base-control history (seed {seed})")
@@ -160,13 +157,14 @@ def run_demo(
         RunOptions(source="sim", models=model, days=days, seed=closed_loop_seed, record=record, mode="ON")
     )
     print(f"   {report.ticks} ticks in {time.monotonic() - start:.1f} s wall")
-    result = kpi_table(catalog, config, read_run(record, catalog), closed_loop_seed, days)
+    setup = load_setup(model)
+    result = kpi_table(setup, read_run(record, setup.catalog), closed_loop_seed, days)
     if report.latencies_s:
         result["latency_p50_ms"], result["latency_p99_ms"] = (
             float(v) for v in np.percentile(report.latencies_s, [50, 99]) * 1e3
         )
     stamps, baseline, controlled = result.pop("_series")
-    plot_series(catalog, stamps, baseline, controlled, out / "kpis.png")
+    plot_series(setup, stamps, baseline, controlled, out / "kpis.png")
     (out / "kpis.json").write_text(json.dumps(result, indent=2) + "\n")
     print()
     print(format_table(result))

@@ -85,7 +85,8 @@ SCENARIOS = (
     Scenario("solver failure", "OSQP", solver_fault=f"{START}:6", expect_shed=False),
     Scenario("SIGKILL predictor", "", kill="predictor", expect_shed=False),
     Scenario("SIGKILL optimizer", "", kill="optimizer", expect_shed=False),
-    Scenario("SIGKILL setpoint (recorder)", "", kill="setpoint", expect_shed=False),
+    Scenario("SIGKILL setpoint", "", kill="setpoint", expect_shed=False),
+    Scenario("SIGKILL recorder", "", kill="recorder", expect_shed=False),
 )
 
 
@@ -145,7 +146,7 @@ def run_scenario(scenario: Scenario, models: Path, work: Path, seed: int) -> dic
     )
     shed_at = next((t for t, (_, d) in zip(tick_of, order, strict=True) if t >= start and d.mode == 3), None)
     resumed_at = next((t for t, p in zip(tick_of, published, strict=True) if t >= end and p), None)
-    outside = sum("outside limits" in f for f in audit.failures)
+    outside = audit.commands_outside_limits
     expected_ticks = report.ticks or round(DAYS * 86_400 / 432)
     lost = max(expected_ticks - audit.ticks, 0)
     return {

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from boiler_ctrl.commands.common import add_csv_format, history_of
-from boiler_ctrl.core.catalog import Catalog, load_catalog
+from boiler_ctrl.core.catalog import Catalog, Role, load_catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.names import name_list
@@ -39,8 +39,9 @@ def handle(args: argparse.Namespace) -> int:
 
 
 def default_plot_groups(catalog: Catalog) -> list[tuple[str, ...]]:
-    """Zone temperatures, O2 sides and load, when the catalog has them."""
-    groups = [catalog.groups[g].members for g in ("zone_temperatures", "flue_o2") if g in catalog.groups]
+    """Each group of targets (zone temperatures, O2 sides, whatever the plant calls them), and
+    load when the catalog has it."""
+    groups = [g.members for g in catalog.groups.values() if g.role is Role.TARGET]
     load = catalog.of_kind("load")
     if load:
         groups.append(load)

@@ -86,6 +86,20 @@ class FrameAssembler:
         known = [s for s in (self.clock_ns, self.scan_ns, self.last_emitted_ns) if s is not None]
         return max(known) if known else None
 
+    def readback(self, columns: np.ndarray) -> AssembledFrame | None:
+        """The tags at ``columns`` as the plant reports them now: stamped with the scan it is in,
+        GOOD where the value came in that scan, else STALE (an older scan's) or MISSING; None
+        before any scan."""
+        current = self.current_scan_ns
+        if current is None:
+            return None
+        seen = self.seen[columns]
+        fresh = (self.value_scan_ns[columns] == current) & seen
+        quality = np.where(fresh, TagQuality.GOOD, np.where(seen, TagQuality.STALE, TagQuality.MISSING))
+        return AssembledFrame(
+            current, self.values[columns].copy(), quality.astype(np.uint8), np.zeros(len(columns)), "read-back"
+        )
+
     def on_clock(self, clock_ns: int, wall_s: float) -> list[AssembledFrame]:
         """A /clock message. Only an edge (the clock moving forward) matters: it ends the open scan."""
         if self.clock_ns is not None and clock_ns <= self.clock_ns:

@@ -112,11 +112,13 @@ class ControllerConfig:
     move_suppression: float
     sums: tuple[SumConstraint, ...]
     outputs: tuple[OutputLimit, ...]
-    max_move_per_tick: np.ndarray  # (controllables,), catalog values with overrides
+    move_limits: np.ndarray  # (controllables,) per tick: the catalog's, lowered where configured (0 freezes)
     solver: SolverSettings
     inputs: InputPolicy
     document: dict[str, Any]
     source: str
+    catalog_sha256: str  # the catalog this configuration was validated against
+    catalog_source: str
     identification: StepTestDesign = StepTestDesign()  # the test moves of mode IDENTIFY
 
     @property
@@ -208,12 +210,14 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         move_suppression=move_suppression,
         sums=sums,
         outputs=_outputs(read, constraints),
-        max_move_per_tick=_move_limits(read, constraints),
+        move_limits=_move_limits(read, constraints),
         solver=_solver(read, document.get("solver")),
         inputs=_input_policy(read, document.get("inputs"), sums),
         identification=_identification(read, document.get("identification")),
         document=document,
         source=source,
+        catalog_sha256=catalog.sha256,
+        catalog_source=catalog.source,
     )
     check_feasible(config, catalog)
     return config
@@ -411,7 +415,7 @@ def check_feasible(config: ControllerConfig, catalog: Catalog) -> None:
                     f"{config.source}: sum of group {s.group!r} must equal {s.equals_signal}, whose valid range "
                     f"[{signal.valid_min:g}, {signal.valid_max:g}] never meets what the bounds allow [{lo:g}, {hi:g}]"
                 )
-            if not np.any(config.max_move_per_tick[members] > 0):
+            if not np.any(config.move_limits[members] > 0):
                 raise ConfigError(
                     f"{config.source}: every member of group {s.group!r} has a move limit of 0, so its sum can never "
                     f"follow {s.equals_signal} when it changes"

@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
+from boiler_ctrl.core.reasons import ReasonCode, reason_text
+from boiler_ctrl.core.setup import ControllableLimits
+from boiler_ctrl.core.validation import InputState
 
-FINAL_CHECK_TOL = 1e-9
-LATE = "late: "  # the reason of every refusal for timing (an audit cannot re-derive when messages came)
 HOLD_TICKS = 2  # how long a DCS keeps applying a command without a new one (its heartbeat timeout)
 
 
@@ -46,6 +46,7 @@ class Decision:
     publish: bool
     values: np.ndarray | None  # the command when publish, else None
     mode: Mode
+    code: ReasonCode
     reason: str
     heartbeat: int
 
@@ -59,23 +60,44 @@ class Readback:
     values: np.ndarray
 
 
+@dataclass(frozen=True)
+class GateInput:
+    """One solution to decide, with what the gate checks it against.
+
+    ``u_now``: the controllables in the frame the solution answers (None: no frame seen yet);
+    ``latest_frame_ns``: the newest frame seen; ``readback``: the freshest the DCS reported, when
+    it reports them apart from the frames; ``input_state``: how good the
+    frame behind the solution was (a shed input puts the gate in HOLD, a good one resumes it;
+    ``reason`` then says why)."""
+
+    answers_ns: int
+    values: np.ndarray
+    accepted: bool
+    code: ReasonCode
+    reason: str
+    latest_frame_ns: int
+    u_now: np.ndarray | None
+    readback: Readback | None = None
+    input_state: InputState = InputState.GOOD
+
+
 class SetpointGate:
     """Decides, per solution, whether a command goes to the DCS.
 
     Args:
-        max_move_per_tick: (controllables,) the configured move limits.
-        hold_ticks: ticks a DCS holds the last command (the last command is checked that long).
+        limits: bounds and the configured move limits.
+        tick_s: the plant's tick; ``hold_ticks`` of them is how long a DCS holds the last command
+            (the last command is checked that long).
     """
 
     def __init__(
-        self, catalog: Catalog, max_move_per_tick: np.ndarray, mode: Mode = Mode.OFF, hold_ticks: int = HOLD_TICKS
+        self, limits: ControllableLimits, tick_s: float, mode: Mode = Mode.OFF, hold_ticks: int = HOLD_TICKS
     ) -> None:
-        self.names = catalog.controllables
-        self.lower, self.upper = catalog.controllable_lower, catalog.controllable_upper
-        self.max_move = np.asarray(max_move_per_tick, dtype=float)
-        self.hold_ns = hold_ticks * catalog.tick_s * NS_PER_S
+        self.limits = limits
+        self.hold_ns = hold_ticks * tick_s * NS_PER_S
         self.mode = mode
         self.heartbeat = 0
+        self.hold_code = ReasonCode.UNSPECIFIED
         self.hold_reason = ""
         self.resume_mode = Mode.ON  # the commanding mode HOLD returns to
         self.last_command: tuple[int, np.ndarray] | None = None  # (stamp answered, values) of the last sent
@@ -90,79 +112,62 @@ class SetpointGate:
         self.mode = mode
         return True, f"mode {mode.name}"
 
-    def shed(self, reason: str) -> None:
-        """Critical inputs are bad: stop commanding (the DCS keeps its base control)."""
+    def shed(self, code: ReasonCode, reason: str) -> None:
+        """Stop commanding (the DCS keeps its base control) for ``code``: critical inputs bad."""
         if self.mode in COMMANDING:
             self.resume_mode = self.mode
             self.mode = Mode.HOLD
-        self.hold_reason = reason
+        self.hold_code, self.hold_reason = code, reason
 
     def resume(self) -> None:
         if self.mode is Mode.HOLD:
             self.mode = self.resume_mode
-            self.hold_reason = ""
+        self.hold_code, self.hold_reason = ReasonCode.UNSPECIFIED, ""
 
-    def decide(
-        self,
-        values: np.ndarray,
-        accepted: bool,
-        solution_reason: str,
-        source_stamp_ns: int,
-        latest_frame_stamp_ns: int,
-        u_now: np.ndarray,
-        readback: Readback | None = None,
-    ) -> Decision:
-        """``u_now``: the controllables in the frame the solution answers; ``readback``: the
-        freshest the DCS reported, when it reports them apart from the frames."""
+    def follow_input(self, state: InputState, reason: str) -> None:
+        """Shed on a critical input bad for too long; resume only when the input is good again."""
+        if state is InputState.SHED:
+            self.shed(ReasonCode.INPUT_SHED, reason)
+        elif state is InputState.GOOD:
+            self.resume()
 
-        def refuse(reason: str) -> Decision:
-            return Decision(False, None, self.mode, reason, self.heartbeat)
+    def decide(self, tick: GateInput) -> Decision:
+        self.follow_input(tick.input_state, tick.reason)
+
+        def refuse(code: ReasonCode, detail: str = "") -> Decision:
+            return Decision(False, None, self.mode, code, reason_text(code, detail), self.heartbeat)
 
         if self.mode is Mode.OFF:
-            return refuse("mode OFF")
+            return refuse(ReasonCode.MODE_OFF)
         if self.mode is Mode.HOLD:
-            return refuse(f"HOLD: {self.hold_reason}")
-        if source_stamp_ns < latest_frame_stamp_ns:
-            return refuse(f"{LATE}the solution answers an older frame than the latest")
-        if readback is not None and readback.stamp_ns > source_stamp_ns:
-            return refuse(
-                f"{LATE}the plant moved on to the scan of {iso_from_ns(readback.stamp_ns)} before this decision"
-            )
-        if not accepted:
-            return refuse(f"optimizer fallback: {solution_reason}")
-        values = np.asarray(values, dtype=float)
-        problem = self.check(values, u_now) or self._check_plant(values, source_stamp_ns, readback)
+            return refuse(ReasonCode.HOLD, self.hold_reason)
+        if tick.answers_ns < tick.latest_frame_ns:
+            return refuse(ReasonCode.LATE_OLDER_FRAME)
+        readback = tick.readback
+        if readback is not None and readback.stamp_ns > tick.answers_ns:
+            return refuse(ReasonCode.LATE_PLANT_MOVED_ON, f"the scan of {iso_from_ns(readback.stamp_ns)}")
+        if tick.u_now is None:
+            return refuse(ReasonCode.NO_FRAME_SEEN)
+        if not tick.accepted:
+            return refuse(ReasonCode.FALLBACK, tick.reason)
+        values = np.asarray(tick.values, dtype=float)
+        problem = self.limits.violation(values, tick.u_now) or self._check_plant(values, tick.answers_ns, readback)
         if problem:
-            return refuse(f"final check failed: {problem}")
+            return refuse(ReasonCode.FINAL_CHECK_FAILED, problem)
         if self.mode is Mode.ADVISORY:
-            return refuse("advisory: solution shown, not commanded")
+            return refuse(ReasonCode.ADVISORY)
         self.heartbeat += 1
-        self.last_command = (source_stamp_ns, values.copy())
-        return Decision(True, values.copy(), self.mode, solution_reason or "optimum", self.heartbeat)
+        self.last_command = (tick.answers_ns, values.copy())
+        return Decision(True, values.copy(), self.mode, ReasonCode.COMMANDED, tick.reason or "optimum", self.heartbeat)
 
-    def check(self, values: np.ndarray, u_now: np.ndarray) -> str:
-        """Empty when ``values`` lie in bounds and within one move of ``u_now``; else the first problem."""
-        if values.shape != self.lower.shape or not np.isfinite(values).all():
-            return "wrong length or non-finite values"
-        for k in np.flatnonzero((values < self.lower - FINAL_CHECK_TOL) | (values > self.upper + FINAL_CHECK_TOL)):
-            return f"{self.names[k]} = {values[k]:.6g} outside [{self.lower[k]:g}, {self.upper[k]:g}]"
-        return self._check_moves(values, u_now, "")
-
-    def _check_plant(self, values: np.ndarray, source_stamp_ns: int, readback: Readback | None) -> str:
+    def _check_plant(self, values: np.ndarray, answers_ns: int, readback: Readback | None) -> str:
         """The moves from the freshest read-back, and from the last command sent while the plant
         has reported no scan after it (and the DCS may still hold it)."""
-        problem = "" if readback is None else self._check_moves(values, readback.values, " from the read-back")
+        limits = self.limits
+        problem = "" if readback is None else limits.move_violation(values, readback.values, " from the read-back")
         if not problem and self.last_command is not None:
             sent_ns, sent = self.last_command
-            reported_ns = max(source_stamp_ns, readback.stamp_ns if readback is not None else source_stamp_ns)
-            if reported_ns <= sent_ns and source_stamp_ns - sent_ns <= self.hold_ns:
-                problem = self._check_moves(values, sent, " from the last command sent")
+            reported_ns = max(answers_ns, readback.stamp_ns if readback is not None else answers_ns)
+            if reported_ns <= sent_ns and answers_ns - sent_ns <= self.hold_ns:
+                problem = limits.move_violation(values, sent, " from the last command sent")
         return problem
-
-    def _check_moves(self, values: np.ndarray, reference: np.ndarray, what: str) -> str:
-        # a reference that is not known (NaN: not reported in this scan) constrains nothing
-        with np.errstate(invalid="ignore"):
-            over = np.abs(values - reference) > self.max_move + FINAL_CHECK_TOL
-        for k in np.flatnonzero(over):
-            return f"{self.names[k]} moves {values[k] - reference[k]:+.6g}{what}, limit {self.max_move[k]:g}"
-        return ""

@@ -15,7 +15,3 @@ def canonical_json(document: Any) -> str:
 def sha256_json(document: Any) -> str:
     """SHA-256 hex digest of the canonical JSON form of ``document``."""
     return hashlib.sha256(canonical_json(document).encode("utf-8")).hexdigest()
-
-
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()

@@ -88,42 +88,48 @@ def superimpose(
 
 
 def identification_controller(
-    config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None
+    catalog: Catalog, config: ControllerConfig, gain: np.ndarray, validity: ValidityRegion | None
 ) -> OsqpController:
     """The controller's QP with the validity region widened by the design's reach."""
-    reach = config.identification.reach_moves * config.max_move_per_tick
-    return OsqpController(config, catalog, gain, widened(validity, catalog, reach) if validity else None)
+    reach = config.identification.reach_moves * config.move_limits
+    return OsqpController(catalog, config, gain, widened(validity, catalog, reach) if validity else None)
 
 
 class IdentificationSolver:
     """The controller's QP for mode IDENTIFY: the region widened by the design's reach, and each
     accepted solution with the sequence's next test move superimposed (or dropped, with why).
 
-    ``solve`` returns the solution and the designed test move; a recording holds the designed move,
-    so an audit re-solves the tick and superimposes the same move (:func:`superimpose`)."""
+    Each solution carries its designed test move (``QPSolution.test_move``); a recording holds it,
+    so an audit re-solves the tick and superimposes the same move (``solve(problem, move)``)."""
 
     def __init__(
-        self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None
+        self, catalog: Catalog, config: ControllerConfig, gain: np.ndarray, validity: ValidityRegion | None
     ) -> None:
-        self.controller = identification_controller(config, catalog, gain, validity)
+        self.controller = identification_controller(catalog, config, gain, validity)
         fixed = {row.group for row in self.controller.builder.sum_rows if row.equals_signal}
         self.sequence = GbnSequence(catalog, config.identification, fixed)
-        self.max_move = config.max_move_per_tick
+        self.max_move = config.move_limits
         self.dropped = 0  # ticks whose test move was dropped
 
-    def solve(self, problem: TickProblem) -> tuple[QPSolution, np.ndarray]:
+    def solve(self, problem: TickProblem, move: np.ndarray | None = None) -> QPSolution:
+        """The tick's solution with the sequence's next test move, or with ``move`` (a recorded
+        one: the sequence does not advance)."""
         solution = self.controller.solve(problem)
-        move = self.sequence.next_move(self.max_move)  # the sequence runs on, whatever this tick does
+        if move is None:
+            move = self.sequence.next_move(self.max_move)  # the sequence runs on, whatever this tick does
         if not solution.accepted:
-            return solution, move
-        solution = with_test_move(self.controller.builder, problem, solution, move)
-        self.dropped += DROPPED in solution.reason
-        return solution, move
+            return replace(solution, test_move=move)
+        solution, dropped = with_test_move(self.controller.builder, problem, solution, move)
+        self.dropped += dropped
+        return solution
 
 
-def with_test_move(builder: QPBuilder, problem: TickProblem, solution: QPSolution, move: np.ndarray) -> QPSolution:
-    """An accepted solution with ``move`` superimposed (values, objective and reason updated)."""
+def with_test_move(
+    builder: QPBuilder, problem: TickProblem, solution: QPSolution, move: np.ndarray
+) -> tuple[QPSolution, bool]:
+    """An accepted solution with ``move`` superimposed (values, objective and reason updated), and
+    whether the move had to be dropped."""
     values, why = superimpose(builder, problem, solution.values, move)
     objective = builder.objective(builder.gain @ values + problem.offset, values, problem.u_now)
     reason = "; ".join(r for r in (solution.reason, why or "test move superimposed") if r)
-    return replace(solution, values=values, objective=objective, reason=reason)
+    return replace(solution, values=values, objective=objective, reason=reason, test_move=move), bool(why)

@@ -1,56 +1,113 @@
-"""Key performance indicators of a run: balance, levels, NOx, limit violations, latency."""
+"""Key performance indicators of a run, derived from what the configuration asks of the plant.
+
+Each objective term of the configuration gives its KPIs, whatever its group is called: a balance
+term the spread of its group (the difference of a pair, the standard deviation of more), a level
+term the group's mean, and how far the group went in the direction it is pushed (the 1st
+percentile of a group kept low, the 99th of one kept high: O2 pushed down meets CO risk there).
+NOx (catalog kind ``nox``) is reported where the catalog has it. A plant with other group names,
+counts or terms gets its own KPIs, never none.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog
+from boiler_ctrl.core.config import ControllerConfig, Direction
+
+# a change of these is given in the unit (a percentage of a Celsius temperature means nothing)
+ABSOLUTE_UNITS = frozenset({"degC", "K", "degF"})
 
 
-def plant_kpis(catalog: Catalog, frames: np.ndarray) -> dict[str, float]:
-    """Means over ``frames`` (n, signals) of the zone temperature spread, O2 side difference,
-    mean temperature, mean O2 and mean NOx (groups/kinds missing from the catalog are skipped)."""
-    out: dict[str, float] = {}
-    if frames.size == 0:
-        return out
-    if "zone_temperatures" in catalog.groups:
-        zones = frames[:, catalog.columns(catalog.groups["zone_temperatures"].members)]
-        out["zone_temperature_std_degc"] = float(zones.std(axis=1).mean())
-        out["mean_temperature_degc"] = float(zones.mean())
-    if "flue_o2" in catalog.groups:
-        o2 = frames[:, catalog.columns(catalog.groups["flue_o2"].members)]
-        out["o2_side_difference_pct"] = float((o2.max(axis=1) - o2.min(axis=1)).mean())
-        out["mean_o2_pct"] = float(o2.mean())
-        out["o2_p1_pct"] = float(np.percentile(o2, 1))  # how low O2 went (CO risk), not a mean
+@dataclass(frozen=True)
+class Kpi:
+    """One indicator: ``key`` (stable, for files), ``label`` (for people), the unit of its value,
+    the catalog columns it reads and how (``measure``: difference, std, mean, p1 or p99)."""
+
+    key: str
+    label: str
+    unit: str
+    columns: tuple[int, ...]
+    measure: str
+    group: str
+    kind: str  # the catalog kind shared by the group's signals ('' when mixed)
+    objective: bool  # what an objective term asks for (a spread, a level), not an indicator beside them
+
+    @property
+    def relative(self) -> bool:
+        """Whether its change is reported in % of the baseline (else in its unit)."""
+        return self.unit not in ABSOLUTE_UNITS
+
+    def value(self, frames: np.ndarray) -> float:
+        data = frames[:, list(self.columns)]
+        if self.measure == "difference":
+            return float((data.max(axis=1) - data.min(axis=1)).mean())
+        if self.measure == "std":
+            return float(data.std(axis=1).mean())
+        if self.measure == "mean":
+            return float(data.mean())
+        return float(np.percentile(data, 1 if self.measure == "p1" else 99))
+
+
+def kpi_definitions(catalog: Catalog, config: ControllerConfig) -> tuple[Kpi, ...]:
+    """The KPIs the configuration's objective terms ask for, in term order, then NOx."""
+    kpis: list[Kpi] = []
+
+    def add(group: str, targets: Sequence[int], measure: str, what: str, objective: bool) -> None:
+        names = [catalog.targets[t] for t in targets]
+        signals = [catalog.signal(n) for n in names]
+        unit = signals[0].unit if len({s.unit for s in signals}) == 1 else ""
+        kinds = {s.kind for s in signals}
+        kind = kinds.pop() if len(kinds) == 1 else ""
+        key = f"{group}_{measure}"
+        if any(k.key == key for k in kpis):
+            return
+        label = f"{group} {what}" + (f" ({unit})" if unit else "")
+        kpis.append(Kpi(key, label, unit, tuple(catalog.columns(names).tolist()), measure, group, kind, objective))
+
+    for b in config.balance:
+        measure = "difference" if len(b.targets) == 2 else "std"
+        add(b.group, b.targets, measure, measure, True)
+    for lv in config.level:
+        add(lv.group, lv.targets, "mean", "mean", True)
+    for lv in config.level:
+        low = lv.direction is Direction.MINIMIZE
+        add(lv.group, lv.targets, "p1" if low else "p99", "1st percentile" if low else "99th percentile", False)
     nox = catalog.of_kind("nox")
     if nox:
-        out["mean_nox_mgnm3"] = float(frames[:, catalog.columns(nox)].mean())
-    return out
+        units = {catalog.signal(n).unit for n in nox}
+        unit = units.pop() if len(units) == 1 else ""
+        columns = tuple(catalog.columns(nox).tolist())
+        kpis.append(Kpi("nox_mean", f"NOx mean ({unit})", unit, columns, "mean", "", "nox", False))
+    return tuple(kpis)
 
 
-def limit_violations(
-    catalog: Catalog, max_move: np.ndarray, commands: np.ndarray, previous: np.ndarray, tol: float = 1e-9
-) -> int:
-    """Commands (n, controllables) outside bounds, or moving more than ``max_move`` from ``previous``."""
-    if commands.size == 0:
-        return 0
-    outside = (commands < catalog.controllable_lower - tol) | (commands > catalog.controllable_upper + tol)
-    moved = np.abs(commands - previous) > max_move + tol
-    return int(np.any(outside | moved, axis=1).sum())
+def plant_kpis(kpis: Sequence[Kpi], frames: np.ndarray) -> dict[str, float]:
+    """Each KPI over ``frames`` (n, signals); empty for no frames."""
+    frames = np.asarray(frames, dtype=float)
+    if frames.size == 0:
+        return {}
+    return {k.key: k.value(frames) for k in kpis}
 
 
-def compare(baseline: dict[str, float], controlled: dict[str, float]) -> dict[str, Any]:
-    """Relative changes in the paper's terms (negative is a reduction)."""
+def compare(kpis: Sequence[Kpi], baseline: dict[str, float], controlled: dict[str, float]) -> dict[str, Any]:
+    """Changes from ``baseline`` to ``controlled`` (negative is a reduction), in % where the KPI
+    is relative, with each KPI's label and unit."""
     change: dict[str, Any] = {}
-    for key, b in baseline.items():
-        if key in controlled:
-            c = controlled[key]
-            change[key] = {
+    for k in kpis:
+        if k.key in baseline and k.key in controlled:
+            b, c = baseline[k.key], controlled[k.key]
+            change[k.key] = {
+                "label": k.label,
+                "unit": k.unit,
                 "baseline": b,
                 "controlled": c,
                 "change": c - b,
                 "change_pct": 100.0 * (c - b) / b if b else float("nan"),
+                "relative": k.relative,
             }
     return change

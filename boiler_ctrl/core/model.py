@@ -319,16 +319,19 @@ def mape_pct(actual: np.ndarray, predicted: np.ndarray) -> float:
     return float(np.mean(np.abs((actual[nonzero] - predicted[nonzero]) / actual[nonzero])) * 100.0)
 
 
-def resolve_catalog(catalog_path: str | Path | None, model_path: str | Path | None) -> Catalog:
-    """The catalog a node runs on: the one named, else the one inside the model file, else the
-    default ``config/signals.yaml`` (model files written before they carried their catalog).
+def resolve_catalog(
+    catalog_path: str | Path | None, model_path: str | Path | None, model: LinearModelSet | None = None
+) -> Catalog:
+    """The catalog a node runs on: the one named, else the one inside the model file (``model``,
+    when it is loaded already), else the default ``config/signals.yaml`` (model files written
+    before they carried their catalog).
 
     Raises CatalogError or ModelError naming the file.
     """
     if catalog_path:
         return load_catalog(catalog_path)
     if model_path:
-        embedded = load_model(Path(model_path)).catalog(str(model_path))
+        embedded = (model or load_model(Path(model_path))).catalog(str(model_path))
         if embedded is not None:
             return embedded
     return load_catalog(None)

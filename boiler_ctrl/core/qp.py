@@ -21,14 +21,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import osqp
 import scipy.sparse as sp
+from osqp import OSQPException, SolverStatus
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig, Direction
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.model import ValidityRegion
+from boiler_ctrl.core.predictor import AffinePrediction
+from boiler_ctrl.core.reasons import ReasonCode, reason_text
+from boiler_ctrl.core.setup import LIMIT_TOL, ControllableLimits, ControllerSetup, limits_of
 
-CHECK_TOL = 1e-9
 SLACK_LINEAR = 1e3
 SLACK_QUADRATIC = 1e3
 INACCURATE_RESIDUAL_MAX = 1e-5
@@ -37,6 +41,8 @@ CERT_RESIDUAL = 1e-7  # primal and dual residual a certified point must meet (no
 
 
 class SolveStatus(enum.Enum):
+    """What became of the solve (the ``status`` text of a Solution message)."""
+
     SOLVED = "solved"
     SOLVED_INACCURATE = "solved_inaccurate"
     INFEASIBLE = "infeasible"
@@ -49,7 +55,9 @@ class SolveStatus(enum.Enum):
 
 @dataclass(frozen=True)
 class QPSolution:
-    """One tick's answer. ``values`` are the verified optimum when ``accepted``, else ``u_now``."""
+    """One tick's answer. ``values`` are the verified optimum when ``accepted``, else ``u_now``
+    (NaN when even the current values are unknown). ``code`` says why (OPTIMUM when accepted);
+    ``test_move`` is mode IDENTIFY's designed move (None otherwise)."""
 
     values: np.ndarray
     accepted: bool
@@ -58,9 +66,29 @@ class QPSolution:
     objective: float
     iterations: int
     solve_time_s: float
+    code: ReasonCode
     reason: str
     notes: tuple[str, ...] = ()
     optimality_gap: float = math.inf  # certified bound on the distance from the optimum; inf: not certified
+    test_move: np.ndarray | None = None
+
+    @classmethod
+    def hold(
+        cls,
+        u_now: np.ndarray,
+        status: SolveStatus,
+        code: ReasonCode,
+        detail: str = "",
+        *,
+        solver_status: str = "not solved",
+        iterations: int = 0,
+        solve_time_s: float = 0.0,
+    ) -> QPSolution:
+        """A fallback: hold the current values, with the reason."""
+        values = np.array(u_now, dtype=float)
+        return cls(
+            values, False, status, solver_status, math.nan, iterations, solve_time_s, code, reason_text(code, detail)
+        )
 
 
 @dataclass(frozen=True)
@@ -71,6 +99,17 @@ class TickProblem:
     u_now: np.ndarray  # (controllables,)
     frame: np.ndarray  # (signals,) catalog order, for equals_signal sums
     error_spread: np.ndarray | None = None  # (targets,) spread of the compensated errors; None: no margin
+
+    @classmethod
+    def of(cls, prediction: AffinePrediction, frame: np.ndarray) -> TickProblem:
+        """The tick a prediction poses, with the frame it answers."""
+        return cls(prediction.offset, prediction.u_now, frame, prediction.error_spread)
+
+    @classmethod
+    def limits_only(cls, setup: ControllerSetup, frame: np.ndarray) -> TickProblem:
+        """A frame's limits without a prediction (bounds, move limits and sums depend on the frame
+        alone): what a command is checked against when its prediction is not at hand."""
+        return cls(np.zeros(len(setup.catalog.targets)), frame[setup.u_cols], frame)
 
 
 @dataclass(frozen=True)
@@ -100,7 +139,9 @@ class TickBounds:
     notes: tuple[str, ...]
 
 
-def objective_value(config: ControllerConfig, predicted: np.ndarray, u: np.ndarray, u_now: np.ndarray) -> float:
+def objective_value(
+    config: ControllerConfig, limits: ControllableLimits, predicted: np.ndarray, u: np.ndarray, u_now: np.ndarray
+) -> float:
     """The paper's objective (as configured) at predicted targets ``predicted`` and controllables ``u``."""
     total = 0.0
     for b in config.balance:
@@ -110,9 +151,7 @@ def objective_value(config: ControllerConfig, predicted: np.ndarray, u: np.ndarr
     for lv in config.level:
         sign = -1.0 if lv.direction is Direction.MAXIMIZE else 1.0
         total += sign * lv.weight * float(predicted[lv.targets,].mean()) / lv.scale
-    moves = config.max_move_per_tick
-    live = moves > 0
-    total += config.move_suppression * float(np.sum(((u[live] - u_now[live]) / moves[live]) ** 2))
+    total += config.move_suppression * float(np.sum(((u - u_now) / limits.move_scale) ** 2))
     return total
 
 
@@ -131,23 +170,24 @@ class QPBuilder:
     """
 
     def __init__(
-        self, config: ControllerConfig, catalog: Catalog, gain: np.ndarray, validity: ValidityRegion | None = None
+        self, catalog: Catalog, config: ControllerConfig, gain: np.ndarray, validity: ValidityRegion | None = None
     ) -> None:
         n_y, n_u = len(catalog.targets), len(catalog.controllables)
         if gain.shape != (n_y, n_u):
             raise ConfigError(f"gain has shape {gain.shape}, catalog needs ({n_y}, {n_u})")
         self.config, self.catalog, self.gain = config, catalog, np.asarray(gain, dtype=float)
+        self.limits = limits_of(catalog, config)
         self.n_u, self.n_y = n_u, n_y
-        self.lower, self.upper = catalog.controllable_lower, catalog.controllable_upper
+        self.lower, self.upper = self.limits.lower, self.limits.upper
         # the model is trusted only where it was identified: its validity box (never forcing a move)
         self.valid_lower = self.lower if validity is None else np.maximum(self.lower, validity.lower)
         self.valid_upper = self.upper if validity is None else np.minimum(self.upper, validity.upper)
-        self.sum_rows = _sum_rows(config, catalog, validity)
-        self.moves = config.max_move_per_tick
+        self.sum_rows = _sum_rows(catalog, config, validity)
+        self.moves = self.limits.max_move
+        self.var_scale = self.limits.move_scale
         self._objective_terms()
         self._output_rows()
         self._sum_arrays()
-        self.var_scale = np.where(self.moves > 0, self.moves, 1.0)
         scale, n_s, n_sums = self.var_scale, self.n_s, len(self.sum_rows)
         p_full = np.zeros((n_u + n_s, n_u + n_s))
         p_full[:n_u, :n_u] = scale[:, None] * self.hessian * scale[None, :]
@@ -194,9 +234,7 @@ class QPBuilder:
         for lv in self.config.level:
             sign = -1.0 if lv.direction is Direction.MAXIMIZE else 1.0
             self.objective_linear[list(lv.targets)] += sign * lv.weight / (len(lv.targets) * lv.scale)
-        live = self.moves > 0
-        self.move_weight = np.zeros(self.n_u)
-        self.move_weight[live] = self.config.move_suppression / self.moves[live] ** 2
+        self.move_weight = self.config.move_suppression / self.var_scale**2
         g, m = self.gain, self.objective_matrix
         hessian = 2.0 * g.T @ m @ g + 2.0 * np.diag(self.move_weight)
         self.hessian = (hessian + hessian.T) / 2.0
@@ -314,7 +352,7 @@ class QPBuilder:
             zip(limits.sum_lo.tolist(), limits.sum_hi.tolist(), sums_now, limits.sum_reach, strict=True)
         ):
             # a side the box alone enforces is left out: a redundant active row is a degenerate one
-            tol = CHECK_TOL * max(1.0, abs(high))
+            tol = LIMIT_TOL * max(1.0, abs(high))
             ranged = low < high
             lo[first + i] = -math.inf if ranged and low <= reach_lo + tol else low - now
             hi[first + i] = math.inf if ranged and high >= reach_hi - tol else high - now
@@ -323,10 +361,10 @@ class QPBuilder:
     def repair_and_check(
         self, u: np.ndarray, problem: TickProblem, limits: TickBounds
     ) -> tuple[np.ndarray | None, str]:
-        """Clip into the box, restore sums within it, verify to CHECK_TOL. Returns (u, "") or (None, why)."""
+        """Clip into the box, restore sums within it, verify to LIMIT_TOL. Returns (u, "") or (None, why)."""
         box_lo, box_hi = limits.box_lo, limits.box_hi
         crossed = box_lo - box_hi
-        if crossed.max() > CHECK_TOL:
+        if crossed.max() > LIMIT_TOL:
             bad = self.catalog.controllables[int(crossed.argmax())]
             return None, f"{bad}: current value is outside its bounds by more than one move"
         u = np.minimum(np.maximum(u, box_lo), box_hi)
@@ -338,7 +376,7 @@ class QPBuilder:
             idx = self.sum_members[i]
             residual = min(max(total, low), high) - total
             room = (box_hi[idx] - u[idx]) if residual > 0 else (u[idx] - box_lo[idx])
-            if room.sum() < abs(residual) - CHECK_TOL:
+            if room.sum() < abs(residual) - LIMIT_TOL:
                 return (
                     None,
                     f"sum of {self.sum_rows[i].group} cannot reach {total + residual:.6g} inside the move limits",
@@ -350,31 +388,20 @@ class QPBuilder:
         return (u, "") if not why else (None, why)
 
     def verify(self, u: np.ndarray, problem: TickProblem, limits: TickBounds) -> str:
-        """Empty string when ``u`` satisfies bounds, move limits and sums (relative to the sum's
-        size) to CHECK_TOL; else what fails."""
-        bound_excess = np.maximum(self.lower - u, u - self.upper)
-        move_excess = np.abs(u - problem.u_now) - self.moves
-        sums = list(zip((self.sum_matrix @ u).tolist(), limits.sum_lo.tolist(), limits.sum_hi.tolist(), strict=True))
-        # NaN anywhere makes a comparison false, so it is never taken for "inside"
-        sums_inside = [
-            low - CHECK_TOL * max(1.0, abs(low)) <= total <= high + CHECK_TOL * max(1.0, abs(high))
-            for total, low, high in sums
-        ]
-        if bound_excess.max() <= CHECK_TOL and move_excess.max() <= CHECK_TOL and all(sums_inside):
-            return ""
-        if not np.isfinite(u).all():
-            return "non-finite value"
-        names = self.catalog.controllables
-        for k in np.flatnonzero(~(bound_excess <= CHECK_TOL)):
-            return f"{names[k]} = {u[k]:.6g} outside bounds [{self.lower[k]:g}, {self.upper[k]:g}]"
-        for k in np.flatnonzero(~(move_excess <= CHECK_TOL)):
-            return f"{names[k]} moves {u[k] - problem.u_now[k]:+.6g}, limit {self.moves[k]:g}"
-        i = sums_inside.index(False)
-        total, low, high = sums[i]
-        return f"sum of {self.sum_rows[i].group} = {total:.10g} outside [{low:.10g}, {high:.10g}]"
+        """Empty string when ``u`` satisfies bounds, move limits (the controllables' one check)
+        and sums (to LIMIT_TOL relative to the sum's size); else what fails."""
+        problem_text = self.limits.violation(u, problem.u_now)
+        if problem_text:
+            return problem_text
+        sums = zip((self.sum_matrix @ u).tolist(), limits.sum_lo.tolist(), limits.sum_hi.tolist(), strict=True)
+        for i, (total, low, high) in enumerate(sums):
+            # NaN makes the comparison false, so it is never taken for "inside"
+            if not low - LIMIT_TOL * max(1.0, abs(low)) <= total <= high + LIMIT_TOL * max(1.0, abs(high)):
+                return f"sum of {self.sum_rows[i].group} = {total:.10g} outside [{low:.10g}, {high:.10g}]"
+        return ""
 
 
-def _sum_rows(config: ControllerConfig, catalog: Catalog, validity: ValidityRegion | None) -> list[SumRow]:
+def _sum_rows(catalog: Catalog, config: ControllerConfig, validity: ValidityRegion | None) -> list[SumRow]:
     """One row per group: the configured sum, with the model's range of identified sums merged in
     (unless the sum must equal a signal: the master's demand is not the model's to limit)."""
     rows = {s.group: SumRow(s.group, s.members, s.equals_signal, s.band_fraction) for s in config.sums}
@@ -390,18 +417,35 @@ def _sum_rows(config: ControllerConfig, catalog: Catalog, validity: ValidityRegi
     return list(rows.values())
 
 
-_OSQP_STATUS = {
-    1: SolveStatus.SOLVED,
-    2: SolveStatus.SOLVED_INACCURATE,
-    3: SolveStatus.INFEASIBLE,
-    4: SolveStatus.INFEASIBLE,
-    5: SolveStatus.INFEASIBLE,
-    6: SolveStatus.INFEASIBLE,
-    7: SolveStatus.MAX_ITER,
-    8: SolveStatus.TIME_LIMIT,
+# OSQP's statuses by name (osqp.SolverStatus), as this controller reads them
+_STATUS = {
+    SolverStatus.OSQP_SOLVED: SolveStatus.SOLVED,
+    SolverStatus.OSQP_SOLVED_INACCURATE: SolveStatus.SOLVED_INACCURATE,
+    SolverStatus.OSQP_PRIMAL_INFEASIBLE: SolveStatus.INFEASIBLE,
+    SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE: SolveStatus.INFEASIBLE,
+    SolverStatus.OSQP_DUAL_INFEASIBLE: SolveStatus.INFEASIBLE,
+    SolverStatus.OSQP_DUAL_INFEASIBLE_INACCURATE: SolveStatus.INFEASIBLE,
+    SolverStatus.OSQP_MAX_ITER_REACHED: SolveStatus.MAX_ITER,
+    SolverStatus.OSQP_TIME_LIMIT_REACHED: SolveStatus.TIME_LIMIT,
 }
-_SOLVED = (1, 2)  # solved, solved inaccurately
-_REFINABLE = (*_SOLVED, 7)  # and out of iterations: more ADMM can help
+_SOLVED = frozenset({SolverStatus.OSQP_SOLVED, SolverStatus.OSQP_SOLVED_INACCURATE})
+_REFINABLE = _SOLVED | {SolverStatus.OSQP_MAX_ITER_REACHED}  # more ADMM can help
+POLISH_SUCCEEDED = 1  # OSQP's info.status_polish when polishing found the active set
+# the reason of a fallback for each way the solve can end without an answer
+_FALLBACK_CODE = {
+    SolveStatus.INFEASIBLE: ReasonCode.INFEASIBLE,
+    SolveStatus.MAX_ITER: ReasonCode.MAX_ITER,
+    SolveStatus.TIME_LIMIT: ReasonCode.TIME_LIMIT,
+    SolveStatus.SOLVER_ERROR: ReasonCode.SOLVER_ERROR,
+}
+
+
+def _osqp_status(result: Any) -> SolverStatus | None:
+    """OSQP's status of a result (None: a number this osqp does not name)."""
+    try:
+        return SolverStatus(int(result.info.status_val))
+    except ValueError:
+        return None
 
 
 class OsqpController:
@@ -421,14 +465,12 @@ class OsqpController:
 
     def __init__(
         self,
-        config: ControllerConfig,
         catalog: Catalog,
+        config: ControllerConfig,
         gain: np.ndarray,
         validity: ValidityRegion | None = None,
     ) -> None:
-        import osqp
-
-        self.builder = QPBuilder(config, catalog, gain, validity)
+        self.builder = QPBuilder(catalog, config, gain, validity)
         self.config = config
         b, settings = self.builder, config.solver
         n = b.n_u + b.n_s
@@ -462,8 +504,8 @@ class OsqpController:
         optimum in objective units), else inf. OSQP reports these for the polished point itself."""
         info = result.info
         if not (
-            int(info.status_val) in _SOLVED
-            and int(info.status_polish) == 1
+            _osqp_status(result) in _SOLVED
+            and int(info.status_polish) == POLISH_SUCCEEDED
             and info.prim_res <= CERT_RESIDUAL
             and info.dual_res <= CERT_RESIDUAL
             and abs(info.duality_gap) <= tolerance
@@ -486,7 +528,7 @@ class OsqpController:
         result = solver.solve(raise_error=False)
         iterations = int(result.info.iter)
         gap = self._certified_gap(result, settings.optimality_tol)
-        if gap < math.inf or int(result.info.status_val) not in _REFINABLE:
+        if gap < math.inf or _osqp_status(result) not in _REFINABLE:
             return result, iterations, gap
         solver.update_settings(eps_abs=settings.refine_eps, eps_rel=settings.refine_eps)
         try:
@@ -494,8 +536,8 @@ class OsqpController:
         finally:
             solver.update_settings(eps_abs=settings.eps_abs, eps_rel=settings.eps_rel)
         iterations += int(refined.info.iter)
-        if int(refined.info.status_val) in _SOLVED or int(result.info.status_val) not in _SOLVED:
-            if int(refined.info.status_val) not in _SOLVED:
+        if _osqp_status(refined) in _SOLVED or _osqp_status(result) not in _SOLVED:
+            if _osqp_status(refined) not in _SOLVED:
                 return self._rescaled(q, lo, hi, refined, iterations)
             return refined, iterations, self._certified_gap(refined, settings.optimality_tol)
         return result, iterations, gap  # the refinement did not finish: the first pass stands
@@ -507,8 +549,6 @@ class OsqpController:
         the q it is set up with; set up with q = 0 (fast on ordinary ticks) the scale is far off
         on a tick with an active soft output limit, where a hard tick needed 48,395 iterations and
         4,950 with its own scale. Returns the failed result when this pass does not solve either."""
-        import osqp
-
         b = self.builder
         fresh = osqp.OSQP()
         fresh.setup(
@@ -516,18 +556,31 @@ class OsqpController:
         )
         result = fresh.solve(raise_error=False)
         iterations += int(result.info.iter)
-        if int(result.info.status_val) not in _SOLVED:
+        if _osqp_status(result) not in _SOLVED:
             return failed, iterations, math.inf
         return result, iterations, self._certified_gap(result, self.config.solver.optimality_tol)
 
     def solve(self, problem: TickProblem) -> QPSolution:
+        """The verified optimum of this tick, or a fallback (hold) with its reason. Never raises
+        for what OSQP does: its exceptions are a fallback like any other failure."""
         start = time.perf_counter()
         b = self.builder
-        hold = np.array(problem.u_now, dtype=float)
 
-        def fallback(status: SolveStatus, solver_status: str, reason: str, iterations: int = 0) -> QPSolution:
-            return QPSolution(
-                hold, False, status, solver_status, math.nan, iterations, time.perf_counter() - start, reason
+        def fallback(
+            status: SolveStatus,
+            code: ReasonCode,
+            detail: str = "",
+            solver_status: str = "not solved",
+            iterations: int = 0,
+        ) -> QPSolution:
+            return QPSolution.hold(
+                problem.u_now,
+                status,
+                code,
+                detail,
+                solver_status=solver_status,
+                iterations=iterations,
+                solve_time_s=time.perf_counter() - start,
             )
 
         if not (
@@ -535,36 +588,33 @@ class OsqpController:
             and np.isfinite(problem.u_now).all()
             and np.isfinite(problem.frame[b.frame_cols_used]).all()
         ):
-            return fallback(
-                SolveStatus.INVALID_INPUT, "not solved", "non-finite prediction offset, current values or sum target"
-            )
+            return fallback(SolveStatus.INVALID_INPUT, ReasonCode.INVALID_INPUT)
         limits = b.bounds(problem)
         q, lo, hi = b.vectors(problem, limits)
         if np.any(lo > hi):
-            return fallback(
-                SolveStatus.INFEASIBLE,
-                "not solved",
-                "bounds and move limits leave no room: " + b.repair_and_check(hold.copy(), problem, limits)[1],
-            )
+            why = b.repair_and_check(np.array(problem.u_now, dtype=float), problem, limits)[1]
+            return fallback(SolveStatus.INFEASIBLE, ReasonCode.NO_ROOM, why)
         try:
             result, iterations, gap = self._solve_certified(q, lo, hi)
-        except (ValueError, RuntimeError) as err:
-            return fallback(SolveStatus.SOLVER_ERROR, "error", f"OSQP raised {type(err).__name__}: {err}")
+        except (OSQPException, ValueError, RuntimeError) as err:
+            return fallback(SolveStatus.SOLVER_ERROR, ReasonCode.SOLVER_ERROR, f"{type(err).__name__}: {err}", "error")
         info = result.info
-        status = _OSQP_STATUS.get(int(info.status_val), SolveStatus.SOLVER_ERROR)
+        osqp_status = _osqp_status(result)
+        status = (
+            _STATUS.get(osqp_status, SolveStatus.SOLVER_ERROR) if osqp_status is not None else SolveStatus.SOLVER_ERROR
+        )
         if status is SolveStatus.SOLVED_INACCURATE and not (info.prim_res <= INACCURATE_RESIDUAL_MAX):
-            return fallback(
-                status, str(info.status), f"solved inaccurately, primal residual {info.prim_res:.2e}", iterations
-            )
+            detail = f"primal residual {info.prim_res:.2e}"
+            return fallback(status, ReasonCode.INACCURATE, detail, str(info.status), iterations)
         if status not in (SolveStatus.SOLVED, SolveStatus.SOLVED_INACCURATE) or result.x is None:
-            return fallback(status, str(info.status), f"OSQP: {info.status}", iterations)
+            code = _FALLBACK_CODE.get(status, ReasonCode.SOLVER_ERROR)
+            detail = str(info.status) if code in (ReasonCode.INFEASIBLE, ReasonCode.SOLVER_ERROR) else ""
+            return fallback(status, code, detail, str(info.status), iterations)
         candidate, why = b.repair_and_check(
             problem.u_now + b.var_scale * np.asarray(result.x[: b.n_u]), problem, limits
         )
         if candidate is None:
-            return fallback(
-                SolveStatus.CHECK_FAILED, str(info.status), f"solution failed the final check: {why}", iterations
-            )
+            return fallback(SolveStatus.CHECK_FAILED, ReasonCode.CHECK_FAILED, why, str(info.status), iterations)
         notes = list(limits.notes)
         slack = np.asarray(result.x[b.n_u :])
         if slack.size and slack.max() > 1e-6:
@@ -579,6 +629,7 @@ class OsqpController:
             objective=b.objective(predicted, candidate, problem.u_now),
             iterations=iterations,
             solve_time_s=time.perf_counter() - start,
+            code=ReasonCode.OPTIMUM,
             reason="; ".join(notes),
             notes=tuple(notes),
             optimality_gap=gap,

@@ -14,10 +14,23 @@ SETPOINT = "controller/setpoint"  # commands for the DCS, only in mode ON
 DECISION = "controller/decision"  # every tick: what was decided and why (commanded or not)
 RUN_INFO = "controller/run_info"
 MODE = "controller/mode"
+RECORDED = "controller/recorded"  # the recorder: what is on disk, and whether it can record
 SET_MODE = "controller/set_mode"  # service
 DIAGNOSTICS = "diagnostics"
 CLOCK = "clock"  # the graph's plant clock; the ROS time source's /clock is remapped onto it
-GRAPH_TOPICS = (PLANT_FRAME, READBACK, PREDICTION, SOLUTION, SETPOINT, DECISION, RUN_INFO, MODE, DIAGNOSTICS, CLOCK)
+GRAPH_TOPICS = (
+    PLANT_FRAME,
+    READBACK,
+    PREDICTION,
+    SOLUTION,
+    SETPOINT,
+    DECISION,
+    RUN_INFO,
+    MODE,
+    RECORDED,
+    DIAGNOSTICS,
+    CLOCK,
+)
 
 
 def relative(topic: str) -> str:
@@ -27,15 +40,6 @@ def relative(topic: str) -> str:
         if topic == "/" + name or topic == name or topic.endswith("/" + name):
             return name
     return topic
-
-
-def namespace_of(topic: str) -> str:
-    """The namespace a recorded graph topic was published in (``/`` for none)."""
-    name = relative(topic)
-    if name == topic and not topic.endswith(name):
-        return ""
-    prefix = topic[: len(topic) - len(name)].rstrip("/")
-    return prefix or "/"
 
 
 def clean_namespace(namespace: str) -> str:
@@ -57,3 +61,4 @@ SOLUTION_TYPE = f"{MSG_PACKAGE}/msg/Solution"
 SETPOINT_TYPE = f"{MSG_PACKAGE}/msg/SetpointCommand"
 RUN_INFO_TYPE = f"{MSG_PACKAGE}/msg/RunInfo"
 MODE_TYPE = f"{MSG_PACKAGE}/msg/ModeState"
+RECORDER_STATE_TYPE = f"{MSG_PACKAGE}/msg/RecorderState"

@@ -20,6 +20,7 @@ from boiler_ctrl.core.assembly import TagQuality
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.reasons import ReasonCode
 
 
 class InputState(enum.IntEnum):
@@ -34,6 +35,7 @@ class InputState(enum.IntEnum):
 class ValidatedFrame:
     values: np.ndarray  # catalog order, non-critical bad signals replaced by their last good value
     state: InputState
+    code: ReasonCode  # UNSPECIFIED when GOOD, else why the frame cannot be used
     reason: str  # empty when GOOD
     bad: tuple[str, ...]  # signals bad in this frame
 
@@ -127,14 +129,15 @@ class FrameValidator:
             worst = max(over, key=lambda i: self.bad_reads[i])
             self.shed, self.good_streak = True, 0
             reason = f"{catalog.names[worst]} bad for {int(self.bad_reads[worst])} reads ({kinds[worst]})"
-            return ValidatedFrame(ordered, InputState.SHED, reason, names_bad)
+            return ValidatedFrame(ordered, InputState.SHED, ReasonCode.INPUT_SHED, reason, names_bad)
         if critical_bad.size:
             i = int(critical_bad[0])
             self.good_streak = 0
-            state = InputState.SHED if self.shed else InputState.DEGRADED
+            shed = self.shed
             return ValidatedFrame(
                 ordered,
-                state,
+                InputState.SHED if shed else InputState.DEGRADED,
+                ReasonCode.INPUT_SHED if shed else ReasonCode.INPUT_DEGRADED,
                 f"{catalog.names[i]} bad ({kinds[i]}), read {int(self.bad_reads[i])} of {self.policy.max_bad_reads} allowed",
                 names_bad,
             )
@@ -147,7 +150,11 @@ class FrameValidator:
             else:
                 self.good_streak = 0
                 return ValidatedFrame(
-                    ordered, InputState.DEGRADED, f"{catalog.names[i]} bad ({kinds[i]}); tick dropped", names_bad
+                    ordered,
+                    InputState.DEGRADED,
+                    ReasonCode.INPUT_DEGRADED,
+                    f"{catalog.names[i]} bad ({kinds[i]}); tick dropped",
+                    names_bad,
                 )
         if self.shed:
             self.good_streak += 1
@@ -155,11 +162,12 @@ class FrameValidator:
                 return ValidatedFrame(
                     ordered,
                     InputState.SHED,
+                    ReasonCode.INPUT_RECOVERING,
                     f"recovering: {self.good_streak} of {self.policy.resume_after_good_ticks} good frames",
                     names_bad,
                 )
             self.shed = False
-        return ValidatedFrame(ordered, InputState.GOOD, "", names_bad)
+        return ValidatedFrame(ordered, InputState.GOOD, ReasonCode.UNSPECIFIED, "", names_bad)
 
 
 def _flagged(quality: int, age_s: float) -> str:

@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
 from boiler_ctrl.core.model import resolve_catalog
+from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.nodes.discovery import apply_discovery
 from boiler_ctrl.nodes.parameters import NODE_PARAMETERS
 
@@ -81,6 +82,14 @@ def catalog_of(params: Mapping[str, Any]) -> Catalog:
     """The catalog the ``catalog`` parameter names, else the one inside the model file, else
     config/signals.yaml."""
     return resolve_catalog(params["catalog"] or None, params["model"] or None)
+
+
+def setup_of_params(node: Node, params: Mapping[str, Any]) -> ControllerSetup:
+    """The controller's setup from a node's ``model``, ``catalog`` and ``config`` parameters
+    (a console script started on its own). Raises BoilerCtrlError naming what is wrong."""
+    if not params["model"]:
+        raise ConfigError(f"{node.get_name()}: parameter 'model' is required")
+    return load_setup(params["model"], params["catalog"] or None, params["config"] or None)
 
 
 EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it

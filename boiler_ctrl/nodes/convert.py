@@ -10,11 +10,14 @@ from builtin_interfaces.msg import Time
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.gate import Decision, Readback
+from boiler_ctrl.core.gate import Decision, GateInput, Readback
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPSolution
+from boiler_ctrl.core.reasons import ReasonCode, code_of
+from boiler_ctrl.core.tick import Observation, ReceivedFrame, TickInput
+from boiler_ctrl.core.validation import InputState
 
 QUALITY_GOOD = PlantFrame.QUALITY_GOOD
 
@@ -89,10 +92,31 @@ def msg_to_frame(catalog: Catalog, msg: PlantFrame) -> FrameRecord:
     return FrameRecord(stamp_ns(msg.header.stamp), int(msg.sequence), values, quality.copy())
 
 
-def prediction_to_msg(catalog: Catalog, prediction: AffinePrediction, model_sha256: str, now_ns: int) -> Prediction:
+def msg_to_received(msg: PlantFrame, received_ns: int) -> ReceivedFrame:
+    """A frame as it arrived (the sender's order; validation sorts it out)."""
+    return ReceivedFrame(
+        stamp_ns(msg.header.stamp),
+        tuple(msg.names),
+        np.asarray(msg.values, dtype=float),
+        np.frombuffer(bytes(msg.quality), dtype=np.uint8),
+        np.asarray(msg.age_s, dtype=float),
+        received_ns,
+    )
+
+
+def observation_to_msg(catalog: Catalog, observation: Observation, model_sha256: str, now_ns: int) -> Prediction:
+    """The predictor's answer to a frame: its prediction, or ``valid=False`` with the reason."""
     msg = Prediction()
     msg.header.stamp = time_msg(now_ns)
-    msg.source_stamp = time_msg(prediction.source_stamp_ns)
+    msg.source_stamp = time_msg(observation.stamp_ns)
+    msg.model_sha256 = model_sha256
+    msg.input_state = int(observation.input_state)
+    msg.reason_code = int(observation.code)
+    prediction = observation.prediction
+    if prediction is None:
+        msg.valid = False
+        msg.reason = observation.reason
+        return msg
     msg.target_names = list(catalog.targets)
     msg.controllable_names = list(catalog.controllables)
     msg.predicted = [float(v) for v in prediction.predicted]
@@ -100,29 +124,37 @@ def prediction_to_msg(catalog: Catalog, prediction: AffinePrediction, model_sha2
     msg.error_spread = [float(v) for v in prediction.error_spread]
     msg.gain = [float(v) for v in prediction.gain.ravel()]
     msg.offset = [float(v) for v in prediction.offset]
-    msg.model_sha256 = model_sha256
     msg.valid = True
     return msg
 
 
-def msg_to_prediction(catalog: Catalog, msg: Prediction, u_now: np.ndarray) -> AffinePrediction:
+def msg_to_tick_input(catalog: Catalog, msg: Prediction, frame: np.ndarray | None, u_cols: np.ndarray) -> TickInput:
+    """A prediction and the values of the frame it answers (None: not received), as the
+    optimizer's stage takes them. Raises DataError for a prediction of another catalog."""
+    source, state = stamp_ns(msg.source_stamp), InputState(int(msg.input_state))
+    if not msg.valid:
+        return TickInput(source, frame, None, state, code_of(getattr(msg, "reason_code", 0)), msg.reason)
     n_y, n_u = len(catalog.targets), len(catalog.controllables)
     if tuple(msg.target_names) != catalog.targets or tuple(msg.controllable_names) != catalog.controllables:
         raise DataError("prediction names differ from the catalog")
     gain = np.asarray(msg.gain, dtype=float)
     if gain.size != n_y * n_u or len(msg.offset) != n_y:
         raise DataError(f"prediction gain has {gain.size} values, expected {n_y * n_u}")
-    return AffinePrediction(
-        source_stamp_ns=stamp_ns(msg.source_stamp),
+    u_now = frame[u_cols] if frame is not None else np.full(n_u, np.nan)
+    prediction = AffinePrediction(
+        source_stamp_ns=source,
         gain=gain.reshape(n_y, n_u),
         offset=np.asarray(msg.offset, dtype=float),
         compensation=np.asarray(msg.compensation, dtype=float),
         error_spread=spread_from(getattr(msg, "error_spread", None), n_y),
         u_now=u_now,
     )
+    return TickInput(source, frame, prediction, state)
 
 
-def solution_to_msg(catalog: Catalog, solution: QPSolution, source_ns: int, now_ns: int) -> Solution:
+def solution_to_msg(
+    catalog: Catalog, solution: QPSolution, source_ns: int, now_ns: int, input_state: InputState
+) -> Solution:
     msg = Solution()
     msg.header.stamp = time_msg(now_ns)
     msg.source_stamp = time_msg(source_ns)
@@ -135,7 +167,31 @@ def solution_to_msg(catalog: Catalog, solution: QPSolution, source_ns: int, now_
     msg.solve_time_s = float(solution.solve_time_s)
     msg.accepted = bool(solution.accepted)
     msg.reason = solution.reason
+    msg.reason_code = int(solution.code)
+    msg.input_state = int(input_state)
+    msg.test_move = [] if solution.test_move is None else [float(v) for v in solution.test_move]
     return msg
+
+
+def msg_to_gate_input(
+    catalog: Catalog, msg: Solution, latest_frame_ns: int, u_now: np.ndarray | None, readback: Readback | None
+) -> GateInput:
+    """A solution as the gate decides it; one whose names are not the catalog's controllables is
+    a fallback (it is never commanded)."""
+    names_ok = tuple(msg.names) == catalog.controllables and len(msg.values) == len(msg.names)
+    values = np.asarray(msg.values, dtype=float) if names_ok else np.full(len(catalog.controllables), np.nan)
+    code = code_of(getattr(msg, "reason_code", 0)) if names_ok else ReasonCode.NAMES_DIFFER
+    return GateInput(
+        answers_ns=stamp_ns(msg.source_stamp),
+        values=values,
+        accepted=bool(msg.accepted) and names_ok,
+        code=code,
+        reason=msg.reason if names_ok else ReasonCode.NAMES_DIFFER.text,
+        latest_frame_ns=latest_frame_ns,
+        u_now=u_now,
+        readback=readback,
+        input_state=InputState(int(msg.input_state)),
+    )
 
 
 def decision_to_msg(catalog: Catalog, decision: Decision, source_ns: int, now_ns: int) -> SetpointCommand:
@@ -147,5 +203,13 @@ def decision_to_msg(catalog: Catalog, decision: Decision, source_ns: int, now_ns
         msg.values = [float(v) for v in decision.values]
     msg.mode = int(decision.mode)
     msg.reason = decision.reason
+    msg.reason_code = int(decision.code)
     msg.heartbeat = int(decision.heartbeat)
     return msg
+
+
+def msg_to_command(catalog: Catalog, msg: SetpointCommand) -> np.ndarray | None:
+    """A command's values in catalog order; None when its names are not the controllables."""
+    if tuple(msg.names) != catalog.controllables or len(msg.values) != len(msg.names):
+        return None
+    return np.asarray(msg.values, dtype=float)

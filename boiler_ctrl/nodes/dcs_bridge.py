@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 from typing import Any
 
-import numpy as np
 from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -28,7 +27,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.assembly import AssembledFrame, FrameAssembler, TagQuality
+from boiler_ctrl.core.assembly import AssembledFrame, FrameAssembler
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.tagmap import load_tag_map
 from boiler_ctrl.nodes.common import (
@@ -59,7 +58,7 @@ class DcsBridgeNode(Node):
             len(self.catalog.names), use_clock=self.use_clock, settle_s=settle_s, startup_timeout_s=startup_timeout_s
         )
         self.u_cols = self.catalog.columns(self.catalog.controllables)
-        self.is_controllable = np.isin(np.arange(len(self.catalog.names)), self.u_cols)
+        self.is_controllable = {int(c) for c in self.u_cols}
         self.sequence = 0
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.readback_pub = self.create_publisher(PlantFrame, topics.READBACK, TICK_QOS)
@@ -91,7 +90,7 @@ class DcsBridgeNode(Node):
 
     def _on_tag(self, index: int, value: float) -> None:
         self._emit(self.assembler.on_tag(index, value, now_ns(self), time.monotonic()))
-        if self.is_controllable[index]:
+        if index in self.is_controllable:
             self._readback_if_changed()
 
     def _on_timer(self) -> None:
@@ -107,20 +106,22 @@ class DcsBridgeNode(Node):
 
     def _readback_if_changed(self) -> None:
         """Once when a scan begins, once when its controllables are all in."""
-        a, current = self.assembler, self.assembler.current_scan_ns
-        if current is None:
+        readback = self.assembler.readback(self.u_cols)
+        if readback is None:
             return
-        fresh = (a.value_scan_ns[self.u_cols] == current) & a.seen[self.u_cols]
-        state = (current, bool(fresh.all()))
+        state = (readback.stamp_ns, readback.complete)
         if state == self.readback_state:
             return
         self.readback_state = state
-        quality = np.where(fresh, TagQuality.GOOD, np.where(a.seen[self.u_cols], TagQuality.STALE, TagQuality.MISSING))
-        self.readback_pub.publish(
-            frame_to_msg(
-                self.catalog, current, self.sequence, a.values[self.u_cols], quality, names=self.catalog.controllables
-            )
+        msg = frame_to_msg(
+            self.catalog,
+            readback.stamp_ns,
+            self.sequence,
+            readback.values,
+            readback.quality,
+            names=self.catalog.controllables,
         )
+        self.readback_pub.publish(msg)
 
     def _on_command(self, msg: SetpointCommand) -> None:
         if tuple(msg.names) != self.catalog.controllables or len(msg.values) != len(msg.names):

@@ -16,6 +16,7 @@ from typing import Any
 
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.gate import HOLD_TICKS
+from boiler_ctrl.io.historian_csv import CsvFormat
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ SOURCE = (
     Param("publish_clock", True, "publish each frame's plant stamp on /clock first"),
     Param("decision_timeout_s", 10.0, "lockstep: wall seconds to wait for a decision", 0.001, 3600.0),
     Param("wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", 0, 100),
+    Param("wait_for_recorder", False, "lockstep: the next frame only once the recorder has the last one on disk"),
     Param("exit_when_done", False, "leave the process after the last frame"),
     Param("fault", "", "inject bad input: KIND:SIGNAL:START_TICK:TICKS (tests, fault campaign)"),
     Param("stats_file", "", "write tick count, throughput and latencies here as JSON at the end"),
@@ -73,8 +75,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
     "setpoint": (
         CATALOG,
         CONFIG,
-        Param("model", "", "model file, stored in the recording for audits"),
-        Param("record_dir", "", "rosbag2 directory to record every topic into (empty: none)"),
+        Param("model", "", "model file (gives the catalog and the controllables' limits; required)"),
         Param("mode", "OFF", "mode at activation: OFF, ADVISORY, ON or IDENTIFY"),
         Param("autostart", False, "configure and activate by itself (process mode)"),
         Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
@@ -85,9 +86,16 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
             1,
             1000,
         ),
+        Param("stats_file", "", "write the ticks served and commands here (JSON; a restart goes on counting)"),
+    ),
+    "recorder": (
+        CATALOG,
+        CONFIG,
+        Param("model", "", "model file, attached to the recording for audits (required)"),
+        Param("record_dir", "", "rosbag2 directory to record every topic into (required)"),
         Param("record_append", False, "continue an unfinished recording in a new file (restart)"),
-        Param("stats_file", "", "write the ticks served and commands here (JSON)"),
         Param("sign_key", "", "ed25519 private key (PEM): sign the recording's chain of messages (empty: unsigned)"),
+        Param("autostart", False, "configure and activate by itself (process mode)"),
     ),
     "plant_sim": (
         *SOURCE,
@@ -136,3 +144,26 @@ def check_parameters(node: str, values: Mapping[str, Any], source: str) -> dict[
             raise ConfigError(f"{source}: {node}: unknown parameter {name!r} (it has {sorted(table)})")
         checked[name] = table[name].check(value, f"{source}: {node}.{name}")
     return checked
+
+
+def csv_parameters(fmt: CsvFormat) -> dict[str, str]:
+    """The sensor_replay node's parameters for a CSV written as ``fmt`` (its columns come from the tag map)."""
+    return {
+        "csv_time_column": fmt.time_column,
+        "csv_time_format": fmt.time_format,
+        "csv_timezone": fmt.timezone,
+        "csv_delimiter": fmt.delimiter or "",
+        "csv_decimal": fmt.decimal or "",
+    }
+
+
+def csv_format_of(params: Mapping[str, Any], columns: Mapping[str, str]) -> CsvFormat:
+    """How the CSV the sensor_replay node's parameters name is written."""
+    return CsvFormat(
+        time_column=str(params["csv_time_column"]),
+        time_format=str(params["csv_time_format"]),
+        timezone=str(params["csv_timezone"]),
+        delimiter=str(params["csv_delimiter"]) or None,
+        decimal=str(params["csv_decimal"]) or None,
+        columns=columns,
+    )

@@ -14,6 +14,7 @@ from boiler_ctrl_msgs.msg import SetpointCommand
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.nodes.common import TICK_QOS, run
+from boiler_ctrl.nodes.convert import msg_to_command
 from boiler_ctrl.nodes.source import FrameSource
 from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 from boiler_ctrl.twin.simulate import ticks_for_days
@@ -36,9 +37,9 @@ class PlantSimNode(FrameSource):
         self.create_subscription(SetpointCommand, topics.SETPOINT, self._on_command, TICK_QOS)
 
     def _on_command(self, msg: SetpointCommand) -> None:
-        if tuple(msg.names) == self.catalog.controllables and len(msg.values) == len(msg.names):
-            self.command = np.asarray(msg.values, dtype=float)
-            self.since_command = 0
+        command = msg_to_command(self.catalog, msg)
+        if command is not None:
+            self.command, self.since_command = command, 0
 
     def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
         if self.twin.tick >= self.twin.n_ticks:

@@ -10,7 +10,7 @@ import time
 from typing import Any
 
 import rclpy
-from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RecorderState, RunInfo, SetpointCommand, Solution
 from boiler_ctrl_msgs.srv import SetMode
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -53,6 +53,7 @@ def sample_messages() -> dict[str, Any]:
         source="dcs",
     )
     mode = ModeState(mode=SetpointCommand.MODE_HOLD, name="HOLD", reason="o2_left_pct bad for 3 reads")
+    recorded = RecorderState(messages=42, recording=False, reason_code=7, reason="no space left on device")
     return {
         "selfcheck/frame": frame,
         "selfcheck/prediction": prediction,
@@ -60,6 +61,7 @@ def sample_messages() -> dict[str, Any]:
         "selfcheck/command": command,
         "selfcheck/info": info,
         "selfcheck/mode": mode,
+        "selfcheck/recorded": recorded,
     }
 
 

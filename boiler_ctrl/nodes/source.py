@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from boiler_ctrl_msgs.msg import PlantFrame, RecorderState, SetpointCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -122,6 +122,13 @@ class FrameSource(Node):
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.create_subscription(SetpointCommand, topics.DECISION, self._on_decision, TICK_QOS)
+        # lockstep with a recorder: the next frame waits until the last one is on disk too, so a
+        # recorder in its own process never falls behind the graph (and its queue never drops)
+        self.wait_for_recorder = self.params["wait_for_recorder"]
+        self.decided_ns: int | None = None  # the pending frame's decision came
+        self.recorded_ns = -1  # the newest frame the recorder has on disk; -1: the recorder is not ready
+        if self.wait_for_recorder:
+            self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, TICK_QOS)
         self.sequence = 0
         self.finished = False
         self.stopped = False  # stop_frames(): the run is ending, no frame goes out any more
@@ -164,8 +171,10 @@ class FrameSource(Node):
         if self.finished:
             return
         if not self.started:
-            if self.frame_pub.get_subscription_count() < self.subscribers:
+            if self.frame_pub.get_subscription_count() < self.subscribers or not self._graph_connected():
                 return
+            if self.wait_for_recorder and self.recorded_ns < 0:
+                return  # the recorder has not heard every publisher yet
             self.started = True
             self._publish_next()
             return
@@ -177,13 +186,32 @@ class FrameSource(Node):
             self.timeouts += 1
             self._publish_next()
 
+    def _graph_connected(self) -> bool:
+        """Every hop of a tick has its publisher and its subscribers (the recorder's too), so the
+        first frame is not lost on an edge still being discovered (one process per node)."""
+        recorder = int(self.wait_for_recorder)
+        hops = ((topics.PREDICTION, 1 + recorder), (topics.SOLUTION, 1 + recorder), (topics.DECISION, 1 + recorder))
+        return all(self.count_publishers(t) >= 1 and self.count_subscribers(t) >= n for t, n in hops)
+
     def _on_decision(self, msg: SetpointCommand) -> None:
         source = stamp_ns(msg.source_stamp)
-        if source == self.pending_ns:
+        if source == self.pending_ns and self.decided_ns != source:
+            self.decided_ns = source
             self.last_answer_at = time.monotonic()
             self.latencies_s.append(self.last_answer_at - self.sent_at)
-            if self.speed == 0:
-                self._publish_next()
+            self._next_in_lockstep()
+
+    def _on_recorded(self, msg: RecorderState) -> None:
+        self.recorded_ns = max(self.recorded_ns, stamp_ns(msg.decided_stamp))
+        self._next_in_lockstep()
+
+    def _next_in_lockstep(self) -> None:
+        """Lockstep: the next frame once the pending one is decided (and recorded, with a recorder)."""
+        pending = self.pending_ns
+        if self.speed > 0 or pending is None or self.decided_ns != pending:
+            return
+        if not self.wait_for_recorder or self.recorded_ns >= pending:
+            self._publish_next()
 
     def _publish_next(self) -> None:
         if self.stopped:
@@ -202,7 +230,7 @@ class FrameSource(Node):
         if self.fault is not None and self.fault.active(self.sequence):
             self.fault.apply(msg, self.last_published_ns, self.catalog.tick_s)
         self.last_published_ns = stamp_ns(msg.header.stamp)
-        self.pending_ns = self.last_published_ns
+        self.pending_ns, self.decided_ns = self.last_published_ns, None
         self.sent_at = time.monotonic()
         if self.sequence == 0:
             self.first_sent_at = self.sent_at

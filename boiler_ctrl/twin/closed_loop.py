@@ -17,60 +17,61 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.gate import Mode, SetpointGate
-from boiler_ctrl.core.identification import IdentificationSolver
-from boiler_ctrl.core.kpis import limit_violations, plant_kpis
-from boiler_ctrl.core.model import LinearModelSet
-from boiler_ctrl.core.predictor import OnlinePredictor
-from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
+from boiler_ctrl.core.gate import GateInput, Mode, SetpointGate
+from boiler_ctrl.core.kpis import kpi_definitions, plant_kpis
+from boiler_ctrl.core.qp import QPSolution
+from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode
+from boiler_ctrl.core.setup import ControllerSetup, limits_of
+from boiler_ctrl.core.tick import Observation, Observer, ReceivedFrame, TickInput, TickSolver
 from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 from boiler_ctrl.twin.simulate import ticks_for_days
 
 HEARTBEAT_TIMEOUT_TICKS = 2  # the DCS sheds to base control when no command came for this many ticks
-SOLVER_GAVE_UP = (SolveStatus.MAX_ITER, SolveStatus.TIME_LIMIT, SolveStatus.SOLVER_ERROR)
+NOT_SOLVED = (ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME)  # a hold without a solve
 
 
 class Policy(Protocol):
-    """What decides a tick: the frame (and, for the yardstick only, the twin) to a QP solution,
-    or None when there is nothing to decide (window filling, unusable frame)."""
+    """What decides a tick, in the tick's stages: a frame to an observation (validation, and a
+    prediction where there is a model), the observation (and, for the yardstick only, the twin)
+    to a solution, a hold with its reason when there is nothing to solve."""
 
-    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None: ...
+    def observe(self, frame: ReceivedFrame) -> Observation: ...
+
+    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution: ...
 
 
 class ModelPolicy:
-    """The controller: learned models, error compensation, OSQP with the validity region."""
+    """The controller: the tick's stages 1 and 2 as the predictor and optimizer nodes run them
+    (in mode IDENTIFY with ``identifying``: the test moves superimposed)."""
 
-    def __init__(self, catalog: Catalog, config: ControllerConfig, model: LinearModelSet) -> None:
-        self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
-        self.controller = OsqpController(config, catalog, self.predictor.affine.gain, model.validity)
-
-    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None:
-        prediction = self.predictor.observe(stamp_ns, frame, usable)
-        if prediction is None:
-            return None
-        return self.controller.solve(TickProblem(prediction.offset, prediction.u_now, frame, prediction.error_spread))
-
-
-class IdentifyPolicy:
-    """The controller in mode IDENTIFY (``core.identification``), as the optimizer node runs it."""
-
-    def __init__(self, catalog: Catalog, config: ControllerConfig, model: LinearModelSet) -> None:
-        self.predictor = OnlinePredictor(model, catalog, config.compensation_window)
-        self.solver = IdentificationSolver(config, catalog, self.predictor.affine.gain, model.validity)
+    def __init__(self, setup: ControllerSetup, identifying: bool = False) -> None:
+        self.observer = Observer(setup)
+        self.solver = TickSolver(setup)
+        self.identifying = identifying
         # each tick's compensated affine offset (predicted = gain @ u + offset), as a recording holds it
         self.offsets: dict[int, np.ndarray] = {}
 
     @property
     def dropped(self) -> int:
-        return self.solver.dropped
+        """Ticks whose test move was dropped (mode IDENTIFY)."""
+        return self.solver.identification.dropped
 
-    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None:
-        prediction = self.predictor.observe(stamp_ns, frame, usable)
-        if prediction is None:
-            return None
-        self.offsets[stamp_ns] = prediction.offset
-        problem = TickProblem(prediction.offset, prediction.u_now, frame, prediction.error_spread)
-        return self.solver.solve(problem)[0]
+    def observe(self, frame: ReceivedFrame) -> Observation:
+        observation = self.observer.observe(frame)
+        if observation.prediction is not None:
+            self.offsets[observation.stamp_ns] = observation.prediction.offset
+        return observation
+
+    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution:
+        tick = TickInput(
+            observation.stamp_ns,
+            observation.values,
+            observation.prediction,
+            observation.input_state,
+            observation.code,
+            observation.reason,
+        )
+        return self.solver.solve(tick, self.identifying)
 
 
 @dataclass
@@ -81,7 +82,7 @@ class LoopResult:
     commands: list[tuple[int, np.ndarray, np.ndarray]] = field(default_factory=list)  # (tick, command, u_now)
     solve_s: list[float] = field(default_factory=list)
     tick_s: list[float] = field(default_factory=list)
-    reasons: dict[str, int] = field(default_factory=dict)
+    reasons: dict[ReasonCode, int] = field(default_factory=dict)  # decisions by code
     true_o2_pct: np.ndarray | None = None  # (ticks, sides) the process value, without analyser error
     solver_holds: list[int] = field(default_factory=list)  # ticks where OSQP gave up (a hold)
 
@@ -89,22 +90,20 @@ class LoopResult:
 def run_loop(
     catalog: Catalog,
     config: ControllerConfig,
-    model: LinearModelSet | None,
     days: float,
     seed: int,
+    policy: Policy | None = None,
     params: TwinParams | None = None,
     progress: Callable[[int], None] | None = None,
-    policy: Policy | None = None,
 ) -> LoopResult:
-    """``days`` on the twin under ``policy`` (default: the controller of ``model``); ``model=None``
-    and no policy runs base control only (the baseline)."""
+    """``days`` on the twin under ``policy`` in mode ON, every tick through the same stages as
+    the graph (validation and shedding included) and the same gate; no policy runs base control
+    only (the baseline)."""
     n = ticks_for_days(catalog, days)
     twin = BoilerTwin(catalog, n, seed, params)
     result = LoopResult(np.zeros(n, dtype=np.int64), np.zeros((n, len(catalog.signals))), np.zeros(n, dtype=bool))
     result.true_o2_pct = np.zeros((n, twin.true_o2_pct.size))
-    if policy is None and model is not None:
-        policy = ModelPolicy(catalog, config, model)
-    gate = SetpointGate(catalog, config.max_move_per_tick, Mode.ON) if policy is not None else None
+    gate = SetpointGate(limits_of(catalog, config), catalog.tick_s, Mode.ON)
     u_cols = catalog.columns(catalog.controllables)
     held: np.ndarray | None = None
     since_command = HEARTBEAT_TIMEOUT_TICKS
@@ -113,23 +112,32 @@ def run_loop(
             held = None  # heartbeat lost: base control
         stamp, frame = twin.step(held)
         result.stamps_ns[i], result.frames[i], result.true_o2_pct[i] = stamp, frame, twin.true_o2_pct
-        usable = bool(usable_mask(frame, catalog)[0])
-        result.online[i] = usable
+        result.online[i] = bool(usable_mask(frame, catalog)[0])
         since_command += 1
-        if policy is not None and gate is not None:
+        if policy is not None:
             start = time.perf_counter()
-            solution = policy.solve(twin, stamp, frame, usable)
-            reason = "no prediction (window filling or unusable frame)"
-            if solution is not None:
+            observation = policy.observe(ReceivedFrame(stamp, catalog.names, frame))
+            solution = policy.solve(twin, observation)
+            if solution.code not in NOT_SOLVED:
                 result.solve_s.append(solution.solve_time_s)
-                if solution.status in SOLVER_GAVE_UP:
-                    result.solver_holds.append(i)
-                decision = gate.decide(solution.values, solution.accepted, solution.reason, stamp, stamp, frame[u_cols])
-                reason = "published" if decision.publish else decision.reason.split(":")[0]
-                if decision.publish and decision.values is not None:
-                    held, since_command = decision.values, 0
-                    result.commands.append((i, decision.values, frame[u_cols].copy()))
-            result.reasons[reason] = result.reasons.get(reason, 0) + 1
+            if solution.code in SOLVER_GAVE_UP:
+                result.solver_holds.append(i)
+            decision = gate.decide(
+                GateInput(
+                    stamp,
+                    solution.values,
+                    solution.accepted,
+                    solution.code,
+                    solution.reason,
+                    stamp,
+                    frame[u_cols],
+                    input_state=observation.input_state,
+                )
+            )
+            if decision.publish and decision.values is not None:
+                held, since_command = decision.values, 0
+                result.commands.append((i, decision.values, frame[u_cols].copy()))
+            result.reasons[decision.code] = result.reasons.get(decision.code, 0) + 1
             result.tick_s.append(time.perf_counter() - start)
         if progress is not None:
             progress(1)
@@ -138,14 +146,14 @@ def run_loop(
 
 def summary(catalog: Catalog, config: ControllerConfig, result: LoopResult, online: np.ndarray) -> dict[str, object]:
     """KPIs over the ``online`` ticks, plus commands outside limits and latency."""
-    out: dict[str, object] = dict(plant_kpis(catalog, result.frames[online]))
+    out: dict[str, object] = dict(plant_kpis(kpi_definitions(catalog, config), result.frames[online]))
     if result.commands:
         commands = np.array([c for _, c, _ in result.commands])
         previous = np.array([u for _, _, u in result.commands])
         out["commands"] = len(result.commands)
-        out["commands_outside_limits"] = limit_violations(catalog, config.max_move_per_tick, commands, previous)
+        out["commands_outside_limits"] = limits_of(catalog, config).violating_rows(commands, previous)
     if result.tick_s:
         out["tick_latency_p50_ms"] = float(np.percentile(result.tick_s, 50) * 1e3)
         out["tick_latency_p99_ms"] = float(np.percentile(result.tick_s, 99) * 1e3)
-        out["tick_reasons"] = dict(result.reasons)
+        out["tick_reasons"] = {code.name: count for code, count in result.reasons.items()}
     return out

@@ -13,7 +13,10 @@ import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig
-from boiler_ctrl.core.qp import OsqpController, QPSolution, TickProblem
+from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
+from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.core.tick import InputCheck, Observation, ReceivedFrame
+from boiler_ctrl.core.validation import InputState
 from boiler_ctrl.twin.plant import BoilerTwin
 
 PROBE_FRACTION = 0.25  # of each controllable's move limit
@@ -42,17 +45,22 @@ def true_gains(
 
 
 class OraclePolicy:
-    """Solves each tick with the true local gains (no validity region)."""
+    """Solves each tick with the true local gains (no validity region), after the same input
+    checks as the controller (a frame the controller would refuse is not solved either)."""
 
     def __init__(self, catalog: Catalog, config: ControllerConfig) -> None:
         self.catalog, self.config = catalog, config
-        self.step = PROBE_FRACTION * config.max_move_per_tick
+        self.step = PROBE_FRACTION * config.move_limits
         self.u_cols = catalog.columns(catalog.controllables)
+        self.input = InputCheck(catalog, config.inputs)
 
-    def solve(self, twin: BoilerTwin, stamp_ns: int, frame: np.ndarray, usable: bool) -> QPSolution | None:
-        if not usable or twin.tick >= twin.n_ticks:
-            return None
-        u_now = frame[self.u_cols]
+    def observe(self, frame: ReceivedFrame) -> Observation:
+        return self.input.check(frame)
+
+    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution:
+        u_now = observation.values[self.u_cols]
+        if observation.input_state is not InputState.GOOD or twin.tick >= twin.n_ticks:
+            return QPSolution.hold(u_now, SolveStatus.INVALID_INPUT, ReasonCode.NO_PREDICTION, observation.reason)
         gain, held = true_gains(twin, self.catalog, u_now, self.step)
-        controller = OsqpController(self.config, self.catalog, gain, None)
-        return controller.solve(TickProblem(held - gain @ u_now, u_now, frame))
+        controller = OsqpController(self.catalog, self.config, gain, None)
+        return controller.solve(TickProblem(held - gain @ u_now, u_now, observation.values))

@@ -13,6 +13,7 @@ float64[] offset                       # per target
 string model_sha256
 bool valid                             # false when the predictor could not form a prediction
 string reason                          # why not valid (empty when valid)
+uint16 reason_code                     # boiler_ctrl.core.reasons.ReasonCode: PREDICTED, or why not
 uint8 input_state                      # INPUT_* below: how good the frame behind this tick was
 
 uint8 INPUT_GOOD = 0                   # frame usable

@@ -1,10 +1,12 @@
-# Setpoints for the DCS. Published only in MODE_ON and only after the final bound and move check.
+# Setpoints for the DCS (controller/setpoint: only in MODE_ON or MODE_IDENTIFY, after the final bound
+# and move check) and every tick's decision (controller/decision: values empty when nothing was commanded).
 std_msgs/Header header
 builtin_interfaces/Time source_stamp   # stamp of the frame this command answers
 string[] names
 float64[] values
 uint8 mode                             # MODE_* below
 string reason                          # why this command (or why none) was issued
+uint16 reason_code                     # boiler_ctrl.core.reasons.ReasonCode: COMMANDED, or why none
 uint64 heartbeat                       # increments with every command; stops when shed
 
 uint8 MODE_OFF = 0

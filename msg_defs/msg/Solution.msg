@@ -10,5 +10,6 @@ uint32 iterations
 float64 solve_time_s
 bool accepted                          # true only when values are a verified solver optimum
 string reason                          # why not accepted (empty when accepted)
+uint16 reason_code                     # boiler_ctrl.core.reasons.ReasonCode: OPTIMUM, or why not
 uint8 input_state                      # Prediction.INPUT_* of the prediction this answers
 float64[] test_move                    # mode IDENTIFY: the designed test move superimposed (empty otherwise)

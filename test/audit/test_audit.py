@@ -19,7 +19,7 @@ def test_a_clean_recording_verifies(genuine, tmp_path):
     assert report.verdict == "VERIFIED", report.failures[:3]
     assert report.exit_code == EXIT_VERIFIED
     assert report.ticks == 120 and report.commands >= 110
-    assert report.status_counts["published"] == report.commands
+    assert report.status_counts["COMMANDED"] == report.commands
     write_html(report, tmp_path / "audit.html")
     text = (tmp_path / "audit.html").read_text()
     assert "VERIFIED" in text and text.count("data:image/png;base64") == 3

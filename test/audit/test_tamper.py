@@ -68,7 +68,7 @@ TAMPERING = [
         says="objective",
     ),
     Tamper("a command's value", edit(topics.SETPOINT, 40, values(add(3, 0.2))), says="differs from the solution"),
-    Tamper("a command outside bounds", edit(topics.SETPOINT, 40, values(set_item(0, 99.0))), says="outside bounds"),
+    Tamper("a command outside bounds", edit(topics.SETPOINT, 40, values(set_item(0, 99.0))), says="outside limits"),
     Tamper(
         "a bit of a command's heartbeat",
         edit(topics.SETPOINT, 40, lambda m: setattr(m, "heartbeat", m.heartbeat ^ 4)),

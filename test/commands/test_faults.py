@@ -11,7 +11,8 @@ CHOSEN = (
     "stamp going backwards",
     "solver failure",
     "SIGKILL predictor",
-    "SIGKILL setpoint (recorder)",
+    "SIGKILL setpoint",
+    "SIGKILL recorder",
 )
 
 

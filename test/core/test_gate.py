@@ -2,26 +2,35 @@ from __future__ import annotations
 
 import numpy as np
 
-from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.gate import GateInput, Mode, Readback, SetpointGate
+from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.core.setup import limits_of
+from boiler_ctrl.core.validation import InputState
 
 
 def _gate(catalog, mode=Mode.ON):  # type: ignore[no-untyped-def]
-    return SetpointGate(catalog, catalog.max_move_per_tick, mode)
+    return SetpointGate(limits_of(catalog, load_config(catalog)), catalog.tick_s, mode)
 
 
 def _inside(catalog):  # type: ignore[no-untyped-def]
     return (catalog.controllable_lower + catalog.controllable_upper) / 2
 
 
-def test_only_mode_on_publishes_and_the_heartbeat_counts(catalog):
+def _tick(values, stamp, u_now, *, latest=None, accepted=True, code=ReasonCode.OPTIMUM, reason="", **more):  # type: ignore[no-untyped-def]
+    latest = stamp if latest is None else latest
+    return GateInput(stamp, values, accepted, code, reason, latest, u_now, **more)
+
+
+def test_only_the_commanding_modes_publish_and_the_heartbeat_counts(catalog):
     u = _inside(catalog)
-    for mode, expected in ((Mode.OFF, "mode OFF"), (Mode.ADVISORY, "advisory")):
-        decision = _gate(catalog, mode).decide(u, True, "", 10, 10, u)
-        assert not decision.publish and expected in decision.reason
+    for mode, expected in ((Mode.OFF, ReasonCode.MODE_OFF), (Mode.ADVISORY, ReasonCode.ADVISORY)):
+        decision = _gate(catalog, mode).decide(_tick(u, 10, u))
+        assert not decision.publish and decision.code is expected
     gate = _gate(catalog)
-    first = gate.decide(u, True, "", 10, 10, u)
-    second = gate.decide(u, True, "", 11, 11, u)
+    first, second = gate.decide(_tick(u, 10, u)), gate.decide(_tick(u, 11, u))
     assert first.publish and second.publish and (first.heartbeat, second.heartbeat) == (1, 2)
+    assert first.code is ReasonCode.COMMANDED
 
 
 def test_out_of_bounds_or_too_big_a_move_is_never_published(catalog):
@@ -29,56 +38,65 @@ def test_out_of_bounds_or_too_big_a_move_is_never_published(catalog):
     u = _inside(catalog)
     beyond = u.copy()
     beyond[0] = catalog.controllable_upper[0] + 0.01
-    decision = gate.decide(beyond, True, "", 1, 1, beyond)
-    assert not decision.publish and "coal_feed_01_tph" in decision.reason and "outside" in decision.reason
+    decision = gate.decide(_tick(beyond, 1, beyond))
+    assert not decision.publish and decision.code is ReasonCode.FINAL_CHECK_FAILED
+    assert "coal_feed_01_tph" in decision.reason  # the prose names the controllable
     jump = u.copy()
     jump[13] += catalog.max_move_per_tick[13] * 1.01
-    decision = gate.decide(jump, True, "", 1, 1, u)
-    assert not decision.publish and "air_throttle_02_pct moves" in decision.reason
+    decision = gate.decide(_tick(jump, 1, u))
+    assert not decision.publish and decision.code is ReasonCode.FINAL_CHECK_FAILED
+    assert "air_throttle_02_pct" in decision.reason
     assert gate.heartbeat == 0
 
 
-def test_late_or_rejected_solutions_are_refused_with_reason(catalog):
+def test_late_or_rejected_solutions_are_refused_with_their_code(catalog):
     gate = _gate(catalog)
     u = _inside(catalog)
-    assert gate.decide(u, True, "", 5, 6, u).reason == "late: the solution answers an older frame than the latest"
-    assert (
-        "optimizer fallback: OSQP: maximum iterations"
-        in gate.decide(u, False, "OSQP: maximum iterations", 6, 6, u).reason
-    )
+    assert gate.decide(_tick(u, 5, u, latest=6)).code is ReasonCode.LATE_OLDER_FRAME
+    moved_on = Readback(7, u.copy())
+    assert gate.decide(_tick(u, 6, u, readback=moved_on)).code is ReasonCode.LATE_PLANT_MOVED_ON
+    fallback = gate.decide(_tick(u, 6, u, accepted=False, code=ReasonCode.MAX_ITER, reason="OSQP gave up"))
+    assert fallback.code is ReasonCode.FALLBACK and "OSQP gave up" in fallback.reason
+    assert gate.decide(_tick(u, 8, None)).code is ReasonCode.NO_FRAME_SEEN
 
 
 def test_hold_is_entered_not_requested_and_resumes(catalog):
     gate = _gate(catalog)
     accepted, message = gate.request_mode(Mode.HOLD)
     assert not accepted and "cannot be requested" in message
-    gate.shed("o2_left_pct bad for 3 reads")
     u = _inside(catalog)
-    decision = gate.decide(u, True, "", 1, 1, u)
-    assert not decision.publish and decision.mode is Mode.HOLD and "o2_left_pct" in decision.reason
-    gate.resume()
-    assert gate.decide(u, True, "", 2, 2, u).publish
+    shed = gate.decide(_tick(u, 1, u, input_state=InputState.SHED, reason="o2_left_pct bad for 3 reads"))
+    assert not shed.publish and shed.mode is Mode.HOLD and shed.code is ReasonCode.HOLD
+    assert gate.hold_code is ReasonCode.INPUT_SHED and "o2_left_pct" in shed.reason
+    degraded = gate.decide(_tick(u, 2, u, input_state=InputState.DEGRADED))
+    assert degraded.mode is Mode.HOLD  # only a good input resumes
+    assert gate.decide(_tick(u, 3, u)).publish
 
 
 def test_values_of_wrong_length_or_nan_are_refused(catalog):
     gate = _gate(catalog)
     u = _inside(catalog)
-    assert "wrong length or non-finite" in gate.decide(u[:-1], True, "", 1, 1, u).reason
+    short = gate.decide(_tick(u[:-1], 1, u))
+    assert short.code is ReasonCode.FINAL_CHECK_FAILED and "non-finite" in short.reason
     bad = u.copy()
     bad[3] = np.nan
-    assert "non-finite" in gate.decide(bad, True, "", 1, 1, u).reason
+    assert gate.decide(_tick(bad, 2, u)).code is ReasonCode.FINAL_CHECK_FAILED
 
 
 def test_identify_commands_like_on_and_a_hold_returns_to_it(catalog):
     gate = _gate(catalog, Mode.IDENTIFY)
-    u = (catalog.controllable_lower + catalog.controllable_upper) / 2
-    assert gate.decide(u, True, "", 10, 10, u).publish
-    gate.shed("o2_left_pct bad for 3 reads")
-    assert gate.mode is Mode.HOLD and not gate.decide(u, True, "", 20, 20, u).publish
+    u = _inside(catalog)
+    assert gate.decide(_tick(u, 10, u)).publish
+    gate.shed(ReasonCode.INPUT_SHED, "o2_left_pct bad for 3 reads")
+    assert gate.mode is Mode.HOLD and not gate.decide(_tick(u, 20, u, input_state=InputState.SHED)).publish
     assert not gate.request_mode(Mode.ON)[0]  # HOLD ends by itself, into the mode asked for last
     gate.resume()
     assert gate.mode is Mode.ON
     gate.request_mode(Mode.IDENTIFY)
-    gate.shed("again")
+    gate.shed(ReasonCode.INPUT_SHED, "again")
     gate.resume()
     assert gate.mode is Mode.IDENTIFY
+
+
+def test_every_reason_code_has_its_words():
+    assert all(code.text for code in ReasonCode)

@@ -24,11 +24,11 @@ def test_gbn_moves_are_bounded_keep_fixed_sums_and_switch_as_designed(plant):
     catalog, config = plant
     signal = StepTestDesign(amplitude_moves=0.5, switch_probability=0.1, seed=3)
     sequence = GbnSequence(catalog, signal, fixed_sum_groups={"coal_feeders"})
-    moves = np.array([sequence.next_move(config.max_move_per_tick) for _ in range(2000)])
+    moves = np.array([sequence.next_move(config.move_limits) for _ in range(2000)])
     feeders = [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
     dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
     np.testing.assert_allclose(moves[:, feeders].sum(axis=1), 0.0, atol=1e-9)  # the master's total is kept
-    assert np.all(np.abs(moves) <= signal.amplitude_moves * config.max_move_per_tick * 2 + 1e-12)
+    assert np.all(np.abs(moves) <= signal.amplitude_moves * config.move_limits * 2 + 1e-12)
     assert np.abs(moves[:, dampers].sum(axis=1)).max() > 0  # total air is tested too (common mode)
     flips = np.mean(np.sign(moves[1:, dampers[0]]) != np.sign(moves[:-1, dampers[0]]))
     assert 0.05 < flips < 0.35  # mean hold of a few ticks: a GBN, not white noise
@@ -41,12 +41,10 @@ def test_a_test_move_never_leaves_bounds_move_limits_or_sums(plant):
     kept = 0
     for _ in range(40):
         gain, problem = _random_problem(catalog, rng)
-        controller = OsqpController(config, catalog, gain)
+        controller = OsqpController(catalog, config, gain)
         solution = controller.solve(problem)
         assert solution.accepted, solution.reason
-        values, why = superimpose(
-            controller.builder, problem, solution.values, sequence.next_move(config.max_move_per_tick)
-        )
+        values, why = superimpose(controller.builder, problem, solution.values, sequence.next_move(config.move_limits))
         limits = controller.builder.bounds(problem)
         assert controller.builder.verify(values, problem, limits) == ""
         assert why.startswith("test move dropped") or why == ""

@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
-from boiler_ctrl.core.gate import Mode, SetpointGate
+from boiler_ctrl.core.gate import GateInput, Mode, SetpointGate
 from boiler_ctrl.core.qp import OsqpController, TickProblem
+from boiler_ctrl.core.setup import limits_of
 from boiler_ctrl.core.validation import FrameValidator, InputState
 
 CATALOG = load_catalog()
@@ -37,8 +38,8 @@ def scenarios(draw):  # type: ignore[no-untyped-def]
 @given(scenarios())
 def test_no_command_outside_limits_and_none_when_not_allowed(case):  # type: ignore[no-untyped-def]
     rng, gain, modes, corrupt = case
-    controller = OsqpController(CONFIG, CATALOG, gain)
-    gate = SetpointGate(CATALOG, CONFIG.max_move_per_tick, Mode.ON)
+    controller = OsqpController(CATALOG, CONFIG, gain)
+    gate = SetpointGate(limits_of(CATALOG, CONFIG), CATALOG.tick_s, Mode.ON)
     validator = FrameValidator(CATALOG, CONFIG.inputs)
     frame = (CATALOG.valid_min + CATALOG.valid_max) / 2
     frame[U_COLS] = rng.uniform(CATALOG.controllable_lower, CATALOG.controllable_upper)
@@ -56,14 +57,11 @@ def test_no_command_outside_limits_and_none_when_not_allowed(case):  # type: ign
         solution = controller.solve(TickProblem(offset, u_now, checked.values))
         values = solution.values.copy()
         if fault == "big_move":  # a solver bug: the gate must still refuse it
-            values[rng.integers(N_U)] += 10 * CONFIG.max_move_per_tick.max()
+            values[rng.integers(N_U)] += 10 * CONFIG.move_limits.max()
         gate.request_mode(mode) if gate.mode is not Mode.HOLD else None
-        if checked.state is InputState.SHED:
-            gate.shed(checked.reason)
-        elif checked.state is InputState.GOOD:
-            gate.resume()
+        accepted = solution.accepted and checked.state is InputState.GOOD
         decision = gate.decide(
-            values, solution.accepted and checked.state is InputState.GOOD, solution.reason, tick, tick, u_now
+            GateInput(tick, values, accepted, solution.code, solution.reason, tick, u_now, input_state=checked.state)
         )
         if decision.publish:
             assert decision.values is not None
@@ -71,8 +69,8 @@ def test_no_command_outside_limits_and_none_when_not_allowed(case):  # type: ign
             assert checked.state is InputState.GOOD
             assert np.all(decision.values >= CATALOG.controllable_lower - 1e-9)
             assert np.all(decision.values <= CATALOG.controllable_upper + 1e-9)
-            assert np.all(np.abs(decision.values - u_now) <= CONFIG.max_move_per_tick + 1e-9)
-            assert fault != "big_move" or not np.any(np.abs(values - u_now) > CONFIG.max_move_per_tick + 1e-9)
+            assert np.all(np.abs(decision.values - u_now) <= CONFIG.move_limits + 1e-9)
+            assert fault != "big_move" or not np.any(np.abs(values - u_now) > CONFIG.move_limits + 1e-9)
         if gate.mode is not Mode.ON:
             assert not decision.publish
         if solution.accepted:

@@ -12,7 +12,9 @@ from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.config import config_from_document
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.model import ValidityRegion
-from boiler_ctrl.core.qp import CHECK_TOL, OsqpController, QPBuilder, SolveStatus, TickProblem, objective_value
+from boiler_ctrl.core.qp import OsqpController, QPBuilder, SolveStatus, TickProblem, objective_value
+from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.core.setup import LIMIT_TOL
 from test.conftest import small_catalog_document
 
 BASE_CONFIG: dict[str, Any] = {
@@ -80,7 +82,7 @@ def test_small_qp_with_a_known_solution(plant):
     gain[4:, damper] = 0.5  # both O2 sides rise 0.5 % per % of damper 0
     u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
     problem = TickProblem(np.full(len(catalog.targets), 3.0), u_now, (catalog.valid_min + catalog.valid_max) / 2)
-    solution = OsqpController(config, catalog, gain).solve(problem)
+    solution = OsqpController(catalog, config, gain).solve(problem)
     # minimise 2 (du / 4)^2 + 0.5 du  ->  du* = -0.5 * 16 / 4 = -2 (inside the move limit of 4)
     expected = u_now.copy()
     expected[damper] -= 2.0
@@ -94,17 +96,17 @@ def test_random_instances_respect_every_limit_and_agree_with_the_interior_point_
     solved = 0
     for _ in range(60):
         gain, problem = _random_problem(catalog, rng)
-        controller = OsqpController(config, catalog, gain)
+        controller = OsqpController(catalog, config, gain)
         solution = controller.solve(problem)
         u = solution.values
         b = controller.builder
         limits = b.bounds(problem)
-        assert np.all(u >= catalog.controllable_lower - CHECK_TOL) and np.all(
-            u <= catalog.controllable_upper + CHECK_TOL
+        assert np.all(u >= catalog.controllable_lower - LIMIT_TOL) and np.all(
+            u <= catalog.controllable_upper + LIMIT_TOL
         )
-        assert np.all(np.abs(u - problem.u_now) <= config.max_move_per_tick + CHECK_TOL)
+        assert np.all(np.abs(u - problem.u_now) <= config.move_limits + LIMIT_TOL)
         for row, low, high in zip(b.sum_matrix, limits.sum_lo, limits.sum_hi, strict=True):
-            assert low - CHECK_TOL * max(1, abs(low)) <= row @ u <= high + CHECK_TOL * max(1, abs(high))
+            assert low - LIMIT_TOL * max(1, abs(low)) <= row @ u <= high + LIMIT_TOL * max(1, abs(high))
         if not solution.accepted:
             np.testing.assert_array_equal(u, problem.u_now)
             continue
@@ -139,29 +141,29 @@ def test_forced_solver_failures_fall_back_to_holding(plant):
     catalog, config = plant
     rng = np.random.default_rng(3)
     gain, problem = _random_problem(catalog, rng)
-    controller = OsqpController(config, catalog, gain)
+    controller = OsqpController(catalog, config, gain)
     controller.update_settings(max_iter=1, polishing=False)
     solution = controller.solve(problem)
     assert not solution.accepted and solution.status is SolveStatus.MAX_ITER
-    assert "maximum iterations" in solution.reason.lower() or "max" in solution.reason.lower()
+    assert solution.code is ReasonCode.MAX_ITER
     np.testing.assert_array_equal(solution.values, problem.u_now)
 
     broken = TickProblem(
         np.where(np.arange(len(problem.offset)) == 0, np.nan, problem.offset), problem.u_now, problem.frame
     )
-    solution = OsqpController(config, catalog, gain).solve(broken)
+    solution = OsqpController(catalog, config, gain).solve(broken)
     assert not solution.accepted and solution.status is SolveStatus.INVALID_INPUT
-    assert "non-finite" in solution.reason
+    assert solution.code is ReasonCode.INVALID_INPUT
 
 
 def test_current_values_outside_bounds_beyond_one_move_hold(plant):
     catalog, config = plant
     gain, problem = _random_problem(catalog, np.random.default_rng(4))
     u_now = problem.u_now.copy()
-    u_now[0] = catalog.controllable_lower[0] - 3 * config.max_move_per_tick[0]
-    solution = OsqpController(config, catalog, gain).solve(TickProblem(problem.offset, u_now, problem.frame))
+    u_now[0] = catalog.controllable_lower[0] - 3 * config.move_limits[0]
+    solution = OsqpController(catalog, config, gain).solve(TickProblem(problem.offset, u_now, problem.frame))
     assert not solution.accepted and solution.status is SolveStatus.INFEASIBLE
-    assert "feeder_0" in solution.reason
+    assert solution.code is ReasonCode.NO_ROOM and "feeder_0" in solution.reason
 
 
 def test_a_tick_is_solved_alike_whatever_was_solved_before(plant):
@@ -175,10 +177,10 @@ def test_a_tick_is_solved_alike_whatever_was_solved_before(plant):
     for _ in range(30):
         offset = offset + rng.normal(0, 0.5, offset.shape)
         ticks.append(TickProblem(offset.copy(), problem.u_now, problem.frame))
-    running = OsqpController(config, catalog, gain)
+    running = OsqpController(catalog, config, gain)
     for k, tick in enumerate(ticks):
         after_history = running.solve(tick)
-        alone = OsqpController(config, catalog, gain).solve(tick)
+        alone = OsqpController(catalog, config, gain).solve(tick)
         assert after_history.accepted == alone.accepted, k
         assert np.array_equal(after_history.values, alone.values), k
         assert after_history.iterations == alone.iterations, k
@@ -190,7 +192,7 @@ def test_a_certified_gap_bounds_the_distance_to_the_interior_point_optimum(plant
     certified = 0
     for _ in range(30):
         gain, problem = _random_problem(catalog, rng)
-        controller = OsqpController(config, catalog, gain)
+        controller = OsqpController(catalog, config, gain)
         solution = controller.solve(problem)
         assert solution.accepted, solution.reason
         if solution.optimality_gap == math.inf:
@@ -212,13 +214,13 @@ def test_an_uncertified_first_pass_is_refined_and_still_agrees_with_the_interior
     for _ in range(10):
         gain, problem = _random_problem(catalog, rng)
         # without polishing an ADMM point is never stationary to 1e-7, so it cannot be certified
-        first_pass = OsqpController(config, catalog, gain)
+        first_pass = OsqpController(catalog, config, gain)
         first_pass.update_settings(polishing=False)
         b = first_pass.builder
         q, lo, hi = b.vectors(problem, b.bounds(problem))
         first_pass._solver.update(q=q, l=lo, u=hi)
         first_iterations = first_pass._solver.solve(raise_error=False).info.iter
-        controller = OsqpController(config, catalog, gain)
+        controller = OsqpController(catalog, config, gain)
         controller.update_settings(polishing=False)
         refined = controller.solve(problem)
         assert refined.accepted, refined.reason
@@ -239,7 +241,7 @@ def test_one_sum_row_per_group_and_no_side_the_box_already_enforces(plant):
         catalog.controllable_upper.copy(),
         {"air_throttles": (0.0, float(problem.u_now[dampers].sum()) * 1.02)},
     )
-    b = QPBuilder(config, catalog, gain, validity)
+    b = QPBuilder(catalog, config, gain, validity)
     assert [r.group for r in b.sum_rows] == ["coal_feeders", "air_throttles"]
     limits = b.bounds(problem)
     current = problem.u_now[dampers].sum()
@@ -259,12 +261,12 @@ def test_the_matrix_form_of_the_objective_equals_the_configured_terms(plant):
     catalog, config = plant
     rng = np.random.default_rng(13)
     gain, problem = _random_problem(catalog, rng)
-    b = QPBuilder(config, catalog, gain)
+    b = QPBuilder(catalog, config, gain)
     for _ in range(20):
         u = problem.u_now + rng.uniform(-1, 1, b.n_u) * b.moves
         predicted = gain @ u + problem.offset
         assert b.objective(predicted, u, problem.u_now) == pytest.approx(
-            objective_value(config, predicted, u, problem.u_now), rel=1e-12, abs=1e-12
+            objective_value(config, b.limits, predicted, u, problem.u_now), rel=1e-12, abs=1e-12
         )
 
 
@@ -308,7 +310,7 @@ def test_other_constraint_sets_solve_inside_every_limit(plant, constraints):
     rng = np.random.default_rng(17)
     for _ in range(10):
         gain, problem = _random_problem(catalog, rng)
-        controller = OsqpController(config, catalog, gain)
+        controller = OsqpController(catalog, config, gain)
         solution = controller.solve(problem)
         assert solution.accepted, solution.reason
         b = controller.builder
@@ -336,7 +338,7 @@ def test_an_output_floor_is_held_with_its_margin_of_error_spreads(plant):
     spread = np.zeros(len(catalog.targets))
     spread[4:] = 0.1
     for error_spread, floor in ((None, 2.0), (spread, 2.2)):
-        solution = OsqpController(config, catalog, gain).solve(TickProblem(offset, u_now, frame, error_spread))
+        solution = OsqpController(catalog, config, gain).solve(TickProblem(offset, u_now, frame, error_spread))
         assert solution.accepted, solution.reason
         predicted = gain @ solution.values + offset
         np.testing.assert_allclose(predicted[4:], floor, atol=1e-3)
@@ -353,11 +355,11 @@ def test_a_value_outside_the_validity_region_is_steered_back_by_up_to_a_move(pla
     far, near = catalog.controllables.index("damper_0"), catalog.controllables.index("damper_1")
     lower, upper = catalog.controllable_lower.copy(), catalog.controllable_upper.copy()
     lower[[far, near]], upper[[far, near]] = 35.0, 75.0  # dampers: bounds 15-95, trained 35-75
-    move = config.max_move_per_tick
+    move = config.move_limits
     u_now[far] = upper[far] + 3 * move[far]  # three moves above the region
     u_now[near] = lower[near] - 0.25 * move[near]  # a quarter move below it
     validity = ValidityRegion(lower, upper, {})
-    solution = OsqpController(config, catalog, gain, validity).solve(TickProblem(problem.offset, u_now, problem.frame))
+    solution = OsqpController(catalog, config, gain, validity).solve(TickProblem(problem.offset, u_now, problem.frame))
     assert solution.accepted, solution.reason
     assert solution.values[far] <= u_now[far] - move[far] + 1e-9  # a full move back
     assert solution.values[near] >= lower[near] - 1e-9  # back onto the region
@@ -374,7 +376,7 @@ def test_a_tick_the_first_passes_cannot_finish_gets_a_pass_scaled_for_its_own_co
     solved_late = 0
     for _ in range(20):
         gain, problem = _random_problem(catalog, rng)
-        solution = OsqpController(config, catalog, gain).solve(problem)
+        solution = OsqpController(catalog, config, gain).solve(problem)
         if solution.iterations > 2 * 40:  # both ordinary passes ran out
             assert solution.accepted, solution.reason
             solved_late += 1

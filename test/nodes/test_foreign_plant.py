@@ -14,7 +14,7 @@ from boiler_ctrl.audit import EXIT_VERIFIED, audit_run
 from boiler_ctrl.commands.cli import main as cli
 from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core.catalog import load_catalog
-from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.dcs_sim import applied_moves
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
@@ -84,7 +84,7 @@ def test_a_foreign_plant_is_learned_from_its_historian_and_balanced_through_its_
     # base control leaves the zones about 30 degC apart; measured controlled: about 12 degC
     assert spread_controlled < 0.6 * spread_baseline, (spread_controlled, spread_baseline)
     record = read_run(tmp_path / "run", catalog)
-    n_commands, outside = commands_outside_limits(catalog, load_config(catalog, tmp_path / "controller.yaml"), record)
+    n_commands, outside = commands_outside_limits(load_setup(model, config_path=tmp_path / "controller.yaml"), record)
     assert outside == 0 and n_commands >= 0.85 * TICKS
     report = audit_run(tmp_path / "run")  # from the recording alone: catalog, model, configuration inside
     assert report.exit_code == EXIT_VERIFIED, report.failures + report.gaps

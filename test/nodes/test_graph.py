@@ -15,7 +15,7 @@ import yaml
 
 from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.config import load_config
+from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 
@@ -39,7 +39,7 @@ def test_closed_loop_commands_every_tick_inside_limits(catalog, model_file, tmp_
     record = read_run(tmp_path / "run", catalog)
     assert set(record.counts) == EVERY_TOPIC
     assert len(record.frames) == len(record.decisions) == 100
-    n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
+    n_commands, outside = commands_outside_limits(load_setup(model_file), record)
     assert n_commands >= 100 - 4  # the first ticks fill the lag window
     assert outside == 0
     for stamp, decision in record.decisions.items():
@@ -167,12 +167,14 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
 
-    from boiler_ctrl.nodes.launcher import build_graph, shutdown_graph
+    from boiler_ctrl.nodes.launcher import Graph, build_graph, shutdown_graph
 
     rclpy.init()
-    nodes: list = []
+    graph = Graph()
     try:
-        source = build_graph(RunOptions(source="sim", models=model_file, days=0.3, seed=2, mode="ADVISORY"), nodes)
+        build_graph(RunOptions(source="sim", models=model_file, days=0.3, seed=2, mode="ADVISORY").prepare(), graph)
+        source, nodes = graph.source, list(graph.nodes)
+        assert source is not None
         operator = Node("operator")
         commands: list = []
         operator.create_subscription(SetpointCommand, topics.SETPOINT, commands.append, 10)
@@ -202,7 +204,7 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
         assert all(c.mode == SetpointCommand.MODE_ON for c in commands)
         operator.destroy_node()
     finally:
-        shutdown_graph(nodes)
+        shutdown_graph(graph)
         rclpy.try_shutdown()
 
 

@@ -9,8 +9,8 @@ from boiler_ctrl.audit import audit_run
 from boiler_ctrl.audit.report import EXIT_VERIFIED
 from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core.catalog import load_catalog
-from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.gate import Mode
+from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 
@@ -25,7 +25,7 @@ def test_identification_runs_inside_the_limits_and_audits(model_file, tmp_path):
     assert len(moved) > 0.8 * len(record.solutions)
     assert sum("test move superimposed" in s.reason for s in moved) > 0.5 * len(moved)
     assert all(int(c.mode) == Mode.IDENTIFY for c in record.decisions.values() if c.heartbeat)
-    n_commands, outside = commands_outside_limits(catalog, load_config(catalog), record)
+    n_commands, outside = commands_outside_limits(load_setup(model_file), record)
     assert n_commands > 0.8 * len(record.frames) and outside == 0
     spread = np.std([np.asarray(s.test_move) for s in moved], axis=0)
     assert np.all(spread > 0)  # every controllable is excited

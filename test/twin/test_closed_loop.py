@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from boiler_ctrl.core.config import load_config
 from boiler_ctrl.core.features import DataType
+from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.core.setup import setup_of
+from boiler_ctrl.core.tick import Observation, ReceivedFrame
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows
-from boiler_ctrl.twin.closed_loop import run_loop, summary
+from boiler_ctrl.twin.closed_loop import ModelPolicy, run_loop, summary
 from boiler_ctrl.twin.simulate import simulate_history
 
 
@@ -22,8 +27,8 @@ def trained(catalog):  # type: ignore[no-untyped-def]
 
 def test_closed_loop_commands_inside_limits_and_balances_zones(catalog, trained):
     config = load_config(catalog)
-    base = run_loop(catalog, config, None, 3, seed=77)
-    controlled = run_loop(catalog, config, trained, 3, seed=77)
+    base = run_loop(catalog, config, 3, seed=77)
+    controlled = run_loop(catalog, config, 3, 77, ModelPolicy(setup_of(catalog, config, trained)))
     online = base.online & controlled.online
     before, after = summary(catalog, config, base, online), summary(catalog, config, controlled, online)
     assert after["commands"] >= 0.9 * online.sum()
@@ -33,5 +38,29 @@ def test_closed_loop_commands_inside_limits_and_balances_zones(catalog, trained)
         assert np.all(command >= catalog.controllable_lower - 1e-9) and np.all(
             command <= catalog.controllable_upper + 1e-9
         )
-        assert np.all(np.abs(command - u_now) <= config.max_move_per_tick + 1e-9)
-    assert after["zone_temperature_std_degc"] < 0.8 * before["zone_temperature_std_degc"]
+        assert np.all(np.abs(command - u_now) <= config.move_limits + 1e-9)
+    assert after["zone_temperatures_std"] < 0.8 * before["zone_temperatures_std"]
+
+
+class _BadAnalyser(ModelPolicy):
+    """The controller, with one O2 analyser reading NaN for ticks 100 to 109."""
+
+    def observe(self, frame: ReceivedFrame) -> Observation:
+        self.tick = getattr(self, "tick", -1) + 1
+        if 100 <= self.tick < 110:
+            values = frame.values.copy()
+            values[list(frame.names).index("o2_left_pct")] = np.nan
+            frame = replace(frame, values=values)
+        return super().observe(frame)
+
+
+def test_the_twin_runs_the_graphs_validation_and_sheds_and_resumes(catalog, trained):
+    """A critical analyser bad for longer than the policy allows holds the controller, as in the
+    graph; good frames bring it back."""
+    config = load_config(catalog)
+    run = run_loop(catalog, config, 1, 77, _BadAnalyser(setup_of(catalog, config, trained)))
+    commanded = {i for i, _, _ in run.commands}
+    policy = config.inputs
+    assert run.reasons[ReasonCode.HOLD] >= 10 - policy.max_bad_reads
+    assert not commanded & set(range(100, 110 + policy.resume_after_good_ticks - 1))
+    assert commanded & set(range(110 + policy.resume_after_good_ticks, 130))

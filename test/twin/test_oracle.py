@@ -17,9 +17,9 @@ def test_probed_gains_predict_the_response_to_a_combined_move(catalog):
         _, frame = twin.step(None)
     u_now = frame[catalog.columns(catalog.controllables)]
     before = twin.tick
-    gain, held = true_gains(twin, catalog, u_now, 0.25 * config.max_move_per_tick)
+    gain, held = true_gains(twin, catalog, u_now, 0.25 * config.move_limits)
     assert twin.tick == before  # probing copies leaves the twin where it was
-    move = np.random.default_rng(1).uniform(-0.5, 0.5, u_now.size) * config.max_move_per_tick
+    move = np.random.default_rng(1).uniform(-0.5, 0.5, u_now.size) * config.move_limits
     probe = twin.copy()
     probe.step(u_now + move)
     actual = probe.process_values[catalog.columns(catalog.targets)]
@@ -38,9 +38,9 @@ def test_bench_control_reports_every_run_and_the_fraction_of_oracle(catalog, mod
     for name in ("controller", "true_gain_qp"):
         assert seed["runs"][name]["commands"] > 0 and seed["runs"][name]["commands_outside_limits"] == 0
         assert 0.0 <= seed["runs"][name]["o2_below_min_fraction"] <= 1.0
-    assert set(seed["fraction_of_oracle"]) == set(control.KPIS)
+    assert set(seed["fraction_of_oracle"]) == {k.key for k in control.objective_kpis(catalog, config)}
     # the yardstick balances the zones at least as well as the learned controller
-    assert seed["change"]["true_gain_qp"]["zone_temperature_std_degc"] < 0
+    assert seed["change"]["true_gain_qp"]["zone_temperatures_std"] < 0
     assert (tmp_path / "seed_3.png").stat().st_size > 0 and (tmp_path / "results.md").exists()
 
 

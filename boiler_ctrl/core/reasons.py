@@ -1,0 +1,115 @@
+"""Why a tick came out as it did: one code per outcome of each stage, with its prose beside it.
+
+Codes travel in every prediction, solution, decision and mode message (``reason_code``), so the
+audit, the twin and the tests compare facts, not substrings of sentences; the ``reason`` text
+beside a code adds the detail (which signal, by how much). The numbers are recorded: never reuse
+or renumber one. Recordings made before the codes existed carry 0 (``UNSPECIFIED``).
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class ReasonCode(enum.IntEnum):
+    """1xx observe (the frame and the prediction), 2xx solve, 3xx decide, 4xx why the mode is what
+    it is; :attr:`text` says each in words."""
+
+    UNSPECIFIED = 0
+
+    PREDICTED = 100
+    WINDOW_FILLING = 101
+    UNIT_NOT_RUNNING = 102
+    INPUT_DEGRADED = 103
+    INPUT_SHED = 104
+    INPUT_RECOVERING = 105
+    FRAME_REFUSED = 106
+
+    OPTIMUM = 200
+    NO_PREDICTION = 201
+    NO_FRAME = 202
+    PREDICTION_REFUSED = 203
+    INVALID_INPUT = 204
+    NO_ROOM = 205
+    INFEASIBLE = 206
+    MAX_ITER = 207
+    TIME_LIMIT = 208
+    SOLVER_ERROR = 209
+    INACCURATE = 210
+    CHECK_FAILED = 211
+
+    COMMANDED = 300
+    MODE_OFF = 301
+    ADVISORY = 302
+    HOLD = 303
+    LATE_OLDER_FRAME = 304
+    LATE_PLANT_MOVED_ON = 305
+    FALLBACK = 306
+    FINAL_CHECK_FAILED = 307
+    NO_FRAME_SEEN = 308
+    NAMES_DIFFER = 309
+
+    ACTIVATED = 400
+    OPERATOR_REQUEST = 401
+    INPUTS_GOOD = 402
+
+    @property
+    def text(self) -> str:
+        """The code in words (the prose a reason starts with)."""
+        return _TEXT[self]
+
+
+_TEXT = {
+    ReasonCode.UNSPECIFIED: "no reason code (recorded before codes existed)",
+    ReasonCode.PREDICTED: "predicted",
+    ReasonCode.WINDOW_FILLING: "lag window filling",
+    ReasonCode.UNIT_NOT_RUNNING: "unit not running (controllables outside their operating envelope)",
+    ReasonCode.INPUT_DEGRADED: "input bad, tick dropped",
+    ReasonCode.INPUT_SHED: "critical input bad for too long",
+    ReasonCode.INPUT_RECOVERING: "recovering from bad input",
+    ReasonCode.FRAME_REFUSED: "frame refused",
+    ReasonCode.OPTIMUM: "optimum",
+    ReasonCode.NO_PREDICTION: "no prediction",
+    ReasonCode.NO_FRAME: "no frame for the prediction's stamp",
+    ReasonCode.PREDICTION_REFUSED: "prediction refused",
+    ReasonCode.INVALID_INPUT: "non-finite prediction offset, current values or sum target",
+    ReasonCode.NO_ROOM: "bounds and move limits leave no room",
+    ReasonCode.INFEASIBLE: "OSQP: infeasible",
+    ReasonCode.MAX_ITER: "OSQP: maximum iterations reached",
+    ReasonCode.TIME_LIMIT: "OSQP: time limit reached",
+    ReasonCode.SOLVER_ERROR: "OSQP raised an error",
+    ReasonCode.INACCURATE: "solved inaccurately",
+    ReasonCode.CHECK_FAILED: "solution failed the final check",
+    ReasonCode.COMMANDED: "commanded",
+    ReasonCode.MODE_OFF: "mode OFF",
+    ReasonCode.ADVISORY: "advisory: solution shown, not commanded",
+    ReasonCode.HOLD: "HOLD",
+    ReasonCode.LATE_OLDER_FRAME: "late: the solution answers an older frame than the latest",
+    ReasonCode.LATE_PLANT_MOVED_ON: "late: the plant moved on to a newer scan before this decision",
+    ReasonCode.FALLBACK: "optimizer fallback",
+    ReasonCode.FINAL_CHECK_FAILED: "final check failed",
+    ReasonCode.NO_FRAME_SEEN: "no frame seen yet",
+    ReasonCode.NAMES_DIFFER: "solution names differ from the catalog's controllables",
+    ReasonCode.ACTIVATED: "at activation",
+    ReasonCode.OPERATOR_REQUEST: "requested by an operator",
+    ReasonCode.INPUTS_GOOD: "inputs good again",
+}
+
+# refusals for timing: when messages came cannot be re-derived by an audit, so holding is accepted
+LATE = frozenset({ReasonCode.LATE_OLDER_FRAME, ReasonCode.LATE_PLANT_MOVED_ON})
+# a solver that gave up on a tick (a replay without a wall-clock limit may well solve it)
+SOLVER_GAVE_UP = frozenset({ReasonCode.MAX_ITER, ReasonCode.TIME_LIMIT, ReasonCode.SOLVER_ERROR})
+
+
+def code_of(value: object) -> ReasonCode:
+    """A recorded ``reason_code`` (absent in older recordings: UNSPECIFIED); an unknown number
+    is UNSPECIFIED too, never an exception."""
+    try:
+        return ReasonCode(int(value))  # type: ignore[call-overload]
+    except (TypeError, ValueError):
+        return ReasonCode.UNSPECIFIED
+
+
+def reason_text(code: ReasonCode, detail: str = "") -> str:
+    """The prose of a reason: the code in words, then the detail."""
+    return f"{code.text}: {detail}" if detail else code.text
