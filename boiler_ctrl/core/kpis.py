@@ -19,8 +19,9 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig, Direction
 
-# a change of these is given in the unit (a percentage of a Celsius temperature means nothing)
+# a level of these is compared in the unit (a percentage of a Celsius temperature means nothing)
 ABSOLUTE_UNITS = frozenset({"degC", "K", "degF"})
+SPREADS = frozenset({"difference", "std"})
 
 
 @dataclass(frozen=True)
@@ -39,8 +40,9 @@ class Kpi:
 
     @property
     def relative(self) -> bool:
-        """Whether its change is reported in % of the baseline (else in its unit)."""
-        return self.unit not in ABSOLUTE_UNITS
+        """Whether its change is reported in % of the baseline (else in its unit): a spread always
+        is; a level or percentile of a temperature is not (a % of a Celsius value means nothing)."""
+        return self.measure in SPREADS or self.unit not in ABSOLUTE_UNITS
 
     def value(self, frames: np.ndarray) -> float:
         data = frames[:, list(self.columns)]
