@@ -56,10 +56,11 @@ inputs:
 # from the optimum. Only an uncertified tick is refined: ADMM goes on from where it stopped to
 # refine_eps. OSQP's own duality-gap test (check_dualgap) is off because the certificate does that
 # job exactly, and it doubled the iterations. Every result is re-checked to 1e-9 against bounds,
-# move limits and sums before it is used; time_limit_s applies to each pass.
+# move limits and sums before it is used. The wall-clock limit is a share of the tick, so a busy
+# machine does not turn a slow solve into a hold; the audit's replay has no limit at all.
 solver:
   max_iter: 4000
-  time_limit_s: 0.05
+  time_limit_fraction_of_tick: 0.01   # wall clock, over at most three passes (432 s tick: 1.44 s each)
   eps_abs: 1.0e-5
   eps_rel: 1.0e-5
   refine_eps: 1.0e-6

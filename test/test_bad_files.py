@@ -144,7 +144,12 @@ CASES = [
     Case("a NaN weight", "config", _text(lambda t: t.replace("weight: 1.0", "weight: .nan", 1)), ("weight",)),
     Case("an output limit as text", "config", _text(lambda t: t.replace("min: 2.0", "min: low", 1)), ("min",)),
     Case("max_iter of 0", "config", _yaml(_set("solver.max_iter", 0)), ("max_iter",)),
-    Case("a time limit as text", "config", _yaml(_set("solver.time_limit_s", "fast")), ("time_limit_s",)),
+    Case(
+        "a time limit as text",
+        "config",
+        _yaml(_set("solver.time_limit_fraction_of_tick", "fast")),
+        ("time_limit_fraction_of_tick",),
+    ),
     Case("the objective as a list", "config", _yaml(_set("objective", [1, 2])), ("objective",)),
     Case("a sum as a number", "config", _yaml(_set("constraints.sums", [3])), ("sums[0]",)),
     Case("a binary configuration", "config", lambda g, m: "\x00\x01\x02\xff" * 50, ("controller",)),

@@ -62,14 +62,19 @@ class OutputLimit:
     margin_sigma: float = 0.0  # the limit is held on predicted +- this many spreads of the compensated errors
 
 
+SOLVER_PASSES = 3  # at most: the first pass, its refinement, the rescaled last pass (core.qp)
+
+
 @dataclass(frozen=True)
 class SolverSettings:
     """OSQP settings (see config/controller.yaml). ``eps_abs``/``eps_rel`` are the first pass;
     a result whose optimality certificate exceeds ``optimality_tol`` (objective units) is refined
-    to ``refine_eps`` from where it stopped. ``time_limit_s`` applies to each pass."""
+    to ``refine_eps`` from where it stopped. The live controller's wall-clock limit is a share of
+    the tick (``time_limit_fraction_of_tick``, spread over the passes): a hold for time happens
+    only when the tick itself is at risk, not because the machine is busy."""
 
     max_iter: int = 4000
-    time_limit_s: float = 0.05
+    time_limit_fraction_of_tick: float = 0.01
     eps_abs: float = 1e-5
     eps_rel: float = 1e-5
     refine_eps: float = 1e-6
@@ -77,6 +82,10 @@ class SolverSettings:
     check_dualgap: bool = False
     rho: float = 0.1
     check_termination: int = 5
+
+    def time_limit_s(self, tick_s: float) -> float:
+        """OSQP's wall-clock limit per pass for a plant of this tick."""
+        return self.time_limit_fraction_of_tick * tick_s / SOLVER_PASSES
 
 
 @dataclass(frozen=True)
@@ -324,7 +333,7 @@ def _move_limits(read: _Reader, constraints: dict[str, Any]) -> np.ndarray:
 
 SOLVER_RANGES: dict[str, tuple[float, float, bool]] = {  # low, high, whole number
     "max_iter": (1, 1_000_000, True),
-    "time_limit_s": (1e-4, 3600.0, False),
+    "time_limit_fraction_of_tick": (1e-6, 0.5, False),
     "eps_abs": (1e-12, 1.0, False),
     "eps_rel": (1e-12, 1.0, False),
     "refine_eps": (1e-12, 1.0, False),
@@ -352,8 +361,18 @@ def _identification(read: _Reader, document: Any) -> StepTestDesign:
     return StepTestDesign(**values)
 
 
+LEGACY_TIME_LIMIT = "time_limit_s"  # configurations recorded before the limit was a share of the tick
+
+
 def _solver(read: _Reader, document: Any) -> SolverSettings:
-    doc = read.mapping(document, "solver", tuple(SolverSettings.__dataclass_fields__))
+    doc = read.mapping(document, "solver", (*SolverSettings.__dataclass_fields__, LEGACY_TIME_LIMIT))
+    if LEGACY_TIME_LIMIT in doc:
+        if "time_limit_fraction_of_tick" in doc:
+            raise read.error("solver: give time_limit_fraction_of_tick only (time_limit_s is its old form)")
+        # an old configuration (a recording made before): the same wall-clock limit per pass
+        seconds = read.number(doc[LEGACY_TIME_LIMIT], "solver.time_limit_s", 1e-4, 3600.0)
+        doc = {**doc, "time_limit_fraction_of_tick": min(0.5, seconds * SOLVER_PASSES / read.catalog.tick_s)}
+        del doc[LEGACY_TIME_LIMIT]
     defaults = SolverSettings()
     values: dict[str, Any] = {}
     for key, (low, high, integer) in SOLVER_RANGES.items():

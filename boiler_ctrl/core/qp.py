@@ -482,7 +482,7 @@ class OsqpController:
             polishing=True,
             warm_starting=True,  # only within a tick: the refinement continues the first pass
             max_iter=settings.max_iter,
-            time_limit=settings.time_limit_s,
+            time_limit=settings.time_limit_s(catalog.tick_s),
             eps_abs=settings.eps_abs,
             eps_rel=settings.eps_rel,
             check_dualgap=settings.check_dualgap,

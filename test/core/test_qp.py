@@ -381,3 +381,29 @@ def test_a_tick_the_first_passes_cannot_finish_gets_a_pass_scaled_for_its_own_co
             assert solution.accepted, solution.reason
             solved_late += 1
     assert solved_late > 0
+
+
+def test_the_solver_time_limit_is_a_share_of_the_tick_not_of_a_busy_machine(catalog):
+    """A 0.05 s wall-clock limit made 1-2 holds in every few hundred ticks on a loaded machine
+    (load 10 on 2 cores): a tick is 432 s, so the limit is a share of it."""
+    from boiler_ctrl.core.config import SOLVER_PASSES, load_config
+
+    config = load_config(catalog)
+    gain = np.zeros((len(catalog.targets), len(catalog.controllables)))
+    controller = OsqpController(catalog, config, gain)
+    per_pass = controller._settings["time_limit"]
+    assert per_pass == pytest.approx(config.solver.time_limit_fraction_of_tick * catalog.tick_s / SOLVER_PASSES)
+    assert per_pass >= 1.0  # seconds: far beyond what a loaded machine adds to a millisecond solve
+
+
+def test_a_configuration_recorded_with_the_old_time_limit_still_loads(catalog):
+    import yaml
+
+    from boiler_ctrl.core.config import DEFAULT_CONFIG_PATH, SOLVER_PASSES, config_from_document
+
+    document = yaml.safe_load(DEFAULT_CONFIG_PATH.read_text())
+    del document["solver"]["time_limit_fraction_of_tick"]
+    document["solver"]["time_limit_s"] = 0.05
+    config = config_from_document(document, catalog)
+    assert config.solver.time_limit_s(catalog.tick_s) == pytest.approx(0.05)
+    assert SOLVER_PASSES * 0.05 / catalog.tick_s == pytest.approx(config.solver.time_limit_fraction_of_tick)
