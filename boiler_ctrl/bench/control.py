@@ -33,7 +33,7 @@ from boiler_ctrl.core.setup import limits_of, setup_of
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows, split_rows_by_source
 from boiler_ctrl.twin.closed_loop import LoopResult, ModelPolicy, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
-from boiler_ctrl.twin.plant import TwinParams
+from boiler_ctrl.twin.plants import PLANTS, Plant, PlantSpec
 
 RUNS = ("base", "controller", "true_gain_qp")
 IDENTIFIED = "controller_identified"  # the controller retrained on history plus identification
@@ -139,6 +139,7 @@ def changes(kpis: Sequence[Kpi], base: dict[str, Any], run: dict[str, Any]) -> d
 
 
 def run_seed(
+    spec: PlantSpec,
     catalog: Catalog,
     config: ControllerConfig,
     models: dict[str, LinearModelSet],
@@ -147,16 +148,19 @@ def run_seed(
     progress: Callable[[int], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, LoopResult]]:
     """Base control, the true-gain QP, and one controller run per model (``models``: run name ->
-    model) on one seed; each controller's KPI changes as a fraction of the true-gain QP's."""
+    model) on one seed of the plant; each controller's KPI changes as a fraction of the
+    true-gain QP's."""
+
+    def plant() -> Plant:
+        return spec.plant(catalog, days, seed)
+
     runs = {
-        "base": run_loop(catalog, config, days, seed, progress=progress),
+        "base": run_loop(catalog, config, plant(), progress=progress),
         **{
-            name: run_loop(
-                catalog, config, days, seed, ModelPolicy(setup_of(catalog, config, model)), progress=progress
-            )
+            name: run_loop(catalog, config, plant(), ModelPolicy(setup_of(catalog, config, model)), progress)
             for name, model in models.items()
         },
-        "true_gain_qp": run_loop(catalog, config, days, seed, OraclePolicy(catalog, config), progress=progress),
+        "true_gain_qp": run_loop(catalog, config, plant(), OraclePolicy(catalog, config), progress),
     }
     online = np.logical_and.reduce([run.online for run in runs.values()])
     facts = {name: run_facts(catalog, config, run, online) for name, run in runs.items()}
@@ -182,6 +186,7 @@ def run_seed(
 
 
 def identify(
+    spec: PlantSpec,
     catalog: Catalog,
     config: ControllerConfig,
     model: LinearModelSet,
@@ -191,13 +196,13 @@ def identify(
     progress: Callable[[int], None] | None = None,
     growth: GrowthPolicy | None = None,
 ) -> tuple[LinearModelSet, dict[str, Any], PlantHistory]:
-    """``days`` of identification mode on the twin (seed ``seed``, after the history ends), then
+    """``days`` of identification mode on the plant (seed ``seed``, after the history ends), then
     the models retrained on the history and the identification run together, as ``train`` does
     (with ``growth``, as ``train --previous``: the region grows from ``model``'s by the policy).
     Returns the model, the facts and the merged history."""
     start_ns = int(history.stamps_ns[-1]) + 86_400 * 10**9
     policy = ModelPolicy(setup_of(catalog, config, model), identifying=True)
-    run = run_loop(catalog, config, days, seed, policy, TwinParams(start_ns=start_ns), progress)
+    run = run_loop(catalog, config, spec.plant(catalog, days, seed, start_ns), policy, progress)
     facts = run_facts(catalog, config, run, run.online)
     facts["test_moves_dropped"] = policy.dropped
     merged = PlantHistory.from_unsorted(
@@ -235,7 +240,94 @@ def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: 
     return recorded_evidence(model, gain, np.array([o for _, o in ticks]), nxt[:, u_cols], nxt[:, y_cols])
 
 
+def train_model(catalog: Catalog, history: PlantHistory, source: str) -> LinearModelSet:
+    """The models ``train`` would make from ``history`` (type C, the default search)."""
+    train, val = split_rows(history, [0.85, 0.15])
+    search = grid_search(history, catalog, DataType.C, train, val)
+    return fit_models(history, catalog, search, DataType.C, split_rows(history, [1.0])[0], source=source)
+
+
 def run(
+    catalog: Catalog,
+    config: ControllerConfig,
+    trials: Sequence[tuple[str, LinearModelSet, PlantHistory | None]],
+    days: float,
+    seeds: Sequence[int],
+    out: Path,
+    progress: Callable[[int], None] | None = None,
+    identify_days: float = 0.0,
+    reidentify_days: float = 0.0,
+    spec: PlantSpec = PLANTS["twin"],
+) -> dict[str, Any]:
+    """Each trial (a label, a model and the history it was trained on) on every seed of the
+    plant; with ``identify_days`` also the model retrained after an identification run, and
+    with ``reidentify_days`` after a second one with its region grown by the bounded step of
+    ``train --previous``. The worst case over trials and seeds is what the goals are held to."""
+    out.mkdir(parents=True, exist_ok=True)
+    results_of = []
+    for label, model, history in trials:
+        folder = out if len(trials) == 1 else out / f"history_{label}"
+        results_of.append(
+            run_trial(
+                spec,
+                catalog,
+                config,
+                model,
+                days,
+                seeds,
+                folder,
+                progress,
+                label,
+                history,
+                identify_days,
+                reidentify_days,
+            )
+        )
+    if len(trials) == 1:
+        return results_of[0]
+    results = {
+        "plant": spec.name,
+        "days": days,
+        "seeds": list(seeds),
+        "trials": {label: r for (label, _, _), r in zip(trials, results_of, strict=True)},
+        "worst": worst_case(results_of),
+        "machine": machine_info(),
+    }
+    write_results(out, results, _worst_markdown(results))
+    return results
+
+
+def worst_case(trials: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Over every trial and seed, per controller run: the lowest fraction of the yardstick per
+    KPI, the highest share of ticks with the true O2 below its floor, the most commands outside
+    limits, and the most an identified model lost against the model before it (fraction points)."""
+    worst: dict[str, Any] = {}
+    for trial in trials:
+        for s in trial["per_seed"]:
+            for name, fractions in s["fraction_of_oracle_by_run"].items():
+                entry = worst.setdefault(
+                    name, {"fraction_of_oracle": {}, "o2_below_min_fraction": 0.0, "commands_outside_limits": 0}
+                )
+                for k, v in fractions.items():
+                    entry["fraction_of_oracle"][k] = min(entry["fraction_of_oracle"].get(k, math.inf), v)
+                facts = s["runs"][name]
+                entry["o2_below_min_fraction"] = max(entry["o2_below_min_fraction"], facts["o2_below_min_fraction"])
+                entry["commands_outside_limits"] = max(
+                    entry["commands_outside_limits"], facts["commands_outside_limits"]
+                )
+            before = s["fraction_of_oracle_by_run"].get("controller", {})
+            for name in (IDENTIFIED, REIDENTIFIED):
+                after = s["fraction_of_oracle_by_run"].get(name)
+                if after is None:
+                    continue
+                loss = worst[name].setdefault("largest_loss_against_before", {})
+                for k in after:
+                    loss[k] = max(loss.get(k, -math.inf), before[k] - after[k])
+    return worst
+
+
+def run_trial(
+    spec: PlantSpec,
     catalog: Catalog,
     config: ControllerConfig,
     model: LinearModelSet,
@@ -259,12 +351,13 @@ def run(
         if history is None:
             raise ValueError("identification needs the history the model was trained on")
         models[IDENTIFIED], identification, merged = identify(
-            catalog, config, model, history, identify_days, IDENTIFY_SEED, progress
+            spec, catalog, config, model, history, identify_days, IDENTIFY_SEED, progress
         )
         identification.update(days=identify_days, seed=IDENTIFY_SEED, signal=config.identification.__dict__)
         identification["model_sha256"] = save_model(models[IDENTIFIED], out / "identified_model.json")
         if reidentify_days > 0:
             models[REIDENTIFIED], again, _ = identify(
+                spec,
                 catalog,
                 config,
                 models[IDENTIFIED],
@@ -279,7 +372,7 @@ def run(
             identification["reidentification"] = again
     per_seed = []
     for seed in seeds:
-        result, runs = run_seed(catalog, config, models, days, seed, progress)
+        result, runs = run_seed(spec, catalog, config, models, days, seed, progress)
         per_seed.append(result)
         _plot(catalog, config, runs, out / f"seed_{seed}.png", seed)
     names = [n for n in runs if n != "base"]
@@ -307,6 +400,7 @@ def run(
         },
     }
     results = {
+        "plant": spec.name,
         "days": days,
         "seeds": list(seeds),
         "model": model_source,
@@ -319,6 +413,44 @@ def run(
     }
     write_results(out, results, _markdown(results))
     return results
+
+
+def _worst_markdown(results: dict[str, Any]) -> str:
+    trials = list(results["trials"])
+    lines = [
+        f"# Control benchmark on the {results['plant']} plant: {len(trials)} histories x {len(results['seeds'])} seeds",
+        "",
+        f"Histories (base control, each trained on by itself): {', '.join(trials)}; evaluation seeds "
+        f"{', '.join(str(s) for s in results['seeds'])}, {results['days']:g} plant days each. Worst case over every "
+        "history and seed: the lowest fraction of the true-gain QP's improvement per KPI, the highest share of "
+        "ticks with the true O2 below its floor, and (identified models) the most a KPI's fraction fell against "
+        "the model before identification.",
+        "",
+    ]
+    kpis = list(next(iter(results["worst"].values()))["fraction_of_oracle"])
+    lines += [
+        "| run | " + " | ".join(kpis) + " | true O2 below floor | commands outside limits | largest loss vs before |"
+    ]
+    lines += ["|" + "---|" * (len(kpis) + 4)]
+    for name, w in results["worst"].items():
+        loss = w.get("largest_loss_against_before")
+        loss_text = ", ".join(f"{k} {v:+.2f}" for k, v in loss.items()) if loss else ""
+        cells = " | ".join(f"{w['fraction_of_oracle'][k]:.2f}" for k in kpis)
+        lines.append(
+            f"| {name} | {cells} | {100 * w['o2_below_min_fraction']:.1f} % | {w['commands_outside_limits']} | {loss_text} |"
+        )
+    lines += ["", "Per history and seed (fraction of the true-gain QP):", ""]
+    lines += [
+        "| history | seed | run | " + " | ".join(kpis) + " | true O2 below floor |",
+        "|" + "---|" * (len(kpis) + 4),
+    ]
+    for label, trial in results["trials"].items():
+        for s in trial["per_seed"]:
+            for name, fractions in s["fraction_of_oracle_by_run"].items():
+                cells = " | ".join(f"{fractions[k]:.2f}" for k in kpis)
+                below = s["runs"][name]["o2_below_min_fraction"]
+                lines.append(f"| {label} | {s['seed']} | {name} | {cells} | {100 * below:.1f} % |")
+    return "\n".join(lines) + "\n"
 
 
 def _markdown(results: dict[str, Any]) -> str:

@@ -17,6 +17,7 @@ from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.model import load_model
 from boiler_ctrl.core.training import check_interval
 from boiler_ctrl.io.bag import read_history_bag
+from boiler_ctrl.twin.plants import PLANTS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -67,18 +68,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     dcs.add_argument("--days", type=float, default=3.0, help="plant days per run")
     dcs.set_defaults(handler=_dcs)
     control = bench_sub.add_parser(
-        "control", help="base control, the controller and the true-gain QP on the twin per seed: fraction of oracle"
+        "control",
+        help="base control, the controller and the true-gain QP per seed, on the twin or the second plant: "
+        "fraction of oracle",
     )
-    control.add_argument("--models", required=True, help="model file from 'boiler-ctrl train' (trained on the twin)")
+    control.add_argument("--plant", choices=sorted(PLANTS), default="twin", help="the simulated plant (default twin)")
+    control.add_argument("--models", help="model file from 'boiler-ctrl train' (trained on the plant)")
+    control.add_argument(
+        "--history-seeds",
+        help="instead of --models: simulate a base-control history of each seed, train on it, and run each (H1,H2,...)",
+    )
+    control.add_argument("--history-days", type=float, default=65.0, help="days of each simulated history")
     control.add_argument("--out", required=True, help="folder for results.json, results.md and the pictures")
     control.add_argument("--days", type=float, default=14.0, help="plant days per seed")
-    control.add_argument("--seeds", default="1001,1002,1003", help="comma-separated twin disturbance seeds")
-    control.add_argument("--config", help="controller YAML (default: config/controller.yaml)")
+    control.add_argument("--seeds", default="1001,1002,1003", help="comma-separated disturbance seeds")
+    control.add_argument("--config", help="controller YAML (default: the plant's own)")
     control.add_argument(
         "--identify-days",
         type=float,
         default=0.0,
-        help="first run this many plant days in identification mode and retrain (needs --history)",
+        help="first run this many plant days in identification mode and retrain (needs --history or --history-seeds)",
     )
     control.add_argument("--history", help="the bag the model was trained on (for --identify-days)")
     control.add_argument(
@@ -97,35 +106,52 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     bench_audit.set_defaults(handler=_audit)
 
 
+def _seeds(text: str | None) -> list[int]:
+    return [int(s) for s in str(text or "").split(",") if s.strip()]
+
+
 def _control(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import control
 
-    catalog = load_catalog()
-    model = load_model(Path(args.models), catalog)
-    config = load_config(catalog, args.config)
-    seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
-    history = read_history_bag(Path(args.history), catalog) if args.history else None
-    if args.identify_days and history is None:
-        raise ConfigError("--identify-days needs --history (the bag the model was trained on)")
-    per_tick = 86400 / catalog.tick_s
+    spec = PLANTS[args.plant]
+    catalog = spec.catalog()
+    config = load_config(catalog, args.config) if args.config else spec.config(catalog)
+    seeds, history_seeds = _seeds(args.seeds), _seeds(args.history_seeds)
+    if bool(args.models) == bool(history_seeds):
+        raise ConfigError("give exactly one of --models (with --history for identification) and --history-seeds")
     if args.reidentify_days and not args.identify_days:
         raise ConfigError("--reidentify-days needs --identify-days")
+    per_tick = 86400 / catalog.tick_s
     runs_per_seed = 3 + bool(args.identify_days) + bool(args.reidentify_days)
     identifying = args.identify_days + args.reidentify_days
-    ticks = round((runs_per_seed * len(seeds) * args.days + identifying) * per_tick)
+    trials = max(len(history_seeds), 1)
+    ticks = round(trials * ((runs_per_seed * len(seeds) * args.days + identifying) * per_tick))
+    ticks += round(len(history_seeds) * args.history_days * per_tick)
     with progress_bar(ticks, "ticks") as advance:
+        if args.models:
+            history = read_history_bag(Path(args.history), catalog) if args.history else None
+            if args.identify_days and history is None:
+                raise ConfigError("--identify-days needs --history (the bag the model was trained on)")
+            trial_list = [(str(args.models), load_model(Path(args.models), catalog), history)]
+        else:
+            trial_list = []
+            for h in history_seeds:
+                history = spec.history(catalog, args.history_days, h)
+                advance(len(history))
+                trial_list.append(
+                    (str(h), control.train_model(catalog, history, f"{spec.name} history seed {h}"), history)
+                )
         control.run(
             catalog,
             config,
-            model,
+            trial_list,
             args.days,
             seeds,
             Path(args.out),
             advance,
-            model_source=str(args.models),
-            history=history,
             identify_days=args.identify_days,
             reidentify_days=args.reidentify_days,
+            spec=spec,
         )
     show_results(args.out)
     return 0

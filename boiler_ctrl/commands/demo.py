@@ -23,6 +23,7 @@ from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.io.bag import read_history_bag
 from boiler_ctrl.io.run_reader import RunRecord, read_run
 from boiler_ctrl.twin.closed_loop import run_loop
+from boiler_ctrl.twin.plants import PLANTS
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -60,7 +61,7 @@ def kpi_table(setup: ControllerSetup, record: RunRecord, seed: int, days: float)
     catalog, config = setup.catalog, setup.config
     kpis = kpi_definitions(catalog, config)
     stamps = record.frame_stamps()
-    base = run_loop(catalog, config, days, seed)
+    base = run_loop(catalog, config, PLANTS["twin"].plant(catalog, days, seed))
     base_by_stamp = dict(zip(base.stamps_ns.tolist(), base.frames, strict=True))
     common = [s for s in stamps.tolist() if s in base_by_stamp]
     baseline = np.array([base_by_stamp[s] for s in common])

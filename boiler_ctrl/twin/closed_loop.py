@@ -23,8 +23,7 @@ from boiler_ctrl.core.qp import QPSolution
 from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup, limits_of
 from boiler_ctrl.core.tick import Observation, Observer, ReceivedFrame, TickInput, TickSolver
-from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
-from boiler_ctrl.twin.simulate import ticks_for_days
+from boiler_ctrl.twin.plants import Plant
 
 HEARTBEAT_TIMEOUT_TICKS = 2  # the DCS sheds to base control when no command came for this many ticks
 NOT_SOLVED = (ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME)  # a hold without a solve
@@ -37,7 +36,7 @@ class Policy(Protocol):
 
     def observe(self, frame: ReceivedFrame) -> Observation: ...
 
-    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution: ...
+    def solve(self, twin: Plant, observation: Observation) -> QPSolution: ...
 
 
 class ModelPolicy:
@@ -62,7 +61,7 @@ class ModelPolicy:
             self.offsets[observation.stamp_ns] = observation.prediction.offset
         return observation
 
-    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution:
+    def solve(self, twin: Plant, observation: Observation) -> QPSolution:
         tick = TickInput(
             observation.stamp_ns,
             observation.values,
@@ -90,17 +89,14 @@ class LoopResult:
 def run_loop(
     catalog: Catalog,
     config: ControllerConfig,
-    days: float,
-    seed: int,
+    plant: Plant,
     policy: Policy | None = None,
-    params: TwinParams | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> LoopResult:
-    """``days`` on the twin under ``policy`` in mode ON, every tick through the same stages as
-    the graph (validation and shedding included) and the same gate; no policy runs base control
-    only (the baseline)."""
-    n = ticks_for_days(catalog, days)
-    twin = BoilerTwin(catalog, n, seed, params)
+    """Every tick of ``plant`` under ``policy`` in mode ON, through the same stages as the graph
+    (validation and shedding included) and the same gate; no policy runs base control only (the
+    baseline)."""
+    n, twin = plant.n_ticks, plant
     result = LoopResult(np.zeros(n, dtype=np.int64), np.zeros((n, len(catalog.signals))), np.zeros(n, dtype=bool))
     result.true_o2_pct = np.zeros((n, twin.true_o2_pct.size))
     gate = SetpointGate(limits_of(catalog, config), catalog.tick_s, Mode.ON)

@@ -17,14 +17,12 @@ from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickPro
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.tick import InputCheck, Observation, ReceivedFrame
 from boiler_ctrl.core.validation import InputState
-from boiler_ctrl.twin.plant import BoilerTwin
+from boiler_ctrl.twin.plants import Plant
 
 PROBE_FRACTION = 0.25  # of each controllable's move limit
 
 
-def true_gains(
-    twin: BoilerTwin, catalog: Catalog, u_now: np.ndarray, step: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def true_gains(twin: Plant, catalog: Catalog, u_now: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(gain (targets, controllables), targets at hold (targets,)) for the twin's next tick, in
     process values (no analyser error: the yardstick knows the plant, not the next tick's noise),
     from copies: ``twin`` itself does not move. ``step`` (controllables,) is each probe's move."""
@@ -57,7 +55,7 @@ class OraclePolicy:
     def observe(self, frame: ReceivedFrame) -> Observation:
         return self.input.check(frame)
 
-    def solve(self, twin: BoilerTwin, observation: Observation) -> QPSolution:
+    def solve(self, twin: Plant, observation: Observation) -> QPSolution:
         u_now = observation.values[self.u_cols]
         if observation.input_state is not InputState.GOOD or twin.tick >= twin.n_ticks:
             return QPSolution.hold(u_now, SolveStatus.INVALID_INPUT, ReasonCode.NO_PREDICTION, observation.reason)

@@ -36,7 +36,7 @@ def test_prediction_benchmark_scores_every_group_of_another_plant(tmp_path):
     no paper figures beside quantities that are not the paper's."""
     from boiler_ctrl.core.catalog import catalog_from_document
     from boiler_ctrl.io.historian_csv import read_history_csv
-    from test.foreign_plant import catalog_document, write_historian_csv
+    from boiler_ctrl.twin.foreign import catalog_document, write_historian_csv
 
     catalog = catalog_from_document(catalog_document(), source="foreign")
     write_historian_csv(tmp_path / "h.csv", 900, seed=3)

@@ -1,4 +1,4 @@
-"""The plant of ``test/foreign_plant.py`` behind a DCS, in a process of its own: served tag by tag
+"""The plant of ``boiler_ctrl/twin/foreign.py`` behind a DCS, in a process of its own: served tag by tag
 by ``boiler_ctrl.nodes.dcs_sim`` on the tags its map names, knowing nothing of the controller.
 
 Run: ``python dcs_plant.py TICKS SEED TAG_MAP.yaml REPORT.json`` (the report as ``dcs_sim`` writes it).
@@ -10,11 +10,9 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the checkout, for test.foreign_plant
-
 from boiler_ctrl.core.tagmap import load_tag_map
 from boiler_ctrl.nodes.dcs_sim import DcsTiming, serve
-from test import foreign_plant
+from boiler_ctrl.twin import foreign as foreign_plant
 
 
 def main() -> int:

@@ -18,7 +18,7 @@ from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.dcs_sim import applied_moves
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
-from test import foreign_plant
+from boiler_ctrl.twin import foreign as foreign_plant
 
 TICKS = 80
 SEED = 11

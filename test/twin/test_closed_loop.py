@@ -14,6 +14,7 @@ from boiler_ctrl.core.setup import setup_of
 from boiler_ctrl.core.tick import Observation, ReceivedFrame
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows
 from boiler_ctrl.twin.closed_loop import ModelPolicy, run_loop, summary
+from boiler_ctrl.twin.plants import PLANTS
 from boiler_ctrl.twin.simulate import simulate_history
 
 
@@ -27,8 +28,9 @@ def trained(catalog):  # type: ignore[no-untyped-def]
 
 def test_closed_loop_commands_inside_limits_and_balances_zones(catalog, trained):
     config = load_config(catalog)
-    base = run_loop(catalog, config, 3, seed=77)
-    controlled = run_loop(catalog, config, 3, 77, ModelPolicy(setup_of(catalog, config, trained)))
+    twin = PLANTS["twin"]
+    base = run_loop(catalog, config, twin.plant(catalog, 3, 77))
+    controlled = run_loop(catalog, config, twin.plant(catalog, 3, 77), ModelPolicy(setup_of(catalog, config, trained)))
     online = base.online & controlled.online
     before, after = summary(catalog, config, base, online), summary(catalog, config, controlled, online)
     assert after["commands"] >= 0.9 * online.sum()
@@ -58,7 +60,8 @@ def test_the_twin_runs_the_graphs_validation_and_sheds_and_resumes(catalog, trai
     """A critical analyser bad for longer than the policy allows holds the controller, as in the
     graph; good frames bring it back."""
     config = load_config(catalog)
-    run = run_loop(catalog, config, 1, 77, _BadAnalyser(setup_of(catalog, config, trained)))
+    plant = PLANTS["twin"].plant(catalog, 1, 77)
+    run = run_loop(catalog, config, plant, _BadAnalyser(setup_of(catalog, config, trained)))
     commanded = {i for i, _, _ in run.commands}
     policy = config.inputs
     assert run.reasons[ReasonCode.HOLD] >= 10 - policy.max_bad_reads

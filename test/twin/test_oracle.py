@@ -32,7 +32,7 @@ def test_bench_control_reports_every_run_and_the_fraction_of_oracle(catalog, mod
     from boiler_ctrl.core.model import load_model
 
     config = load_config(catalog)
-    results = control.run(catalog, config, load_model(model_file, catalog), 0.5, [3], tmp_path)
+    results = control.run(catalog, config, [("model", load_model(model_file, catalog), None)], 0.5, [3], tmp_path)
     seed = results["per_seed"][0]
     assert set(seed["runs"]) == set(control.RUNS)
     for name in ("controller", "true_gain_qp"):
@@ -52,7 +52,7 @@ def test_bench_control_re_identifies_with_a_bounded_step_and_splits_the_plant_mo
     history = simulate_history(catalog, 10, seed=31)  # what model_file was trained on
     model = load_model(model_file, catalog)
     results = control.run(
-        catalog, config, model, 0.3, [3], tmp_path, history=history, identify_days=0.5, reidentify_days=0.5
+        catalog, config, [("model", model, history)], 0.3, [3], tmp_path, identify_days=0.5, reidentify_days=0.5
     )
     seed = results["per_seed"][0]
     assert control.REIDENTIFIED in seed["fraction_of_oracle_by_run"]
@@ -65,3 +65,27 @@ def test_bench_control_re_identifies_with_a_bounded_step_and_splits_the_plant_mo
         for group, split in run["plant_move_split_by_group"].items():
             assert split["commanded"] <= 1.0 + 1e-9, (name, group, split)  # the controller's own moves
     assert "Re-identification:" in (tmp_path / "results.md").read_text()
+
+
+def test_bench_control_runs_the_second_plant_from_its_own_histories_and_reports_the_worst(tmp_path):
+    """``--plant foreign --history-seeds``: each history simulated and trained on by itself, every
+    run on the plant with a fuel master, and the worst case over histories and seeds."""
+    from boiler_ctrl.twin.plants import PLANTS
+
+    spec = PLANTS["foreign"]
+    catalog = spec.catalog()
+    config = spec.config(catalog)
+    trials = []
+    for h in (5, 6):
+        history = spec.history(catalog, 6, h)
+        trials.append((str(h), control.train_model(catalog, history, f"foreign {h}"), history))
+    results = control.run(catalog, config, trials, 0.5, [3], tmp_path, spec=spec)
+    assert set(results["trials"]) == {"5", "6"}
+    worst = results["worst"]["controller"]
+    assert set(worst["fraction_of_oracle"]) == {k.key for k in control.objective_kpis(catalog, config)}
+    for trial in results["trials"].values():
+        for name in ("controller", "true_gain_qp"):
+            run = trial["per_seed"][0]["runs"][name]
+            assert run["commands"] > 0 and run["commands_outside_limits"] == 0
+    assert worst["commands_outside_limits"] == 0
+    assert (tmp_path / "results.md").read_text().startswith("# Control benchmark on the foreign plant")
