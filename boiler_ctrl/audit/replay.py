@@ -25,6 +25,7 @@ import numpy as np
 from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
 from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.margins import recorded_context
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPBuilder, TickProblem, objective_value
 from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode, code_of
@@ -146,7 +147,10 @@ class Replay:
             spread = spread_from(getattr(msg, "error_spread", None), len(self.setup.catalog.targets))
             compensation = np.asarray(msg.compensation, dtype=float)
             u_now = frame[self.u_cols]
-            recorded = AffinePrediction(tick.stamp_ns, self.setup.gain, recorded_offset, compensation, spread, u_now)
+            limits = recorded_context(self.setup.config, spread, *_limit_fields(msg))
+            recorded = AffinePrediction(
+                tick.stamp_ns, self.setup.gain, recorded_offset, compensation, spread, u_now, limits
+            )
             self._inputs[tick.key] = TickInput(tick.stamp_ns, frame, recorded, InputState(int(msg.input_state)))
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
@@ -163,6 +167,13 @@ class Replay:
                     ours.error_spread,
                 ),
             ]
+            fields = _limit_fields(tick.prediction)
+            if ours.limits is not None and all(len(f) for f in fields):  # recorded since the fields exist
+                names = ("floor margin", "ceiling margin", "rolling window sum", "rolling window count")
+                pairs += [
+                    (what, np.asarray(f, dtype=float), mine)
+                    for what, f, mine in zip(names, fields, ours.limits.arrays(), strict=True)
+                ]
         for what, recorded, replay in pairs:
             if not _close(recorded, replay, PREDICTION_TOL):
                 worst = int(np.argmax(np.abs(recorded - replay)))
@@ -236,6 +247,11 @@ class Replay:
                 tick.stamp_ns,
                 f"objective recorded {msg.objective:.9g}, the recorded values give {recorded_objective:.9g}",
             )
+
+
+def _limit_fields(msg: Any) -> tuple[Any, Any, Any, Any]:
+    """A recorded prediction's margins and windows (empty in recordings made before they existed)."""
+    return tuple(getattr(msg, name, ()) for name in ("margin_low", "margin_high", "window_sum", "window_count"))  # type: ignore[return-value]
 
 
 def _close(a: np.ndarray, b: np.ndarray, rel: float) -> bool:

@@ -56,10 +56,21 @@ class SumConstraint:
 
 @dataclass(frozen=True)
 class OutputLimit:
+    """A soft limit on a predicted target (``core.margins`` says how its margin is taken).
+
+    ``margin_quantile``: the margin is that quantile of the recent shortfalls of the compensated
+    prediction (over ``margin_window`` ticks); ``margin_sigma``: its cold start, in validation
+    RMSEs (alone, without a quantile: that many spreads of the compensated errors, the earlier
+    rule). ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks (a
+    permit), the next value held to what keeps that mean within it."""
+
     target: int  # index into catalog.targets
     lower: float  # -inf when absent
     upper: float  # +inf when absent
-    margin_sigma: float = 0.0  # the limit is held on predicted +- this many spreads of the compensated errors
+    margin_sigma: float = 0.0
+    margin_quantile: float | None = None
+    margin_window: int = 50
+    mean_over_ticks: int = 1
 
 
 SOLVER_PASSES = 3  # at most: the first pass, its refinement, the rescaled last pass (core.qp)
@@ -289,11 +300,16 @@ def _sums(read: _Reader, constraints: dict[str, Any]) -> tuple[SumConstraint, ..
     return tuple(sums)
 
 
+OUTPUT_KEYS = ("group", "signal", "min", "max", "margin_sigma", "margin_quantile", "margin_window", "mean_over_ticks")
+MAX_MEAN_TICKS = 10_000
+
+
 def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, ...]:
     outputs: list[OutputLimit] = []
+    rules: dict[tuple[int, str], tuple[tuple[float, float | None, int], str]] = {}
     for i, entry in enumerate(read.entries(constraints.get("outputs"), "constraints.outputs")):
         where = f"constraints.outputs[{i}]"
-        o = read.mapping(entry, where, ("group", "signal", "min", "max", "margin_sigma"))
+        o = read.mapping(entry, where, OUTPUT_KEYS)
         if "group" in o:
             indices = read.group(where, o["group"], Role.TARGET)
         elif o.get("signal") in read.targets:
@@ -304,8 +320,30 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
         upper = read.number(o["max"], f"{where}.max", -1e12, 1e12) if "max" in o else math.inf
         if lower >= upper:
             raise read.error(f"{where}: min {lower} is not below max {upper}")
-        margin = read.number(o.get("margin_sigma", 0.0), f"{where}.margin_sigma", 0.0, 10.0)
-        outputs.extend(OutputLimit(k, lower, upper, margin) for k in indices)
+        sigma = read.number(o.get("margin_sigma", 0.0), f"{where}.margin_sigma", 0.0, 10.0)
+        quantile = (
+            read.number(o["margin_quantile"], f"{where}.margin_quantile", 0.5, 1.0) if "margin_quantile" in o else None
+        )
+        window = int(read.number(o.get("margin_window", 50), f"{where}.margin_window", 10, MAX_WINDOW, integer=True))
+        mean_over = int(
+            read.number(o.get("mean_over_ticks", 1), f"{where}.mean_over_ticks", 1, MAX_MEAN_TICKS, integer=True)
+        )
+        if mean_over > 1 and math.isfinite(lower):
+            raise read.error(f"{where}: a rolling mean (mean_over_ticks) is a ceiling: give 'max', not 'min'")
+        for k in indices:
+            for side, limit in (("min", lower), ("max", upper)):
+                if not math.isfinite(limit):
+                    continue
+                rule = (sigma, quantile, window)
+                seen = rules.setdefault((k, side), (rule, where))
+                if seen[0] != rule:
+                    raise read.error(
+                        f"{where}: the {side} of {read.targets[k]} is held with another margin in {seen[1]}; "
+                        "give one side of one target one margin"
+                    )
+            if mean_over > 1 and any(p.target == k and p.mean_over_ticks > 1 for p in outputs):
+                raise read.error(f"{where}: {read.targets[k]} has a rolling mean already; give one per target")
+            outputs.append(OutputLimit(k, lower, upper, sigma, quantile, window, mean_over))
     return tuple(outputs)
 
 

@@ -13,6 +13,7 @@ from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.compensator import DEFAULT_WINDOW, ErrorCompensator
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.margins import LimitContext
 from boiler_ctrl.core.model import LinearModelSet
 
 MIN_SPREAD_ERRORS = 10  # errors in the window before their own spread replaces the validation RMSE
@@ -32,6 +33,7 @@ class AffinePrediction:
     compensation: np.ndarray
     error_spread: np.ndarray  # (targets,) std of the compensated errors (units of each target)
     u_now: np.ndarray
+    limits: LimitContext | None = None  # this tick's output-limit margins and rolling windows
 
     @property
     def predicted(self) -> np.ndarray:
@@ -85,8 +87,11 @@ class OnlinePredictor:
         self._filled = 0
         self._last_stamp_ns: int | None = None
         self._pending_model_offset: np.ndarray | None = None
+        self._pending_compensation: np.ndarray | None = None
         self._max_gap_ns = max_gap_ticks * catalog.tick_s * NS_PER_S
         self.last_error: np.ndarray | None = None
+        # the error of the compensated prediction for the latest frame (what the controller acted on)
+        self.last_compensated_error: np.ndarray | None = None
         # until the window holds enough errors, the spread the model showed on its validation rows
         self._validation_rmse = np.sqrt(np.nan_to_num(np.array([f.validation_mse for f in model.fits]), nan=0.0))
 
@@ -97,7 +102,7 @@ class OnlinePredictor:
     def break_window(self, reason: str) -> None:
         """Forget the lag window, the pending prediction and the compensation."""
         self._filled = 0
-        self._pending_model_offset = None
+        self._pending_model_offset = self._pending_compensation = None
         self.compensator.reset(reason)
 
     def observe(self, stamp_ns: int, frame: np.ndarray, usable: bool = True) -> AffinePrediction | None:
@@ -105,6 +110,7 @@ class OnlinePredictor:
         window is still filling. Raises DataError on a frame of the wrong length.
         """
         frame = np.asarray(frame, dtype=float)
+        self.last_compensated_error = None
         if frame.shape != (len(self.catalog.signals),):
             raise DataError(
                 f"frame has {frame.shape[0]} values, catalog {self.catalog.source} has {len(self.catalog.signals)}"
@@ -124,6 +130,8 @@ class OnlinePredictor:
             actual_u = frame[self.affine.u_cols]
             predicted = self.affine.gain @ actual_u + self._pending_model_offset
             self.last_error = frame[self.affine.target_cols] - predicted
+            if self._pending_compensation is not None:
+                self.last_compensated_error = self.last_error - self._pending_compensation
             self.compensator.update(self.last_error)
         self._last_stamp_ns = stamp_ns
         self._frames = np.roll(self._frames, -1, axis=0)
@@ -135,6 +143,7 @@ class OnlinePredictor:
         model_offset = self.affine.offset(self._frames)
         self._pending_model_offset = model_offset
         compensation = self.compensator.compensation()
+        self._pending_compensation = compensation
         spread = self.compensator.spread(MIN_SPREAD_ERRORS)
         return AffinePrediction(
             source_stamp_ns=stamp_ns,

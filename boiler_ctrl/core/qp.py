@@ -28,6 +28,7 @@ from osqp import OSQPException, SolverStatus
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig, Direction
 from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.margins import LimitContext
 from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.predictor import AffinePrediction
 from boiler_ctrl.core.reasons import ReasonCode, reason_text
@@ -98,12 +99,12 @@ class TickProblem:
     offset: np.ndarray  # (targets,)
     u_now: np.ndarray  # (controllables,)
     frame: np.ndarray  # (signals,) catalog order, for equals_signal sums
-    error_spread: np.ndarray | None = None  # (targets,) spread of the compensated errors; None: no margin
+    limits: LimitContext | None = None  # margins and rolling windows of the output limits; None: none
 
     @classmethod
     def of(cls, prediction: AffinePrediction, frame: np.ndarray) -> TickProblem:
         """The tick a prediction poses, with the frame it answers."""
-        return cls(prediction.offset, prediction.u_now, frame, prediction.error_spread)
+        return cls(prediction.offset, prediction.u_now, frame, prediction.limits)
 
     @classmethod
     def limits_only(cls, setup: ControllerSetup, frame: np.ndarray) -> TickProblem:
@@ -242,39 +243,55 @@ class QPBuilder:
         self.q_level = g.T @ self.objective_linear
 
     def _output_rows(self) -> None:
-        """One slack per limited target (its limits intersected), one row per finite side, each
-        side with the margin (in spreads of the compensated errors) it is held with."""
-        limits: dict[int, tuple[float, float, float, float]] = {}
+        """One slack per limited target, one row per side it is limited on. A side's limit this
+        tick is its tightest instantaneous limit or, for a ceiling on a rolling mean (a permit),
+        what keeps that mean within it; either moved by the side's margin (``core.margins``)."""
+        lower: dict[int, float] = {}
+        upper: dict[int, float] = {}
+        permits: dict[int, tuple[float, int]] = {}  # target: (ceiling of the rolling mean, ticks)
         for o in self.config.outputs:
-            low, high, k_low, k_high = limits.get(o.target, (-math.inf, math.inf, 0.0, 0.0))
-            if o.lower > low:
-                low, k_low = o.lower, o.margin_sigma
-            if o.upper < high:
-                high, k_high = o.upper, o.margin_sigma
-            limits[o.target] = (low, high, k_low, k_high)
-        self.out_targets = np.array(sorted(limits), dtype=np.intp)
-        self.out_lower = np.array([limits[t][0] for t in self.out_targets])
-        self.out_upper = np.array([limits[t][1] for t in self.out_targets])
+            if math.isfinite(o.lower):
+                lower[o.target] = max(lower.get(o.target, -math.inf), o.lower)
+            if math.isfinite(o.upper) and o.mean_over_ticks > 1:
+                permits[o.target] = (o.upper, o.mean_over_ticks)
+            elif math.isfinite(o.upper):
+                upper[o.target] = min(upper.get(o.target, math.inf), o.upper)
+        self.out_targets = np.array(sorted({*lower, *upper, *permits}), dtype=np.intp)
+        self.out_lower = np.array([lower.get(t, -math.inf) for t in self.out_targets])
+        self.out_upper = np.array([upper.get(t, math.inf) for t in self.out_targets])
         self.n_s = len(self.out_targets)
-        rows = [
-            (j, -1.0, limits[t][1], limits[t][3]) for j, t in enumerate(self.out_targets) if limits[t][1] < math.inf
+        ceilings = [
+            (j, -1.0, upper.get(t, math.inf)) for j, t in enumerate(self.out_targets) if t in upper or t in permits
         ]
-        rows += [
-            (j, 1.0, limits[t][0], limits[t][2]) for j, t in enumerate(self.out_targets) if limits[t][0] > -math.inf
-        ]
-        self.out_row_slack = np.array([j for j, _, _, _ in rows], dtype=np.intp)
+        floors = [(j, 1.0, lower[t]) for j, t in enumerate(self.out_targets) if t in lower]
+        rows = ceilings + floors
+        self.out_row_slack = np.array([j for j, _, _ in rows], dtype=np.intp)
         self.out_row_target = self.out_targets[self.out_row_slack]
-        self.out_row_sign = np.array([sign for _, sign, _, _ in rows])  # -1: an upper limit, +1: a lower limit
-        self.out_row_limit = np.array([limit for _, _, limit, _ in rows])
-        self.out_row_margin_sigma = np.array([k for _, _, _, k in rows])
+        self.out_row_sign = np.array([sign for _, sign, _ in rows])  # -1: an upper limit, +1: a lower limit
+        self.out_row_limit = np.array([limit for _, _, limit in rows])
+        # the rows whose ceiling is (also) a rolling mean, with that mean's ceiling and length
+        self._permit_rows = np.array(
+            [r for r, (j, sign, _) in enumerate(rows) if sign < 0 and int(self.out_targets[j]) in permits],
+            dtype=np.intp,
+        )
+        self._permit = np.array([permits[int(self.out_row_target[r])] for r in self._permit_rows]).reshape(-1, 2)
 
     def limits_with_margin(self, problem: TickProblem) -> np.ndarray:
-        """Each output row's limit as held this tick: a floor raised, a ceiling lowered, by its
-        margin in spreads of the compensated errors (so the true value keeps to the limit)."""
-        if problem.error_spread is None:
-            return np.asarray(self.out_row_limit)
-        spread = np.nan_to_num(np.asarray(problem.error_spread, dtype=float)[self.out_row_target], nan=0.0)
-        return np.asarray(self.out_row_limit + self.out_row_sign * self.out_row_margin_sigma * np.maximum(spread, 0.0))
+        """Each output row's limit as held this tick: a rolling-mean ceiling turned into one on the
+        next value given the values already in its window, then a floor raised and a ceiling
+        lowered by its margin (so the true value keeps to the limit)."""
+        limit = np.array(self.out_row_limit, dtype=float)
+        context = problem.limits
+        if context is None:
+            return limit
+        if self._permit_rows.size:
+            targets = self.out_row_target[self._permit_rows]
+            ceiling, _ = self._permit[:, 0], self._permit[:, 1]
+            next_value = (context.window_count[targets] + 1.0) * ceiling - context.window_sum[targets]
+            limit[self._permit_rows] = np.minimum(limit[self._permit_rows], next_value)
+        targets = self.out_row_target
+        margin = np.where(self.out_row_sign > 0, context.margin_low[targets], context.margin_high[targets])
+        return np.asarray(limit + self.out_row_sign * np.maximum(np.nan_to_num(margin, nan=0.0), 0.0))
 
     def _sum_arrays(self) -> None:
         rows = self.sum_rows
@@ -301,30 +318,49 @@ class QPBuilder:
             + self.move_weight @ (move * move)
         )
 
-    def box(self, u_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def box(self, u_now: np.ndarray, steer: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Bounds and validity box intersected with the move limits around ``u_now``. A value
         outside the validity box is steered back: it moves a full move limit towards the box (or
         onto its edge) each tick, so a DCS that moved it out (a master rescaling the feeders, a
-        restart) does not leave it where the model was never identified."""
-        lower = np.maximum(self.lower, np.minimum(self.valid_lower, u_now + self.moves))
-        upper = np.minimum(self.upper, np.maximum(self.valid_upper, u_now - self.moves))
+        restart) does not leave it where the model was never identified. Without ``steer`` such
+        a value may hold or move back, but is not made to."""
+        toward = self.moves if steer else 0.0
+        lower = np.maximum(self.lower, np.minimum(self.valid_lower, u_now + toward))
+        upper = np.minimum(self.upper, np.maximum(self.valid_upper, u_now - toward))
         return np.maximum(lower, u_now - self.moves), np.minimum(upper, u_now + self.moves)
 
     def bounds(self, problem: TickProblem) -> TickBounds:
-        """The box, and per sum row the allowed ``[low, high]`` brought inside what the box can reach."""
-        box_lo, box_hi = self.box(problem.u_now)
-        sums = zip(*(np.array((box_lo, box_hi, problem.u_now)) @ self.sum_matrix.T).tolist(), strict=True)
+        """The box, and per sum row the allowed ``[low, high]`` brought inside what the box can reach.
+
+        A sum outside the range the model was identified on is steered back like a single value
+        (as far as the box reaches each tick), so it does not stall on its members' bounds. A
+        sum the DCS holds (equal to a signal, or a band of 0) is never moved in total by the
+        steer-back: where its members' steer-back cannot keep that total, they only hold or
+        move back."""
+        u_now = problem.u_now
+        box_lo, box_hi = self.box(u_now)
         sum_lo, sum_hi, reach, notes = [], [], [], []
         # a handful of rows: plain floats are faster than numpy calls here
-        for row, (signal_col, band, (valid_lo, valid_hi)), (reach_lo, reach_hi, current) in zip(
-            self.sum_rows, self._sum_rules, sums, strict=True
+        for i, (row, (signal_col, band, (valid_lo, valid_hi))) in enumerate(
+            zip(self.sum_rows, self._sum_rules, strict=True)
         ):
+            members = self.sum_members[i]
+            reach_lo, reach_hi = float(box_lo[members].sum()), float(box_hi[members].sum())
+            current = float(u_now[members].sum())
+            held = float(problem.frame[signal_col]) if signal_col is not None else current if band == 0 else None
+            if held is not None and not (reach_lo - LIMIT_TOL <= held <= reach_hi + LIMIT_TOL):
+                plain_lo, plain_hi = self.box(u_now, steer=False)
+                box_lo[members], box_hi[members] = plain_lo[members], plain_hi[members]
+                reach_lo, reach_hi = float(box_lo[members].sum()), float(box_hi[members].sum())
             if signal_col is not None:
                 low = high = float(problem.frame[signal_col])
             else:
-                low, high = min(valid_lo, current), max(valid_hi, current)
-                if band is not None:
-                    low, high = max(low, current * (1 - band)), min(high, current * (1 + band))
+                # steered back into the identified range as far as the box reaches, like a value
+                low = valid_lo if current >= valid_lo else min(valid_lo, reach_hi)
+                high = valid_hi if current <= valid_hi else max(valid_hi, reach_lo)
+                if band is not None:  # the band wins: clamped into it, never left empty
+                    band_lo, band_hi = current * (1 - band), current * (1 + band)
+                    low, high = min(max(low, band_lo), band_hi), max(min(high, band_hi), band_lo)
             clipped_lo, clipped_hi = min(max(low, reach_lo), reach_hi), max(min(high, reach_hi), reach_lo)
             if signal_col is not None and clipped_lo != low:
                 notes.append(

@@ -24,6 +24,7 @@ from boiler_ctrl.core.compensator import ErrorCompensator
 from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.identification import IdentificationSolver
+from boiler_ctrl.core.margins import LimitTracker
 from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 from boiler_ctrl.core.reasons import ReasonCode
@@ -81,7 +82,8 @@ class InputCheck:
 
 
 class Observer:
-    """Stage 1: input validation and prediction, one frame at a time, in order."""
+    """Stage 1: input validation and prediction, one frame at a time, in order; each prediction
+    carries the margins and rolling windows its output limits are held with (``core.margins``)."""
 
     def __init__(self, setup: ControllerSetup, compensator: ErrorCompensator | None = None) -> None:
         self.setup = setup
@@ -89,6 +91,8 @@ class Observer:
         self.predictor = OnlinePredictor(
             setup.model, setup.catalog, setup.config.compensation_window, compensator=compensator
         )
+        rmse = np.sqrt(np.nan_to_num(np.array([f.validation_mse for f in setup.model.fits]), nan=0.0))
+        self.limits = LimitTracker(setup.config, rmse)
 
     @property
     def compensator(self) -> ErrorCompensator:
@@ -99,7 +103,9 @@ class Observer:
         good = checked.input_state is InputState.GOOD
         # a frame that cannot be used breaks the lag window and the compensation: neither applies after it
         prediction = self.predictor.observe(frame.stamp_ns, checked.values, good)
+        self.limits.observe(checked.values[self.setup.y_cols], self.predictor.last_compensated_error)
         if prediction is not None:
+            prediction = replace(prediction, limits=self.limits.context(prediction.error_spread))
             return replace(checked, code=ReasonCode.PREDICTED, prediction=prediction)
         if good:
             return replace(checked, code=ReasonCode.WINDOW_FILLING, reason=ReasonCode.WINDOW_FILLING.text)

@@ -12,10 +12,12 @@ from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.gate import Decision, GateInput, Readback
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.margins import recorded_context
 from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPSolution
 from boiler_ctrl.core.reasons import ReasonCode, code_of
+from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.tick import Observation, ReceivedFrame, TickInput
 from boiler_ctrl.core.validation import InputState
 
@@ -122,15 +124,20 @@ def observation_to_msg(catalog: Catalog, observation: Observation, model_sha256:
     msg.predicted = [float(v) for v in prediction.predicted]
     msg.compensation = [float(v) for v in prediction.compensation]
     msg.error_spread = [float(v) for v in prediction.error_spread]
+    if prediction.limits is not None:
+        low, high, window_sum, window_count = prediction.limits.arrays()
+        msg.margin_low, msg.margin_high = [float(v) for v in low], [float(v) for v in high]
+        msg.window_sum, msg.window_count = [float(v) for v in window_sum], [float(v) for v in window_count]
     msg.gain = [float(v) for v in prediction.gain.ravel()]
     msg.offset = [float(v) for v in prediction.offset]
     msg.valid = True
     return msg
 
 
-def msg_to_tick_input(catalog: Catalog, msg: Prediction, frame: np.ndarray | None, u_cols: np.ndarray) -> TickInput:
+def msg_to_tick_input(setup: ControllerSetup, msg: Prediction, frame: np.ndarray | None) -> TickInput:
     """A prediction and the values of the frame it answers (None: not received), as the
     optimizer's stage takes them. Raises DataError for a prediction of another catalog."""
+    catalog, u_cols = setup.catalog, setup.u_cols
     source, state = stamp_ns(msg.source_stamp), InputState(int(msg.input_state))
     if not msg.valid:
         return TickInput(source, frame, None, state, code_of(getattr(msg, "reason_code", 0)), msg.reason)
@@ -141,13 +148,17 @@ def msg_to_tick_input(catalog: Catalog, msg: Prediction, frame: np.ndarray | Non
     if gain.size != n_y * n_u or len(msg.offset) != n_y:
         raise DataError(f"prediction gain has {gain.size} values, expected {n_y * n_u}")
     u_now = frame[u_cols] if frame is not None else np.full(n_u, np.nan)
+    spread = spread_from(getattr(msg, "error_spread", None), n_y)
     prediction = AffinePrediction(
         source_stamp_ns=source,
         gain=gain.reshape(n_y, n_u),
         offset=np.asarray(msg.offset, dtype=float),
         compensation=np.asarray(msg.compensation, dtype=float),
-        error_spread=spread_from(getattr(msg, "error_spread", None), n_y),
+        error_spread=spread,
         u_now=u_now,
+        limits=recorded_context(
+            setup.config, spread, msg.margin_low, msg.margin_high, msg.window_sum, msg.window_count
+        ),
     )
     return TickInput(source, frame, prediction, state)
 

@@ -88,7 +88,7 @@ class OptimizerNode(Node):
             return
         state = InputState(int(msg.input_state))
         try:
-            tick = msg_to_tick_input(self.setup.catalog, msg, frame, self.setup.u_cols)
+            tick = msg_to_tick_input(self.setup, msg, frame)
         except BoilerCtrlError as err:
             solution = self.solver.hold(frame, ReasonCode.PREDICTION_REFUSED, str(err))
         else:

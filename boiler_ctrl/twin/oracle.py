@@ -9,10 +9,13 @@ model. Only a twin allows this; it measures how much a learned model leaves on t
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import ControllerConfig
+from boiler_ctrl.core.margins import LimitTracker
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.tick import InputCheck, Observation, ReceivedFrame
@@ -49,11 +52,15 @@ class OraclePolicy:
     def __init__(self, catalog: Catalog, config: ControllerConfig) -> None:
         self.catalog, self.config = catalog, config
         self.step = PROBE_FRACTION * config.move_limits
-        self.u_cols = catalog.columns(catalog.controllables)
+        self.u_cols, self.y_cols = catalog.columns(catalog.controllables), catalog.columns(catalog.targets)
         self.input = InputCheck(catalog, config.inputs)
+        # a permit's rolling window, as the controller holds it; no margins: it knows the plant
+        self.windows = LimitTracker(config, np.zeros(len(catalog.targets)))
 
     def observe(self, frame: ReceivedFrame) -> Observation:
-        return self.input.check(frame)
+        observation = self.input.check(frame)
+        self.windows.observe(observation.values[self.y_cols], None)
+        return observation
 
     def solve(self, twin: Plant, observation: Observation) -> QPSolution:
         u_now = observation.values[self.u_cols]
@@ -61,4 +68,7 @@ class OraclePolicy:
             return QPSolution.hold(u_now, SolveStatus.INVALID_INPUT, ReasonCode.NO_PREDICTION, observation.reason)
         gain, held = true_gains(twin, self.catalog, u_now, self.step)
         controller = OsqpController(self.catalog, self.config, gain, None)
-        return controller.solve(TickProblem(held - gain @ u_now, u_now, observation.values))
+        windows = self.windows.context(np.zeros(len(self.y_cols)))
+        no_margin = np.zeros(len(self.y_cols))
+        limits = replace(windows, margin_low=no_margin, margin_high=no_margin)
+        return controller.solve(TickProblem(held - gain @ u_now, u_now, observation.values, limits))

@@ -8,6 +8,10 @@ string[] controllable_names
 float64[] predicted                    # at u = current controllable values, compensated
 float64[] compensation                 # mean of the last S errors, per target
 float64[] error_spread                 # std of those errors about their mean (the compensated spread), per target
+float64[] margin_low                   # per target: how far its floor is raised this tick (core.margins)
+float64[] margin_high                  # per target: how far its ceiling is lowered this tick
+float64[] window_sum                   # per target: the values already in its rolling-mean window (a permit)
+float64[] window_count                 # per target: how many values that is (0: no rolling mean)
 float64[] gain                         # row-major, len(target_names) x len(controllable_names)
 float64[] offset                       # per target
 string model_sha256

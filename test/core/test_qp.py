@@ -11,6 +11,7 @@ from boiler_ctrl.bench.optimizer import _clarabel, penalised_objective
 from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.config import config_from_document
 from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.margins import LimitContext
 from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.qp import OsqpController, QPBuilder, SolveStatus, TickProblem, objective_value
 from boiler_ctrl.core.reasons import ReasonCode
@@ -337,8 +338,8 @@ def test_an_output_floor_is_held_with_its_margin_of_error_spreads(plant):
     offset = np.full(len(catalog.targets), 2.5) - gain @ u_now  # O2 at 2.5 % now
     spread = np.zeros(len(catalog.targets))
     spread[4:] = 0.1
-    for error_spread, floor in ((None, 2.0), (spread, 2.2)):
-        solution = OsqpController(catalog, config, gain).solve(TickProblem(offset, u_now, frame, error_spread))
+    for limits, floor in ((None, 2.0), (LimitContext.from_spread(config, spread), 2.2)):
+        solution = OsqpController(catalog, config, gain).solve(TickProblem(offset, u_now, frame, limits))
         assert solution.accepted, solution.reason
         predicted = gain @ solution.values + offset
         np.testing.assert_allclose(predicted[4:], floor, atol=1e-3)
@@ -407,3 +408,80 @@ def test_a_configuration_recorded_with_the_old_time_limit_still_loads(catalog):
     config = config_from_document(document, catalog)
     assert config.solver.time_limit_s(catalog.tick_s) == pytest.approx(0.05)
     assert SOLVER_PASSES * 0.05 / catalog.tick_s == pytest.approx(config.solver.time_limit_fraction_of_tick)
+
+
+def _validity_of(catalog, lower, upper, sums):  # type: ignore[no-untyped-def]
+    return ValidityRegion(np.array(lower, dtype=float), np.array(upper, dtype=float), sums)
+
+
+def test_a_group_sum_outside_its_trained_range_is_steered_back_like_a_value(plant):
+    """After a restart the dampers' sum sat below its trained range for 2.3 days, the middle
+    dampers on their own validity bounds: the sum is now made to move back, as far as the box goes."""
+    catalog, config = plant
+    n_u = len(catalog.controllables)
+    dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
+    u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    u_now[dampers] = 40.0  # each inside its own range [35, 80], the sum (240) below the trained 300
+    validity = _validity_of(catalog, np.full(n_u, 5.0), np.full(n_u, 80.0), {"air_throttles": (300.0, 400.0)})
+    for d in dampers:
+        validity.lower[d] = 35.0
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"]["sums"][1]["band_fraction_of_current"] = 0.5  # the band leaves room
+    config = config_from_document(document, catalog)
+    gain = np.zeros((len(catalog.targets), n_u))
+    frame = (catalog.valid_min + catalog.valid_max) / 2
+    frame[catalog.index["coal_dem"]] = u_now[
+        [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
+    ].sum()
+    problem = TickProblem(np.full(len(catalog.targets), 1000.0), u_now, frame)
+    solution = OsqpController(catalog, config, gain, validity).solve(problem)
+    assert solution.accepted, solution.reason
+    moved = solution.values[dampers].sum() - u_now[dampers].sum()
+    assert moved == pytest.approx(config.move_limits[dampers].sum(), rel=1e-6)  # a full move limit each
+
+
+def test_a_total_the_dcs_holds_is_never_moved_by_the_steer_back(plant):
+    """One total-coal controllable whose group's band is 0 (a DCS without a master demand tag):
+    below its trained range, the advice used to move it by up to 0.75 of a move limit."""
+    document = small_catalog_document(feeders=1)
+    document["groups"]["coal_feeders"] = ["feeder_0"]
+    catalog = catalog_from_document(document)
+    config_document = copy.deepcopy(BASE_CONFIG)
+    config_document["constraints"]["sums"][0] = {"group": "coal_feeders", "band_fraction_of_current": 0.0}
+    config = config_from_document(config_document, catalog)
+    n_u = len(catalog.controllables)
+    u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    feeder = catalog.controllables.index("feeder_0")
+    u_now[feeder] = 10.0
+    validity = _validity_of(catalog, np.full(n_u, 5.0), np.full(n_u, 90.0), {})
+    validity.lower[feeder] = 20.0  # the total coal below where the model was trained
+    gain = np.zeros((len(catalog.targets), n_u))
+    gain[:, feeder] = 5.0  # the objective would like more coal
+    frame = (catalog.valid_min + catalog.valid_max) / 2
+    solution = OsqpController(catalog, config, gain, validity).solve(
+        TickProblem(np.full(len(catalog.targets), 1000.0), u_now, frame)
+    )
+    assert solution.accepted, solution.reason
+    assert solution.values[feeder] == pytest.approx(u_now[feeder], abs=1e-9)
+
+
+def test_the_masters_demand_wins_over_the_feeders_steer_back(plant):
+    """A feeder below its trained range is steered back within the demand the master sets: the
+    other feeders give way, the total stays the demand."""
+    catalog, config = plant
+    n_u = len(catalog.controllables)
+    feeders = [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
+    u_now = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    u_now[feeders] = 20.0
+    u_now[feeders[0]] = 6.0
+    validity = _validity_of(catalog, np.full(n_u, 5.0), np.full(n_u, 90.0), {})
+    validity.lower[feeders] = 10.0
+    frame = (catalog.valid_min + catalog.valid_max) / 2
+    frame[catalog.index["coal_dem"]] = u_now[feeders].sum()
+    gain = np.zeros((len(catalog.targets), n_u))
+    solution = OsqpController(catalog, config, gain, validity).solve(
+        TickProblem(np.full(len(catalog.targets), 1000.0), u_now, frame)
+    )
+    assert solution.accepted, solution.reason
+    assert solution.values[feeders].sum() == pytest.approx(u_now[feeders].sum(), abs=1e-6)
+    assert solution.values[feeders[0]] == pytest.approx(u_now[feeders[0]] + config.move_limits[feeders[0]])

@@ -10,7 +10,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.nodes.dcs_sim import applied_moves
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+from test.nodes.recording_waits import GENEROUS_S, decisions, wait_for_decisions
 
 TICKS = 60
 CATALOG = load_catalog()
@@ -152,11 +152,9 @@ def test_ctrl_c_ends_a_dcs_run_cleanly_and_counts_the_ticks_served(model_file, t
         text=True,
     )
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(decisions(tmp_path / "run")) < 15:
-            time.sleep(0.5)
+        wait_for_decisions(tmp_path / "run", 15)
         run.send_signal(signal.SIGINT)
-        out, err = run.communicate(timeout=60)
+        out, err = run.communicate(timeout=GENEROUS_S)
     finally:
         plant.kill()
         plant.wait()
@@ -174,8 +172,3 @@ def test_a_start_that_fails_leaves_no_recording_behind(model_file, tmp_path, wri
     assert not (tmp_path / "run").exists()
     assert cli(args) == 0  # the corrected retry uses the same name
     assert (tmp_path / "run" / "metadata.yaml").is_file()
-
-
-def decisions(run_dir: Path) -> list[Any]:
-    files = sorted(run_dir.glob("*.mcap")) if run_dir.is_dir() else []
-    return [m for path in files for m in scan_mcap(path).messages if topics.relative(m.topic) == topics.DECISION]

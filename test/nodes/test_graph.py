@@ -18,6 +18,7 @@ from boiler_ctrl.core import topics
 from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+from test.nodes.recording_waits import GENEROUS_S, wait_for_decisions
 
 EVERY_TOPIC = {
     topics.PLANT_FRAME,
@@ -90,13 +91,10 @@ def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
         str(run_dir),
     ]
     proc = subprocess.Popen(command, env=os.environ.copy())
-    deadline = time.monotonic() + 60
-    mcap = run_dir / "run.mcap"
-    while time.monotonic() < deadline and not mcap.exists():
-        time.sleep(0.1)
-    time.sleep(4.0)  # about 18 ticks at 0.216 s each
+    # a busy machine once recorded no frame in the 4 s this test used to sleep: wait for the ticks
+    assert wait_for_decisions(run_dir, 8) >= 8
     proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=30) == 0
+    assert proc.wait(timeout=GENEROUS_S) == 0
     assert (run_dir / "metadata.yaml").is_file()
     record = read_run(run_dir, catalog)
     assert len(record.frames) > 5
@@ -185,12 +183,12 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
 
         def call(mode: int):  # type: ignore[no-untyped-def]
             future = client.call_async(SetMode.Request(mode=mode, requested_by="test"))
-            deadline = time.monotonic() + 10
+            deadline = time.monotonic() + GENEROUS_S
             while not future.done() and time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.05)
             return future.result()
 
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + GENEROUS_S
         while source.sequence < 20 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert commands == []  # advisory: nothing commanded
@@ -198,7 +196,8 @@ def test_the_mode_service_switches_advisory_to_on_and_refuses_hold(model_file, t
         assert not refused.accepted and "cannot be requested" in refused.message
         accepted = call(SetpointCommand.MODE_ON)
         assert accepted.accepted and accepted.mode == SetpointCommand.MODE_ON
-        while not source.finished and time.monotonic() < deadline + 20:
+        deadline = time.monotonic() + GENEROUS_S
+        while not source.finished and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert len(commands) >= 10
         assert all(c.mode == SetpointCommand.MODE_ON for c in commands)
