@@ -36,6 +36,16 @@ def ns_from_iso(text: str, zone: tzinfo = UTC) -> int:
 DUPLICATE_STAMP = "a timestamp repeated (the first row kept)"
 
 
+def first_of_each_stamp(stamps_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(order, starts)``: the rows in time order (stable: rows of one stamp stay in their given
+    order) and where each stamp's rows start in it. ``order[starts]`` are the rows a history keeps,
+    the first of each stamp, in time order; ``starts`` also delimits each stamp's repeats."""
+    order = np.argsort(stamps_ns, kind="stable")
+    in_time = stamps_ns[order]
+    starts = np.flatnonzero(np.concatenate([[True], in_time[1:] > in_time[:-1]])) if in_time.size else order[:0]
+    return order, starts
+
+
 @dataclass(frozen=True)
 class Provenance:
     """How a history was read: where from, how many rows the source held, and how many were left
@@ -81,14 +91,13 @@ class PlantHistory:
         """Sort rows by stamp; of rows with the same stamp keep the first (historians repeat rows).
         ``dropped``: rows the reader already left out (they count as read)."""
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
-        order = np.argsort(stamps_ns, kind="stable")
-        stamps_ns = stamps_ns[order]
-        keep = np.concatenate([[True], np.diff(stamps_ns) > 0]) if stamps_ns.size else np.zeros(0, dtype=bool)
+        order, starts = first_of_each_stamp(stamps_ns)
+        kept = order[starts]
         left_out = dict(dropped or {})
-        if int((~keep).sum()):
-            left_out[DUPLICATE_STAMP] = int((~keep).sum())
+        if stamps_ns.size > kept.size:
+            left_out[DUPLICATE_STAMP] = int(stamps_ns.size - kept.size)
         provenance = Provenance(source, int(stamps_ns.size) + sum((dropped or {}).values()), left_out)
-        return cls(names, stamps_ns[keep], np.asarray(values, dtype=np.float64)[order][keep], provenance)
+        return cls(names, stamps_ns[kept], np.asarray(values, dtype=np.float64)[kept], provenance)
 
     def __len__(self) -> int:
         return int(self.stamps_ns.shape[0])
