@@ -16,10 +16,15 @@ def load_history(
     csv: str | Path | None = None,
     csv_format: CsvFormat = DEFAULT_FORMAT,
 ) -> PlantHistory:
-    """Exactly one of ``bag`` and ``csv`` (written as ``csv_format`` says). Raises DataError naming
-    the source and the problem."""
+    """Exactly one of ``bag`` and ``csv`` (written as ``csv_format`` says, and the rows it selects).
+    Raises DataError naming the source and the problem."""
     if (bag is None) == (csv is None):
         raise DataError("give exactly one of --bag DIR and --csv FILE")
+    if bag is not None and csv_format.selects_rows:
+        raise DataError(
+            f"{bag}: --since, --until and --max-rows choose rows of a historian export (--csv) as it is read; "
+            "a bag is read whole"
+        )
     if bag is not None:
         from boiler_ctrl.io.bag import read_history_bag
 

@@ -16,7 +16,8 @@ from typing import Any
 
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.gate import HOLD_TICKS
-from boiler_ctrl.io.historian_csv import CsvFormat
+from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.io.historian_csv import MAX_LINE_CHARS, Ambiguous, CsvFormat, bound_ns
 
 
 @dataclass(frozen=True)
@@ -113,6 +114,15 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("csv_timezone", "UTC", "IANA zone of CSV times written without an offset"),
         Param("csv_delimiter", "", "the CSV's delimiter (empty: detected)"),
         Param("csv_decimal", "", "the CSV's decimal mark (empty: detected)"),
+        Param(
+            "csv_ambiguous",
+            Ambiguous.REFUSE.value,
+            "CSV local times at a clock change: refuse, earlier, later or infer (--ambiguous)",
+        ),
+        Param("csv_since", "", "read CSV rows from this ISO 8601 time on (empty: from the start)"),
+        Param("csv_until", "", "read CSV rows before this ISO 8601 time (empty: to the end)"),
+        Param("csv_max_rows", 0, "keep only the latest this many CSV rows (0: all)", 0, 2**53),
+        Param("csv_max_line_chars", MAX_LINE_CHARS, "refuse a CSV line longer than this", 1, 2**31 - 1),
         Param("tag_map", "", "YAML tag map whose 'historian' section names the CSV's columns (empty: signal names)"),
     ),
     "dcs_bridge": (
@@ -146,24 +156,42 @@ def check_parameters(node: str, values: Mapping[str, Any], source: str) -> dict[
     return checked
 
 
-def csv_parameters(fmt: CsvFormat) -> dict[str, str]:
-    """The sensor_replay node's parameters for a CSV written as ``fmt`` (its columns come from the tag map)."""
+def csv_parameters(fmt: CsvFormat) -> dict[str, str | int]:
+    """The sensor_replay node's parameters for a CSV written as ``fmt`` and the rows it selects
+    (its columns come from the tag map)."""
     return {
         "csv_time_column": fmt.time_column,
         "csv_time_format": fmt.time_format,
         "csv_timezone": fmt.timezone,
         "csv_delimiter": fmt.delimiter or "",
         "csv_decimal": fmt.decimal or "",
+        "csv_ambiguous": fmt.ambiguous.value,
+        "csv_since": iso_from_ns(fmt.since_ns) if fmt.since_ns is not None else "",
+        "csv_until": iso_from_ns(fmt.until_ns) if fmt.until_ns is not None else "",
+        "csv_max_rows": fmt.max_rows,
+        "csv_max_line_chars": fmt.max_line_chars,
     }
 
 
 def csv_format_of(params: Mapping[str, Any], columns: Mapping[str, str]) -> CsvFormat:
-    """How the CSV the sensor_replay node's parameters name is written."""
+    """How the CSV the sensor_replay node's parameters name is written, and which of its rows to
+    read. Raises ConfigError for a bad value."""
+    ambiguous, since, until = (str(params[k]) for k in ("csv_ambiguous", "csv_since", "csv_until"))
+    if ambiguous not in {a.value for a in Ambiguous}:
+        raise ConfigError(
+            f"sensor_replay.csv_ambiguous: one of {', '.join(a.value for a in Ambiguous)}, not {ambiguous!r}"
+        )
+    zone = str(params["csv_timezone"])
     return CsvFormat(
         time_column=str(params["csv_time_column"]),
         time_format=str(params["csv_time_format"]),
-        timezone=str(params["csv_timezone"]),
+        timezone=zone,
         delimiter=str(params["csv_delimiter"]) or None,
         decimal=str(params["csv_decimal"]) or None,
         columns=columns,
+        ambiguous=Ambiguous(ambiguous),
+        since_ns=bound_ns(since, zone, "sensor_replay.csv_since") if since else None,
+        until_ns=bound_ns(until, zone, "sensor_replay.csv_until") if until else None,
+        max_rows=int(params["csv_max_rows"]),
+        max_line_chars=int(params["csv_max_line_chars"]),
     )
