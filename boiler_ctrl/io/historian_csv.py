@@ -58,6 +58,7 @@ MAX_LINE_CHARS = 2**20  # a line of a historian export is a few kB; one of a MiB
 # numpy blocks of at least this many bytes: malloc maps and unmaps such blocks whole, so a block
 # freed while the rows are sorted goes back to the system at once (smaller ones stay in the heap)
 BLOCK_BYTES = 64 * 2**20
+FIRST_BLOCK_ROWS = 4096  # blocks grow from this to BLOCK_BYTES as rows come: a small file stays small
 CHUNK_CELLS = 2**16  # text cells parsed into numbers at a time (a few MB of Python strings)
 SHOWN_LINES = 10  # lines named in a message, then a count
 OUTSIDE_WINDOW = "outside the window --since/--until"
@@ -154,7 +155,7 @@ def read_history_csv(
 ) -> PlantHistory:
     """Read a historian CSV into a catalog-ordered, time-sorted history, as ``fmt`` says the file
     is written (delimiter and decimal mark detected when not given) and which rows to keep.
-    ``block_rows``: rows per numpy block (0: blocks of about BLOCK_BYTES).
+    ``block_rows``: the most rows of a numpy block (0: about BLOCK_BYTES of them).
 
     Raises DataError naming the file, and the column or line, that is wrong.
     """
@@ -301,7 +302,7 @@ class _RowTable:
     def __init__(self, name: str, catalog: Catalog, fmt: CsvFormat, block_rows: int) -> None:
         self.name, self.catalog, self.fmt = name, catalog, fmt
         self.width = len(catalog.names)
-        self.block_rows = block_rows or max(4096, BLOCK_BYTES // (8 * self.width))
+        self.block_rows = block_rows or max(FIRST_BLOCK_ROWS, BLOCK_BYTES // (8 * self.width))
         self.parse_time = time_parser(fmt.time_format, fmt.timezone)
         self.clock = _ClockChanges(fmt.ambiguous, fmt.timezone)
         self.blocks: list[_Block] = []
@@ -316,8 +317,8 @@ class _RowTable:
     def add(self, times: list[str], cells: list[str], line_numbers: list[int], decimal: str) -> None:
         self.read += len(times)
         stamps, parsed = self._stamps(times, line_numbers)
-        if stamps.size:
-            low, high = int(stamps.min()), int(stamps.max())
+        if parsed.any():
+            low, high = int(stamps[parsed].min()), int(stamps[parsed].max())
             self.first_ns = low if self.first_ns is None else min(self.first_ns, low)
             self.last_ns = high if self.last_ns is None else max(self.last_ns, high)
         keep = parsed.copy()
@@ -376,7 +377,8 @@ class _RowTable:
         done = 0
         while done < stamps.size:
             if not self.blocks or self.blocks[-1].full:
-                self.blocks.append(_Block.empty(self.block_rows, self.width))
+                rows = min(self.block_rows, max(FIRST_BLOCK_ROWS, self.held + done))
+                self.blocks.append(_Block.empty(rows, self.width))
             done += self.blocks[-1].take(stamps[done:], values[done:])
         self.held += stamps.size
         if self.fmt.max_rows and self.held > self.fmt.max_rows + self.block_rows:

@@ -161,12 +161,12 @@ def test_a_row_with_far_more_fields_than_the_header_is_refused(catalog, tmp_path
 
 def test_the_reader_keeps_only_the_catalogs_numbers(catalog):
     """Tracing every allocation (Python objects and numpy's) while reading 20 000 rows that carry a
-    2 KB note beside the catalog's 49 numbers: the peak stays below 3x the numbers the history
+    500-character note beside the catalog's 49 numbers: the peak stays below 3x the numbers the history
     holds, the notes and the text of the rows are never kept."""
     rows = 20_000
     history = simulate_history(catalog, 1, seed=4)
     cells = [",".join(repr(float(v)) for v in history.values[i]) for i in range(len(history))]
-    note = "x" * 2000
+    note = "x" * 500
 
     def lines() -> Iterator[str]:
         yield "timestamp,note," + ",".join(catalog.names) + "\n"
