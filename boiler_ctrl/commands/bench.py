@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from boiler_ctrl.commands.common import add_history_source, history_of, show_results
+from boiler_ctrl.commands.common import add_history_source, csv_format_of, history_of, show_results
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.config import load_config
@@ -49,8 +49,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     opt.add_argument("--slsqp-every", type=int, default=20, help="run SLSQP on every Nth tick (default 20)")
     opt.set_defaults(handler=_optimizer)
-    bench_train = bench_sub.add_parser("training", help="time training (search included) and one run-time prediction")
-    add_history_source(bench_train)
+    bench_train = bench_sub.add_parser(
+        "training",
+        help="time training (search included) and one run-time prediction; or, with --big-csv, the peak memory "
+        "and time of reading a generated export of that size as train and run --source csv read it",
+    )
+    add_history_source(bench_train, required=False)
+    bench_train.add_argument(
+        "--big-csv",
+        type=float,
+        nargs="?",
+        const=2.0,
+        default=0.0,
+        metavar="GB",
+        help="generate a historian export of GB gigabytes (default 2) in --out, read it in a child process per "
+        "path (with --since/--until/--max-rows when given), report peak RSS and time; no --bag/--csv then",
+    )
     bench_train.add_argument("--out", required=True, help="folder for results.json and results.md")
     bench_train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     bench_train.set_defaults(handler=_training)
@@ -202,7 +216,18 @@ def _training(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import training
 
     catalog = load_catalog(args.catalog)
-    training.run(history_of(args, catalog), catalog, Path(args.out))
+    if args.big_csv:
+        if args.bag or args.csv:
+            raise ConfigError("--big-csv reads the export it generates: give no --bag or --csv with it")
+        if args.big_csv < 0:
+            raise ConfigError(f"--big-csv must be a positive size in GB, found {args.big_csv:g}")
+        with progress_bar(round(args.big_csv * 10**9), "bytes of the export written") as advance:
+            fmt = csv_format_of(args, catalog)
+            training.run_big_csv(catalog, args.catalog, Path(args.out), args.big_csv, fmt, progress=advance)
+    else:
+        if not (args.bag or args.csv):
+            raise ConfigError("bench training needs --bag DIR or --csv FILE (or --big-csv GB)")
+        training.run(history_of(args, catalog), catalog, Path(args.out))
     show_results(args.out)
     return 0
 

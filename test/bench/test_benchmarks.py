@@ -78,3 +78,27 @@ def test_optimizer_benchmark_compares_solvers_on_the_same_ticks(catalog, tmp_pat
     ):
         assert key in saved["solvers"]["osqp"]
     assert (tmp_path / "objective_per_tick.png").stat().st_size > 0
+
+
+def test_big_csv_bench_reads_the_export_it_writes_as_train_and_run_do(catalog, tmp_path):
+    """A small export (2 MB) through the same code as the 2 GB one: each read path in its own child
+    process, with the window it is given, and the export deleted after."""
+    from boiler_ctrl.bench import training
+    from boiler_ctrl.io.historian_csv import CsvFormat, read_history_csv
+
+    export = tmp_path / "export.csv"
+    rows = training.write_big_csv(export, catalog, 2 * 10**6)
+    history = read_history_csv(export, catalog)
+    assert len(history) == rows and export.stat().st_size >= 2 * 10**6
+    assert np.all(np.diff(history.stamps_ns) == round(catalog.tick_s * 1e9))
+    assert len(np.unique(history.values[:, 0])) > len(history) // 2  # repeats of the twin's days differ
+
+    results = training.run_big_csv(catalog, None, tmp_path / "out", 0.002, CsvFormat(max_rows=500))
+    big = results["big_csv"]
+    assert big["rows_kept"] == 500 and big["rows_written"] > 500
+    for route in ("train", "run_source_csv"):
+        read = big["reads"][route]
+        assert read["rows"] == 500 and read["peak_rss_bytes"] >= read["baseline_rss_bytes"] > 0
+        assert read["read_s"] > 0
+    assert not (tmp_path / "out" / training.BIG_CSV_NAME).exists()
+    assert "run source csv" in (tmp_path / "out" / "results.md").read_text()
