@@ -18,6 +18,8 @@ objective:
   level:
     - {group: zone_temperatures, direction: maximize, weight: 1.0, scale_per_unit: 10.0}
     - {group: flue_o2, direction: minimize, weight: 1.0, scale_per_unit: 0.1}
+    # NOx is paid for: a hotter furnace makes more of it (thermal NOx), so heat is bought with NOx
+    - {group: flue_nox, direction: minimize, weight: 0.3, scale_per_unit: 10.0}    # mg/Nm3
   move_suppression: 0.02
 
 constraints:
@@ -28,13 +30,18 @@ constraints:
   sums:
     - {group: coal_feeders, equals_signal: coal_demand_tph}
     - {group: air_throttles, band_fraction_of_current: 0.10}
-  # Limits on predicted targets (a group applies to each member).
-  # Output limits are soft (a penalised slack). margin_sigma holds each on the prediction plus
-  # that many spreads of the recent compensated prediction errors, so the true value keeps to the
-  # limit on most ticks (2: about 2-3 % of ticks below a floor if the errors were Gaussian).
+  # Limits on predicted targets (a group applies to each member), soft (a penalised slack).
+  # Each is held with a margin so that the true value keeps to it (boiler_ctrl/core/margins.py):
+  # margin_quantile q: the q-quantile of how far the compensated prediction recently fell short
+  # on the dangerous side (over margin_window ticks, default 50), so a bias where the controller
+  # now operates raises the floor within a few ticks; margin_sigma: the cold start, that many
+  # validation RMSEs (alone, without a quantile: that many spreads of the compensated errors).
+  # mean_over_ticks N: a ceiling on the rolling mean over N ticks, as a permit is written
+  # (8 ticks of 432 s: about an hour); the next value is held to what keeps that mean within it.
   outputs:
-    - {group: flue_o2, min: 2.0, margin_sigma: 2.0}
-    - {group: zone_temperatures, max: 1450.0, margin_sigma: 2.0}
+    - {group: flue_o2, min: 2.0, margin_sigma: 2.0, margin_quantile: 0.95}
+    - {group: zone_temperatures, max: 1450.0, margin_sigma: 2.0, margin_quantile: 0.95}
+    - {group: flue_nox, max: 330.0, mean_over_ticks: 8, margin_sigma: 2.0, margin_quantile: 0.95}
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
   move_limits: {}
 

@@ -1,4 +1,6 @@
-# Signal catalog of the paper's boiler (a 600 MW tangentially fired coal unit): 49 signals.
+# Signal catalog of the paper's boiler (a 600 MW tangentially fired coal unit): 49 signals. The
+# paper predicts the zone temperatures and flue O2; the flue NOx is a target too, so that the
+# controller holds the unit's NOx permit (config/controller.yaml) while it balances the furnace.
 # The one source of truth for names, units, roles and limits; see boiler_ctrl/core/catalog.py for the schema.
 # valid: physically possible range (outside = bad data). Controllables also take operating
 # bounds and max_move_per_tick (largest change the controller may command in one tick).
@@ -16,8 +18,8 @@ signals:
   - {name: o2_left_pct, unit: pct, role: target, valid: [0, 21], kind: flue_o2, description: "flue gas O2, left side (wet)"}
   - {name: o2_right_pct, unit: pct, role: target, valid: [0, 21], kind: flue_o2, description: "flue gas O2, right side (wet)"}
   - {name: load_mw, unit: MW, role: measured, valid: [0, 800], kind: load, description: "generator output"}
-  - {name: nox_left_mgnm3, unit: mg/Nm3, role: measured, valid: [0, 2500], kind: nox, description: "flue NOx, left side"}
-  - {name: nox_right_mgnm3, unit: mg/Nm3, role: measured, valid: [0, 2500], kind: nox, description: "flue NOx, right side"}
+  - {name: nox_left_mgnm3, unit: mg/Nm3, role: target, valid: [0, 2500], kind: nox, description: "flue NOx, left side (dry, 6 % O2 reference)"}
+  - {name: nox_right_mgnm3, unit: mg/Nm3, role: target, valid: [0, 2500], kind: nox, description: "flue NOx, right side (dry, 6 % O2 reference)"}
   - {name: coal_feed_01_tph, unit: t/h, role: controllable, valid: [0, 60], kind: coal_feed, bounds: [5, 35], max_move_per_tick: 1.5, description: "coal feeder 1 feed rate"}
   - {name: coal_feed_02_tph, unit: t/h, role: controllable, valid: [0, 60], kind: coal_feed, bounds: [5, 35], max_move_per_tick: 1.5, description: "coal feeder 2 feed rate"}
   - {name: coal_feed_03_tph, unit: t/h, role: controllable, valid: [0, 60], kind: coal_feed, bounds: [5, 35], max_move_per_tick: 1.5, description: "coal feeder 3 feed rate"}
@@ -59,5 +61,6 @@ signals:
 groups:
   zone_temperatures: [zone1_temp_degc, zone2_temp_degc, zone3_temp_degc, zone4_temp_degc, zone5_temp_degc, zone6_temp_degc]
   flue_o2: [o2_left_pct, o2_right_pct]
+  flue_nox: [nox_left_mgnm3, nox_right_mgnm3]
   coal_feeders: [coal_feed_01_tph, coal_feed_02_tph, coal_feed_03_tph, coal_feed_04_tph, coal_feed_05_tph, coal_feed_06_tph, coal_feed_07_tph, coal_feed_08_tph, coal_feed_09_tph, coal_feed_10_tph, coal_feed_11_tph, coal_feed_12_tph]
   air_throttles: [air_throttle_01_pct, air_throttle_02_pct, air_throttle_03_pct, air_throttle_04_pct, air_throttle_05_pct, air_throttle_06_pct, air_throttle_07_pct, air_throttle_08_pct, air_throttle_09_pct, air_throttle_10_pct, air_throttle_11_pct, air_throttle_12_pct, air_throttle_13_pct, air_throttle_14_pct, air_throttle_15_pct, air_throttle_16_pct]

@@ -24,6 +24,7 @@ import numpy as np
 from boiler_ctrl.bench import machine_info, write_results
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.config import ControllerConfig
+from boiler_ctrl.core.efficiency import efficiency_change
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.kpis import Kpi, kpi_definitions, plant_kpis
@@ -55,6 +56,32 @@ def o2_floor(catalog: Catalog, config: ControllerConfig) -> float:
     return max(floors) if floors else math.nan
 
 
+def true_limit_shares(
+    catalog: Catalog, config: ControllerConfig, true_targets: np.ndarray, online: np.ndarray
+) -> dict[str, float]:
+    """Per output limit (its targets, side, value and rolling mean), the share of running ticks
+    on which the true (process) value of any of its targets was beyond it; a rolling-mean
+    ceiling is judged on the rolling mean of the true values, over running ticks."""
+    specs: dict[tuple[str, float, int], list[int]] = {}
+    for o in config.outputs:
+        if math.isfinite(o.lower):
+            specs.setdefault(("min", o.lower, 1), []).append(o.target)
+        if math.isfinite(o.upper):
+            specs.setdefault(("max", o.upper, o.mean_over_ticks), []).append(o.target)
+    shares = {}
+    values = true_targets[online]
+    for (side, limit, ticks), targets in specs.items():
+        data = values[:, targets]
+        if ticks > 1:
+            kernel = np.ones(ticks) / ticks
+            data = np.column_stack([np.convolve(data[:, j], kernel, mode="valid") for j in range(data.shape[1])])
+        beyond = data < limit - FLOOR_RESOLUTION_PCT if side == "min" else data > limit + FLOOR_RESOLUTION_PCT
+        names = ", ".join(catalog.targets[t] for t in targets)
+        what = f"{side} {limit:g}" + (f" over {ticks} ticks" if ticks > 1 else "")
+        shares[f"{names}: {what}"] = float(beyond.any(axis=1).mean()) if len(data) else math.nan
+    return shares
+
+
 def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, online: np.ndarray) -> dict[str, Any]:
     """KPIs over ``online`` ticks and the safety facts of one run."""
     u_cols = catalog.columns(catalog.controllables)
@@ -74,6 +101,8 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     )
     facts: dict[str, Any] = dict(plant_kpis(kpi_definitions(catalog, config), run.frames[online]))
     facts["o2_below_min_fraction"] = float(below.mean()) if below.size else math.nan
+    assert run.true_targets is not None
+    facts["true_beyond_limit_fraction"] = true_limit_shares(catalog, config, run.true_targets, online)
     # between two ticks the plant ran on commands; a shed to base control (a lost heartbeat) jumps
     # back to base control's own values, which the twin's base control does not make bumpless
     facts["plant_largest_move_over_limit"] = float(moves[under_command].max()) if under_command.any() else 0.0
@@ -164,6 +193,8 @@ def run_seed(
     }
     online = np.logical_and.reduce([run.online for run in runs.values()])
     facts = {name: run_facts(catalog, config, run, online) for name, run in runs.items()}
+    for name, run in runs.items():
+        facts[name]["efficiency"] = efficiency_change(catalog, runs["base"].frames[online], run.frames[online])
     for name, model in models.items():
         facts[name]["commands_outside_trained_range_fraction"] = outside_trained_range(runs[name], model)
     kpis = objective_kpis(catalog, config)
@@ -536,11 +567,56 @@ def _markdown(results: dict[str, Any]) -> str:
                     f"{split[g]['commanded']:.3f}; {split[g]['base_control_added']:.3f}" for g in _groups_of(results)
                 )
                 lines.append(f"| {s['seed']} | {name} | {cells} |")
+    lines += [
+        "",
+        "Every KPI per run (means over the running ticks) with the true value beyond each output limit "
+        "(share of ticks; a permit on its rolling mean) and the efficiency change against base control "
+        "(the dry flue gas loss, core/efficiency.py: "
+        f"{_efficiency_assumption(results)}).",
+        "",
+    ]
+    first = results["per_seed"][0]["runs"]["base"]
+    kpi_keys = [k for k in first if _is_kpi(k, first[k])]
+    limit_keys = list(first["true_beyond_limit_fraction"])
+    lines += [
+        "| seed | run | "
+        + " | ".join(kpi_keys)
+        + " | "
+        + " | ".join(f"beyond {k}" for k in limit_keys)
+        + " | efficiency (pts) |",
+        "|---|---|" + "---|" * (len(kpi_keys) + len(limit_keys) + 1),
+    ]
+    for s in results["per_seed"]:
+        for name, r in s["runs"].items():
+            efficiency = r["efficiency"].get("efficiency_change_points", math.nan)
+            lines.append(
+                f"| {s['seed']} | {name} | "
+                + " | ".join(f"{r[k]:.4g}" for k in kpi_keys)
+                + " | "
+                + " | ".join(f"{100 * r['true_beyond_limit_fraction'][k]:.1f} %" for k in limit_keys)
+                + f" | {efficiency:+.2f} |"
+            )
     lines.append("")
     for name, avg in results["average"]["fraction_of_oracle"].items():
         lines.append(f"Average fraction of oracle, {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in avg.items()))
     lines.append("")
     return "\n".join(lines)
+
+
+def _is_kpi(key: str, value: Any) -> bool:
+    """A plant KPI among a run's facts (``group_measure``: a float)."""
+    return isinstance(value, float) and key.rsplit("_", 1)[-1] in ("std", "difference", "mean", "p1", "p95")
+
+
+def _efficiency_assumption(results: dict[str, Any]) -> str:
+    efficiency = results["per_seed"][0]["runs"]["controller"]["efficiency"]
+    if not efficiency:
+        return "not given: the catalog has no exit gas or air temperature"
+    fuel = efficiency["assumption"]
+    return (
+        f"{fuel['name']}, HHV {fuel['hhv_kj_per_kg']:g} kJ/kg, {fuel['stoich_air_kg_per_kg']:g} kg air/kg; "
+        "moisture, unburnt carbon, CO and radiation losses left out"
+    )
 
 
 def _groups_of(results: dict[str, Any]) -> list[str]:

@@ -2,9 +2,9 @@
 
 Each objective term of the configuration gives its KPIs, whatever its group is called: a balance
 term the spread of its group (the difference of a pair, the standard deviation of more), a level
-term the group's mean, and how far the group went in the direction it is pushed (the 1st
-percentile of a group kept low, the 99th of one kept high: O2 pushed down meets CO risk there).
-NOx (catalog kind ``nox``) is reported where the catalog has it. A plant with other group names,
+term the group's mean and its tail towards its limit (the 1st percentile of a group with a
+floor: O2 pushed down meets CO risk there; the 95th of one with a ceiling, a permit's NOx).
+NOx (catalog kind ``nox``) is reported where the catalog has it and no term covers it. A plant with other group names,
 counts or terms gets its own KPIs, never none.
 """
 
@@ -27,13 +27,13 @@ SPREADS = frozenset({"difference", "std"})
 @dataclass(frozen=True)
 class Kpi:
     """One indicator: ``key`` (stable, for files), ``label`` (for people), the unit of its value,
-    the catalog columns it reads and how (``measure``: difference, std, mean, p1 or p99)."""
+    the catalog columns it reads and how (``measure``)."""
 
     key: str
     label: str
     unit: str
     columns: tuple[int, ...]
-    measure: str
+    measure: str  # difference, std, mean, p1 or p95
     group: str
     kind: str  # the catalog kind shared by the group's signals ('' when mixed)
     objective: bool  # what an objective term asks for (a spread, a level), not an indicator beside them
@@ -52,7 +52,7 @@ class Kpi:
             return float(data.std(axis=1).mean())
         if self.measure == "mean":
             return float(data.mean())
-        return float(np.percentile(data, 1 if self.measure == "p1" else 99))
+        return float(np.percentile(data, 1 if self.measure == "p1" else 95))
 
 
 def kpi_definitions(catalog: Catalog, config: ControllerConfig) -> tuple[Kpi, ...]:
@@ -77,9 +77,15 @@ def kpi_definitions(catalog: Catalog, config: ControllerConfig) -> tuple[Kpi, ..
     for lv in config.level:
         add(lv.group, lv.targets, "mean", "mean", True)
     for lv in config.level:
-        low = lv.direction is Direction.MINIMIZE
-        add(lv.group, lv.targets, "p1" if low else "p99", "1st percentile" if low else "99th percentile", False)
-    nox = catalog.of_kind("nox")
+        # the tail towards the group's limit: how low a floored group went, how high a capped one
+        members = set(lv.targets)
+        floored = any(o.target in members and np.isfinite(o.lower) for o in config.outputs)
+        capped = any(o.target in members and np.isfinite(o.upper) for o in config.outputs)
+        if floored or (not capped and lv.direction is Direction.MINIMIZE):
+            add(lv.group, lv.targets, "p1", "1st percentile", False)
+        if capped or (not floored and lv.direction is Direction.MAXIMIZE):
+            add(lv.group, lv.targets, "p95", "95th percentile", False)
+    nox = [n for n in catalog.of_kind("nox") if not any(k.kind == "nox" for k in kpis)]
     if nox:
         units = {catalog.signal(n).unit for n in nox}
         unit = units.pop() if len(units) == 1 else ""

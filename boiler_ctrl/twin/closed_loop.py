@@ -83,6 +83,7 @@ class LoopResult:
     tick_s: list[float] = field(default_factory=list)
     reasons: dict[ReasonCode, int] = field(default_factory=dict)  # decisions by code
     true_o2_pct: np.ndarray | None = None  # (ticks, sides) the process value, without analyser error
+    true_targets: np.ndarray | None = None  # (ticks, targets) the process values of the targets
     solver_holds: list[int] = field(default_factory=list)  # ticks where OSQP gave up (a hold)
 
 
@@ -99,6 +100,8 @@ def run_loop(
     n, twin = plant.n_ticks, plant
     result = LoopResult(np.zeros(n, dtype=np.int64), np.zeros((n, len(catalog.signals))), np.zeros(n, dtype=bool))
     result.true_o2_pct = np.zeros((n, twin.true_o2_pct.size))
+    result.true_targets = np.zeros((n, len(catalog.targets)))
+    y_cols = catalog.columns(catalog.targets)
     gate = SetpointGate(limits_of(catalog, config), catalog.tick_s, Mode.ON)
     u_cols = catalog.columns(catalog.controllables)
     held: np.ndarray | None = None
@@ -108,6 +111,7 @@ def run_loop(
             held = None  # heartbeat lost: base control
         stamp, frame = twin.step(held)
         result.stamps_ns[i], result.frames[i], result.true_o2_pct[i] = stamp, frame, twin.true_o2_pct
+        result.true_targets[i] = twin.process_values[y_cols]
         result.online[i] = bool(usable_mask(frame, catalog)[0])
         since_command += 1
         if policy is not None:

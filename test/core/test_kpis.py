@@ -41,7 +41,7 @@ def test_kpis_follow_the_objective_terms_of_a_plant_with_other_group_names(small
     catalog = catalog_from_document(document, source="renamed")
     kpis = {k.key: k for k in kpi_definitions(catalog, _config(catalog, ("furnace_band", "stack_analysers")))}
     assert {"furnace_band_std", "stack_analysers_difference", "furnace_band_mean", "stack_analysers_mean"} <= set(kpis)
-    assert kpis["stack_analysers_p1"].measure == "p1" and kpis["furnace_band_p99"].measure == "p99"
+    assert kpis["stack_analysers_p1"].measure == "p1" and kpis["furnace_band_p95"].measure == "p95"
     assert [k for k, v in kpis.items() if v.objective] == [
         "furnace_band_std",
         "stack_analysers_difference",
