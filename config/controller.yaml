@@ -41,7 +41,7 @@ constraints:
   outputs:
     - {group: flue_o2, min: 2.0, margin_sigma: 2.0, margin_quantile: 0.95}
     - {group: zone_temperatures, max: 1450.0, margin_sigma: 2.0, margin_quantile: 0.95}
-    - {group: flue_nox, max: 330.0, mean_over_ticks: 8, margin_sigma: 2.0, margin_quantile: 0.95}
+    - {group: flue_nox, max: 450.0, mean_over_ticks: 200, margin_sigma: 2.0, margin_quantile: 0.95}
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.
   move_limits: {}
 

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import shutil
+import signal
+import time
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -14,6 +19,69 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
 
 from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
+
+LEFTOVER_GRACE_S = 15.0  # a test's child processes get this long to exit after it
+
+
+def pytest_report_header() -> list[str]:
+    """What the machine has, so that a run that failed elsewhere says on what it ran."""
+    import resource
+
+    def free(path: str) -> str:
+        try:
+            return f"{shutil.disk_usage(path).free / 2**30:.1f} GiB free on {path}"
+        except OSError as err:
+            return f"{path}: {err}"
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    return [
+        f"boiler_ctrl: {os.cpu_count()} CPUs, load {load}; open files limit {soft}; ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']}",
+        "boiler_ctrl: " + "; ".join(free(p) for p in (str(Path.cwd()), "/tmp", "/dev/shm")),
+    ]
+
+
+def _descendants(root: int) -> dict[int, str]:
+    """Live (not zombie) descendant processes of ``root``: pid -> command line, from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        if fields[0] != "Z":
+            parents[int(entry.name)] = int(fields[1])
+    found: dict[int, str] = {}
+    frontier = [root]
+    while frontier:
+        parent = frontier.pop()
+        for pid, ppid in parents.items():
+            if ppid == parent and pid not in found:
+                try:
+                    found[pid] = (Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()).strip()
+                except OSError:
+                    found[pid] = "?"
+                frontier.append(pid)
+    return found
+
+
+@pytest.fixture(autouse=True)
+def no_process_outlives_its_test() -> Iterator[None]:
+    """A node or command a test started and left running would go on using CPU, disk and the
+    test's ROS domain, and make every later test fail for reasons of its own: each test ends
+    with no child process of the test run left, or the leftovers are killed and the test errs."""
+    yield
+    deadline = time.monotonic() + LEFTOVER_GRACE_S
+    while (left := _descendants(os.getpid())) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    if left:
+        for pid in left:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+        pytest.fail(f"processes outlived the test and were killed: {left}", pytrace=False)
 
 
 @pytest.fixture(scope="session")

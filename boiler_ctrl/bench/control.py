@@ -27,7 +27,7 @@ from boiler_ctrl.core.config import ControllerConfig
 from boiler_ctrl.core.efficiency import efficiency_change
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory
-from boiler_ctrl.core.kpis import Kpi, kpi_definitions, plant_kpis
+from boiler_ctrl.core.kpis import LIMIT_RESOLUTION, Kpi, kpi_definitions, limit_shares, plant_kpis
 from boiler_ctrl.core.model import LinearModelSet, save_model
 from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, grown_region, recorded_evidence
 from boiler_ctrl.core.setup import limits_of, setup_of
@@ -40,7 +40,6 @@ RUNS = ("base", "controller", "true_gain_qp")
 IDENTIFIED = "controller_identified"  # the controller retrained on history plus identification
 REIDENTIFIED = "controller_reidentified"  # then a second identification, the region grown by the bounded step
 IDENTIFY_SEED = 999  # the identification run's disturbances: not one of the evaluated seeds
-FLOOR_RESOLUTION_PCT = 1e-3  # "below the floor" means by more than this: the yardstick sits on it
 
 
 def objective_kpis(catalog: Catalog, config: ControllerConfig) -> tuple[Kpi, ...]:
@@ -56,32 +55,6 @@ def o2_floor(catalog: Catalog, config: ControllerConfig) -> float:
     return max(floors) if floors else math.nan
 
 
-def true_limit_shares(
-    catalog: Catalog, config: ControllerConfig, true_targets: np.ndarray, online: np.ndarray
-) -> dict[str, float]:
-    """Per output limit (its targets, side, value and rolling mean), the share of running ticks
-    on which the true (process) value of any of its targets was beyond it; a rolling-mean
-    ceiling is judged on the rolling mean of the true values, over running ticks."""
-    specs: dict[tuple[str, float, int], list[int]] = {}
-    for o in config.outputs:
-        if math.isfinite(o.lower):
-            specs.setdefault(("min", o.lower, 1), []).append(o.target)
-        if math.isfinite(o.upper):
-            specs.setdefault(("max", o.upper, o.mean_over_ticks), []).append(o.target)
-    shares = {}
-    values = true_targets[online]
-    for (side, limit, ticks), targets in specs.items():
-        data = values[:, targets]
-        if ticks > 1:
-            kernel = np.ones(ticks) / ticks
-            data = np.column_stack([np.convolve(data[:, j], kernel, mode="valid") for j in range(data.shape[1])])
-        beyond = data < limit - FLOOR_RESOLUTION_PCT if side == "min" else data > limit + FLOOR_RESOLUTION_PCT
-        names = ", ".join(catalog.targets[t] for t in targets)
-        what = f"{side} {limit:g}" + (f" over {ticks} ticks" if ticks > 1 else "")
-        shares[f"{names}: {what}"] = float(beyond.any(axis=1).mean()) if len(data) else math.nan
-    return shares
-
-
 def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, online: np.ndarray) -> dict[str, Any]:
     """KPIs over ``online`` ticks and the safety facts of one run."""
     u_cols = catalog.columns(catalog.controllables)
@@ -95,14 +68,14 @@ def run_facts(catalog: Catalog, config: ControllerConfig, run: LoopResult, onlin
     floor = o2_floor(catalog, config)
     assert run.true_o2_pct is not None
     below = (
-        (run.true_o2_pct[online] < floor - FLOOR_RESOLUTION_PCT).any(axis=1)
+        (run.true_o2_pct[online] < floor - LIMIT_RESOLUTION).any(axis=1)
         if math.isfinite(floor)
         else np.zeros(0, dtype=bool)
     )
     facts: dict[str, Any] = dict(plant_kpis(kpi_definitions(catalog, config), run.frames[online]))
     facts["o2_below_min_fraction"] = float(below.mean()) if below.size else math.nan
     assert run.true_targets is not None
-    facts["true_beyond_limit_fraction"] = true_limit_shares(catalog, config, run.true_targets, online)
+    facts["true_beyond_limit_fraction"] = limit_shares(catalog, config, run.true_targets[online])
     # between two ticks the plant ran on commands; a shed to base control (a lost heartbeat) jumps
     # back to base control's own values, which the twin's base control does not make bumpless
     facts["plant_largest_move_over_limit"] = float(moves[under_command].max()) if under_command.any() else 0.0

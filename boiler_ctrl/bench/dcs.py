@@ -37,6 +37,7 @@ from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore_for
 from boiler_ctrl.io.recording import recording_files
+from boiler_ctrl.nodes.common import die_with_parent
 from boiler_ctrl.nodes.dcs_sim import applied_moves
 
 START_DELAY_S = (0.0, 3.0)  # the DCS side begins this long (uniform) after the controller is launched
@@ -71,7 +72,10 @@ def _one_run(models: Path, work: Path, ticks: int, seed: int, delay: float, max_
     work.mkdir(parents=True)
     report_file = work / "dcs.json"
     command = [sys.executable, "-m", "boiler_ctrl.nodes.dcs_sim", "--ticks", str(ticks), "--seed", str(seed)]
-    plant = subprocess.Popen([*command, "--start-delay-s", f"{delay:.3f}", "--report", str(report_file)])
+    plant = subprocess.Popen(
+        [*command, "--start-delay-s", f"{delay:.3f}", "--report", str(report_file)],
+        preexec_fn=die_with_parent,  # noqa: PLW1509 (single-threaded parent)
+    )
     run = ["run", "--source", "dcs", "--sim-time", "--mode", "ON", "--models", str(models)]
     controller = subprocess.Popen(
         [
@@ -86,6 +90,7 @@ def _one_run(models: Path, work: Path, ticks: int, seed: int, delay: float, max_
         ],
         stdout=subprocess.PIPE,
         text=True,
+        preexec_fn=die_with_parent,  # noqa: PLW1509 (single-threaded parent)
     )
     try:
         plant.wait(timeout=60.0 + ticks)

@@ -17,8 +17,9 @@ import numpy as np
 from boiler_ctrl.commands.simulate import write_simulated_history
 from boiler_ctrl.commands.train import train_and_save
 from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.efficiency import efficiency_change
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.kpis import compare, kpi_definitions, plant_kpis
+from boiler_ctrl.core.kpis import compare, kpi_definitions, limit_shares, plant_kpis
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.io.bag import read_history_bag
 from boiler_ctrl.io.run_reader import RunRecord, read_run
@@ -74,6 +75,11 @@ def kpi_table(setup: ControllerSetup, record: RunRecord, seed: int, days: float)
         "ticks_running": int(running.sum()),
         "kpis": compare(kpis, plant_kpis(kpis, baseline[running]), plant_kpis(kpis, controlled[running])),
         "paper": {k.key: PAPER[(k.measure, k.kind)] for k in kpis if (k.measure, k.kind) in PAPER},
+        "efficiency": efficiency_change(catalog, baseline[running], controlled[running]),
+        "beyond_limit_measured": {
+            "baseline": limit_shares(catalog, config, baseline[running][:, setup.y_cols]),
+            "controlled": limit_shares(catalog, config, controlled[running][:, setup.y_cols]),
+        },
         "commands": n_commands,
         "commands_outside_limits": outside,
         "solve_time_p50_ms": float(np.percentile(latencies, 50) * 1e3) if latencies else float("nan"),
@@ -93,6 +99,17 @@ def format_table(result: dict[str, Any]) -> str:
         change = f"{row['change_pct']:+.1f} %" if row["relative"] else f"{row['change']:+.1f} {row['unit']}"
         paper = result["paper"].get(key, "")
         lines.append(f"| {row['label']} | {row['baseline']:.3f} | {row['controlled']:.3f} | {change} | {paper} |")
+    beyond = result["beyond_limit_measured"]
+    for key, share in beyond["controlled"].items():
+        lines.append(
+            f"| measured beyond {key} (share of ticks) | {100 * beyond['baseline'][key]:.1f} % | {100 * share:.1f} % | | |"
+        )
+    efficiency = result.get("efficiency") or {}
+    if efficiency:
+        lines.append(
+            f"| dry flue gas loss (% of HHV, estimated) | {efficiency['dry_flue_gas_loss_baseline_pct']:.3f} | "
+            f"{efficiency['dry_flue_gas_loss_controlled_pct']:.3f} | efficiency {efficiency['efficiency_change_points']:+.2f} pts | |"
+        )
     lines += [
         f"| commands outside bounds or move limits | | {result['commands_outside_limits']} of {result['commands']} | | must be 0 |",
         f"| tick latency frame-to-decision p50 / p99 (ms) | | {result.get('latency_p50_ms', float('nan')):.2f} / {result.get('latency_p99_ms', float('nan')):.2f} | | |",

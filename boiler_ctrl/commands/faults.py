@@ -81,7 +81,7 @@ SCENARIOS = (
     ),
     Scenario("stamp too old", "old", fault=f"old_stamp:zone1_temp_degc:{START}:6"),
     Scenario("signal flagged bad by the source", "flagged", fault=f"flagged:air_throttle_03_pct:{START}:6"),
-    Scenario("NaN in a non-critical signal (held)", "", fault=f"nan:nox_left_mgnm3:{START}:6", expect_shed=False),
+    Scenario("NaN in a non-critical signal (held)", "", fault=f"nan:furnace_pressure_pa:{START}:6", expect_shed=False),
     Scenario("solver failure", "OSQP", solver_fault=f"{START}:6", expect_shed=False),
     Scenario("SIGKILL predictor", "", kill="predictor", expect_shed=False),
     Scenario("SIGKILL optimizer", "", kill="optimizer", expect_shed=False),

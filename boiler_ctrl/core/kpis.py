@@ -119,3 +119,29 @@ def compare(kpis: Sequence[Kpi], baseline: dict[str, float], controlled: dict[st
                 "relative": k.relative,
             }
     return change
+
+
+LIMIT_RESOLUTION = 1e-3  # "beyond a limit" means by more than this (a yardstick sits on it)
+
+
+def limit_shares(catalog: Catalog, config: ControllerConfig, targets: np.ndarray) -> dict[str, float]:
+    """Per output limit (its targets, side, value and rolling mean), the share of ``targets``
+    rows (n, targets; measured or true values of consecutive running ticks) on which any of its
+    targets was beyond it; a rolling-mean ceiling is judged on the rolling mean."""
+    specs: dict[tuple[str, float, int], list[int]] = {}
+    for o in config.outputs:
+        if np.isfinite(o.lower):
+            specs.setdefault(("min", o.lower, 1), []).append(o.target)
+        if np.isfinite(o.upper):
+            specs.setdefault(("max", o.upper, o.mean_over_ticks), []).append(o.target)
+    shares = {}
+    for (side, limit, ticks), members in specs.items():
+        data = np.asarray(targets, dtype=float)[:, members]
+        if ticks > 1 and len(data) >= ticks:
+            kernel = np.ones(ticks) / ticks
+            data = np.column_stack([np.convolve(data[:, j], kernel, mode="valid") for j in range(data.shape[1])])
+        beyond = data < limit - LIMIT_RESOLUTION if side == "min" else data > limit + LIMIT_RESOLUTION
+        names = ", ".join(catalog.targets[t] for t in members)
+        what = f"{side} {limit:g}" + (f" over {ticks} ticks" if ticks > 1 else "")
+        shares[f"{names}: {what}"] = float(beyond.any(axis=1).mean()) if len(data) else float("nan")
+    return shares

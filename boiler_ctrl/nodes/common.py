@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import signal
 import sys
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
@@ -124,3 +126,17 @@ def run(factory: Callable[[], Node], args: list[str] | None = None) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_PRCTL = ctypes.CDLL(None, use_errno=True).prctl if sys.platform.startswith("linux") else None
+
+
+def die_with_parent() -> None:
+    """In a child before exec (``preexec_fn``): SIGTERM it when its parent dies, however it dies.
+    A node whose supervisor was SIGKILLed would otherwise go on publishing on the domain, recording
+    to disk and (the DCS bridge) commanding, with no one to stop it. Safe as a ``preexec_fn`` in
+    the single-threaded parents that use it (the supervisor, the DCS bench): one C call, resolved
+    before the fork."""
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)

@@ -20,7 +20,7 @@ from typing import Any
 
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.io.recording import discard_unused_recording
-from boiler_ctrl.nodes.common import EXIT_REFUSED
+from boiler_ctrl.nodes.common import EXIT_REFUSED, die_with_parent
 from boiler_ctrl.nodes.options import (
     CONTROLLER_NODES,
     SOURCE_NODES,
@@ -54,7 +54,10 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def spawn(name: str) -> None:
-        procs[name] = subprocess.Popen([*scripts[name], *ros_args(params[name]), *namespace_args(options.namespace)])
+        procs[name] = subprocess.Popen(
+            [*scripts[name], *ros_args(params[name]), *namespace_args(options.namespace)],
+            preexec_fn=die_with_parent,  # noqa: PLW1509 (single-threaded parent)
+        )
 
     stop = False
 

@@ -25,7 +25,8 @@ def test_prediction_benchmark_writes_the_table_and_pictures(catalog, tmp_path):
     assert len(measured) == len(models) - sum("note" in row for row in results["table"])
     assert all(np.isfinite(row["zone_temperatures_mse"]) and row["zone_temperatures_mse"] > 0 for row in measured)
     assert all(np.isfinite(row["flue_o2_mse"]) for row in measured)
-    assert results["paper_kinds"] == {"zone_temperatures": "zone_temperature", "flue_o2": "flue_o2"}
+    # the paper predicts zones and O2; NOx, a target of this catalog, has no figure of the paper's
+    assert results["paper_kinds"] == {"zone_temperatures": "zone_temperature", "flue_o2": "flue_o2", "flue_nox": ""}
     assert len(results["compensation"]["mse_reduction_pct"]["50"]) == len(catalog.targets)
     for name in ("results.json", "results.md", "window_study.png", "zone1_predicted_vs_actual.png"):
         assert (tmp_path / name).stat().st_size > 0

@@ -19,9 +19,10 @@ def test_default_catalog_is_the_papers_boiler(catalog):
     assert len(catalog.group("flue_o2").members) == 2
     assert len(catalog.group("coal_feeders").members) == 12
     assert len(catalog.group("air_throttles").members) == 16
+    # the paper's eight targets, and the flue NOx that the unit's permit holds
     assert set(catalog.targets) == set(catalog.group("zone_temperatures").members) | set(
         catalog.group("flue_o2").members
-    )
+    ) | set(catalog.group("flue_nox").members)
     assert catalog.controllable_lower.shape == (28,)
     assert np.all(catalog.controllable_lower < catalog.controllable_upper)
     assert np.all(catalog.max_move_per_tick > 0)

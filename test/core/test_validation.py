@@ -136,13 +136,13 @@ def test_source_quality_flags_count_as_bad(setup, catalog):
 def test_non_critical_signals_are_held_or_drop_the_tick(setup, catalog):
     validator, frame, config = setup
     t = _warm(validator, catalog, frame)
-    nox = catalog.index["nox_left_mgnm3"]
+    draft = catalog.index["furnace_pressure_pa"]  # measured, not a target and followed by no sum
     good = frame()
     _feed(validator, catalog, good, t)
     bad = frame()
-    bad[nox] = np.nan
+    bad[draft] = np.nan
     held = _feed(validator, catalog, bad, t + TICK_NS)
-    assert held.state is InputState.GOOD and held.values[nox] == pytest.approx(good[nox])
+    assert held.state is InputState.GOOD and held.values[draft] == pytest.approx(good[draft])
     document = copy.deepcopy(config.document)
     document["inputs"]["noncritical_bad"] = "drop"
     dropping = FrameValidator(catalog, config_from_document(document, catalog).inputs)
@@ -150,5 +150,5 @@ def test_non_critical_signals_are_held_or_drop_the_tick(setup, catalog):
     result = _feed(dropping, catalog, bad, TICK_NS)
     assert (
         result.state is InputState.DEGRADED
-        and "nox_left_mgnm3 bad (not a finite number); tick dropped" in result.reason
+        and "furnace_pressure_pa bad (not a finite number); tick dropped" in result.reason
     )
