@@ -11,6 +11,8 @@ one process per node.
 from __future__ import annotations
 
 import json
+import re
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,7 @@ from boiler_ctrl.io.historian_csv import CsvFormat
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.io.source import load_history
-from boiler_ctrl.nodes.parameters import check_parameters, csv_parameters
+from boiler_ctrl.nodes.parameters import NODE_PARAMETERS, check_parameters, csv_parameters, parameter_table
 
 SOURCES = ("sim", "bag", "csv", "dcs")
 EXECUTORS = ("events", "single")
@@ -70,20 +72,30 @@ class RunOptions:
         """Check the options and load once everything the nodes will load. Raises BoilerCtrlError
         naming the option or file."""
         self._check_values()
-        setup = load_setup(self.models, self.catalog, self.config)
+        entries = load_params_file(self.params_file)
+        parameters = node_parameters(self, entries)
+        setup = load_setup(self.models, *_controller_files(parameters))
         catalog = setup.catalog
-        if self.tag_map is not None:
-            load_tag_map(self.tag_map, catalog.names, catalog.controllables)
+        tag_map = next((parameters[n].get("tag_map", "") for n in SOURCE_NODES if n in parameters), "")
+        if tag_map:
+            load_tag_map(tag_map, catalog.names, catalog.controllables)
         history = None
         if self.source in ("bag", "csv"):  # read once here: a bad export is named before any node starts
-            columns = load_historian_columns(self.tag_map or "", catalog.names)
+            columns = load_historian_columns(tag_map, catalog.names)
             fmt = replace(self.csv_format, columns=columns)
             history = load_history(catalog, bag=self.bag, csv=self.csv, csv_format=fmt)
-        if self.sign_key is not None:
-            load_private_key(self.sign_key)
+        sign_key = parameters.get("recorder", {}).get("sign_key", "")
+        if sign_key:
+            load_private_key(sign_key)
         if self.record is not None and recording_files(Path(self.record)):
             raise RecordingError(f"{self.record}: exists and is not empty; recordings are never overwritten")
-        return PreparedRun(self, setup, history, node_parameters(self))
+        warnings = tuple(unmatched_keys(entries, self.namespace, list(parameters)))
+        for warning in warnings:  # said before anything starts, where the run's command was typed
+            print(
+                f"boiler-ctrl run: warning: {self.params_file or 'config/graph.params.yaml'}: {warning}",
+                file=sys.stderr,
+            )
+        return PreparedRun(self, setup, history, parameters, warnings)
 
     def _check_values(self) -> None:
         if self.executor not in EXECUTORS:
@@ -111,6 +123,7 @@ class PreparedRun:
     setup: ControllerSetup
     history: PlantHistory | None
     parameters: dict[str, dict[str, Any]]
+    warnings: tuple[str, ...] = ()  # for the console: what in the params file does not apply
 
     @property
     def source_node(self) -> str:
@@ -130,64 +143,180 @@ class RunReport:
     restarts: dict[str, int] = field(default_factory=dict)
 
 
-def load_params_file(path: Path | None) -> dict[str, dict[str, Any]]:
-    """``{node: {parameter: value}}`` from a ros2 params file, every node and parameter checked
-    against ``nodes.parameters``. Raises ConfigError naming the file, node and parameter."""
+NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+@dataclass(frozen=True)
+class ParamsEntry:
+    """One node key of a ros2 params file and its parameters (nested names joined with '.')."""
+
+    key: str  # as written: /**, /**/predictor, /unit2/predictor, predictor, ...
+    pattern: re.Pattern[str]  # the fully qualified node names it applies to
+    node: str  # the node name it names, or '' for a wildcard (*, **)
+    parameters: dict[str, Any]
+
+    def applies_to(self, fqn: str) -> bool:
+        return self.pattern.fullmatch(fqn) is not None
+
+
+def node_key_pattern(key: str, where: str) -> tuple[re.Pattern[str], str]:
+    """The fully qualified node names a params-file key applies to, as rcl reads it: a key without
+    a leading '/' is taken from the root (``predictor`` is ``/predictor``), ``*`` stands for one
+    name token and ``**`` for any number; ``/unit*`` or a trailing '/' rcl refuses, and so does
+    this. Also the node name the key ends in ('' for a wildcard). Raises ConfigError."""
+    tokens = key.strip().lstrip("/").split("/")
+    regex = ""
+    for token in tokens:
+        if token == "**":
+            regex += "(?:/[^/]+)*"
+        elif token == "*":
+            regex += "/[^/]+"
+        elif NAME_TOKEN.fullmatch(token):
+            regex += "/" + re.escape(token)
+        else:
+            raise ConfigError(
+                f"{where}: node key {key!r} is not a ROS node name: each part must be a name "
+                "(letters, digits, '_'), '*' (one part) or '**' (any number of parts)"
+            )
+    last = tokens[-1]
+    return re.compile(regex), "" if last in ("*", "**") else last
+
+
+def _flatten(values: dict[Any, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested parameter maps as ROS names them (``a: {b: 1}`` is parameter ``a.b``)."""
+    flat: dict[str, Any] = {}
+    for name, value in values.items():
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f"{prefix}{name}."))
+        else:
+            flat[f"{prefix}{name}"] = value
+    return flat
+
+
+def load_params_file(path: Path | None) -> tuple[ParamsEntry, ...]:
+    """The node keys of a ros2 params file, in the file's order (the order rclpy applies them in),
+    each checked: its key is a node name or a pattern rcl accepts; a key that names a node names
+    one of the graph's; each parameter belongs to a node the key can apply to and has that node's
+    type and range. Raises ConfigError naming the file, key and parameter."""
     default = path is None
     path = Path(path) if path is not None else config_dir() / "graph.params.yaml"
     if default and not path.is_file():
-        return {}
+        return ()
     document = load_yaml(path, "ros2 params file", ConfigError) or {}
     where = f"{path}: not a ros2 params file ({{node: {{ros__parameters: {{name: value}}}}}})"
     if not isinstance(document, dict):
         raise ConfigError(where)
-    params = {}
-    for node, section in document.items():
+    entries = []
+    for key, section in document.items():
         if (
             not isinstance(section, dict)
             or set(section) != {"ros__parameters"}
             or not isinstance(section["ros__parameters"], dict)
         ):
-            raise ConfigError(f"{where}: see {node!r}")
-        params[str(node)] = check_parameters(str(node), section["ros__parameters"], str(path))
-    return params
+            raise ConfigError(f"{where}: see {key!r}")
+        pattern, node = node_key_pattern(str(key), str(path))
+        values = _flatten(section["ros__parameters"])
+        if node:
+            check_parameters(node, values, f"{path}: {key}")
+        else:  # under a wildcard each node takes the parameters it has, as rclpy does
+            tables = {name: {p.name for p in parameter_table(name)} for name in NODE_PARAMETERS}
+            for name, known in tables.items():
+                check_parameters(name, {k: v for k, v in values.items() if k in known}, f"{path}: {key}")
+            unknown = sorted(set(values).difference(*tables.values()))
+            if unknown:
+                raise ConfigError(f"{path}: {key}: no node of the graph has parameter {unknown[0]!r}")
+        entries.append(ParamsEntry(str(key), pattern, node, values))
+    return tuple(entries)
 
 
-def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
-    """Parameters of every node of the graph, by node name: the params file, then the options."""
+def resolve_parameters(entries: tuple[ParamsEntry, ...], fqn: str) -> dict[str, Any]:
+    """What rclpy applies to the node whose fully qualified name is ``fqn`` (``/unit2/predictor``):
+    every entry whose key matches it, in the file's order, a later one overriding an earlier one
+    (no key is more specific than another: ``/**`` after ``/unit2/predictor`` wins)."""
+    resolved: dict[str, Any] = {}
+    for entry in entries:
+        if entry.applies_to(fqn):
+            resolved.update(entry.parameters)
+    return resolved
+
+
+def _controller_files(parameters: dict[str, dict[str, Any]]) -> tuple[str | None, str | None]:
+    """The catalog and configuration the controller's nodes are given (the options, else the
+    params file): one setup is loaded for all of them, so they must agree."""
+    controller = [name for name in (*CONTROLLER_NODES, "recorder") if name in parameters]
+    files = []
+    for what in ("catalog", "config"):
+        given = {name: parameters[name].get(what, "") for name in controller}
+        if len(set(given.values())) > 1:
+            raise ConfigError(f"the controller's nodes are given different {what} files: {given}")
+        files.append(next(iter(given.values())) or None)
+    return files[0], files[1]
+
+
+def node_fqn(namespace: str, node: str) -> str:
+    return f"{clean_namespace(namespace)}/{node}"
+
+
+def parameters_from_file(entries: tuple[ParamsEntry, ...], namespace: str, node: str) -> dict[str, Any]:
+    """The params file's values for one node of the graph under ``namespace``: those it declares."""
+    known = {p.name for p in parameter_table(node)}
+    return {k: v for k, v in resolve_parameters(entries, node_fqn(namespace, node)).items() if k in known}
+
+
+def unmatched_keys(entries: tuple[ParamsEntry, ...], namespace: str, nodes: list[str]) -> list[str]:
+    """Warnings for keys that would apply to a node of the graph without the namespace but do not
+    under it: rclpy ignores them there (a bare ``predictor:`` is ``/predictor`` only)."""
+    warnings = []
+    for entry in entries:
+        if not clean_namespace(namespace) or any(entry.applies_to(node_fqn(namespace, n)) for n in nodes):
+            continue
+        if any(entry.applies_to(f"/{n}") for n in nodes):
+            warnings.append(
+                f"params file key {entry.key!r} applies to no node under {clean_namespace(namespace)} "
+                f"(rclpy matches fully qualified names): write '/**/{entry.node or '*'}' or "
+                f"'{clean_namespace(namespace)}/{entry.node or '*'}'; its parameters are not used"
+            )
+    return warnings
+
+
+def node_parameters(options: RunOptions, entries: tuple[ParamsEntry, ...] | None = None) -> dict[str, dict[str, Any]]:
+    """Parameters of every node of the graph, by node name: the params file (``entries``, else
+    the one the options name) resolved for each node's fully qualified name as rclpy resolves
+    it, then the options."""
     nodes = _option_parameters(options)
-    from_file = load_params_file(options.params_file)
-    return {name: {**from_file.get(name, {}), **params} for name, params in nodes.items()}
+    if entries is None:
+        entries = load_params_file(options.params_file)
+    merged = {
+        name: {**parameters_from_file(entries, options.namespace, name), **params} for name, params in nodes.items()
+    }
+    if "state_file" not in merged["predictor"] or not merged["predictor"]["state_file"]:
+        merged["predictor"]["state_file"] = default_state_file(options)
+    return merged
+
+
+def _given(**values: Any) -> dict[str, str]:
+    """The path and text options that were given (a params file's value stands where one was not)."""
+    return {name: str(value) for name, value in values.items() if value not in (None, "")}
 
 
 def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
-    common: dict[str, Any] = {
-        "catalog": str(options.catalog or ""),
-        "config": str(options.config or ""),
-        "model": str(options.models),
-    }
+    """What the command line sets, by node. Its numbers and the mode always (their defaults too:
+    ``--mode ADVISORY``, ``--speed 0``, ``--days 14``); files and texts only when given."""
+    files: dict[str, Any] = {"model": str(options.models), **_given(catalog=options.catalog)}  # every node's
     sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
-    controller = {**common, "use_sim_time": sim_time}
+    controller = {**files, **_given(config=options.config), "use_sim_time": sim_time}
     nodes: dict[str, dict[str, Any]] = {
-        "predictor": {
-            **controller,
-            "state_file": str(options.state_file or default_state_file(options)),
-            "source": options.source,
-        },
-        "optimizer": {**controller, "solver_fault": options.solver_fault},
+        "predictor": {**controller, **_given(state_file=options.state_file), "source": options.source},
+        "optimizer": {**controller, **_given(solver_fault=options.solver_fault)},
         "setpoint": {**controller, "mode": options.mode},
     }
     if options.record is not None:
-        nodes["recorder"] = {**controller, "record_dir": str(options.record), "sign_key": str(options.sign_key or "")}
+        nodes["recorder"] = {**controller, "record_dir": str(options.record), **_given(sign_key=options.sign_key)}
     source = {
-        "catalog": common["catalog"],
-        "model": common["model"],
+        **files,
         "speed": float(options.speed),
-        # predictor, optimizer, setpoint, and the recorder when recording
-        "wait_for_subscribers": len(CONTROLLER_NODES) + ("recorder" in nodes),
-        "wait_for_recorder": "recorder" in nodes,
-        "stats_file": str(options.stats_file or ""),
-        "fault": options.fault,
+        **source_wiring("recorder" in nodes),
+        **_given(stats_file=options.stats_file, fault=options.fault),
     }
     if options.source == "sim":
         nodes["plant_sim"] = {
@@ -199,19 +328,23 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
     elif options.source in ("bag", "csv"):
         nodes["sensor_replay"] = {
             **source,
-            "bag": str(options.bag or ""),
-            "csv": str(options.csv or ""),
+            **_given(bag=options.bag, csv=options.csv, tag_map=options.tag_map),
             **csv_parameters(options.csv_format),
-            "tag_map": str(options.tag_map or ""),
         }
     else:
         nodes["dcs_bridge"] = {
-            "catalog": common["catalog"],
-            "model": common["model"],
-            "tag_map": str(options.tag_map or ""),
+            **files,
+            **_given(tag_map=options.tag_map),
             "use_sim_time": sim_time,
         }
     return nodes
+
+
+def source_wiring(recording: bool) -> dict[str, Any]:
+    """A replay or twin source's view of the graph: the frame subscribers to wait for before the
+    first frame (predictor, optimizer, setpoint, and the recorder when recording), and whether
+    lockstep waits for the recorder too. The launch file sets the same."""
+    return {"wait_for_subscribers": len(CONTROLLER_NODES) + recording, "wait_for_recorder": recording}
 
 
 def default_state_file(options: RunOptions) -> str:

@@ -132,6 +132,11 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
 BUILT_IN = {"use_sim_time": Param("use_sim_time", False, "follow /clock (ROS)")}
 
 
+def parameter_table(node: str) -> tuple[Param, ...]:
+    """Every parameter ``node`` declares, ROS's own (use_sim_time) included."""
+    return (*NODE_PARAMETERS[node], *BUILT_IN.values())
+
+
 def check_parameters(node: str, values: Mapping[str, Any], source: str) -> dict[str, Any]:
     """``values`` checked against ``node``'s table. Raises ConfigError naming ``source``, the node
     and the parameter."""
