@@ -13,6 +13,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -99,8 +100,20 @@ def now_ns(node: Node) -> int:
     return int(node.get_clock().now().nanoseconds)
 
 
+def configure_and_activate(node: LifecycleNode) -> None:
+    """Drive a lifecycle node to active from outside it, as a launch file or lifecycle manager
+    would: what the in-process launcher does, and a console script's ``main`` when the node's
+    ``autostart`` parameter asks for it. Raises ConfigError when a transition fails (the node's
+    log says why)."""
+    for transition in (node.trigger_configure, node.trigger_activate):
+        if transition() != TransitionCallbackReturn.SUCCESS:
+            raise ConfigError(f"{node.get_name()}: {transition.__name__.removeprefix('trigger_')} failed (see its log)")
+
+
 def run(factory: Callable[[], Node], args: list[str] | None = None) -> int:
-    """The Jazzy ``main``: init, spin, and on Ctrl-C / SIGTERM destroy the node and shut down.
+    """The Jazzy ``main``: init, make the node (and with ``autostart``, configure and activate a
+    lifecycle node; without it, a launch file or lifecycle manager drives its transitions through
+    its ``change_state`` service), spin, and on Ctrl-C / SIGTERM destroy the node and shut down.
     Discovery stays on this machine unless the environment says otherwise (``nodes.discovery``)."""
     print(apply_discovery(), file=sys.stderr)
     rclpy.init(args=args if args is not None else sys.argv)
@@ -108,6 +121,8 @@ def run(factory: Callable[[], Node], args: list[str] | None = None) -> int:
     try:
         try:
             node = factory()
+            if isinstance(node, LifecycleNode) and getattr(node, "params", {}).get("autostart", False):
+                configure_and_activate(node)
         except BoilerCtrlError as err:
             # a bad model, catalog or configuration: say so and stay down (exit 2: do not restart)
             print(f"boiler_ctrl: node refused to start: {err}", file=sys.stderr)

@@ -21,14 +21,13 @@ from typing import Any
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.experimental import EventsExecutor
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.io.recording import discard_unused_recording
+from boiler_ctrl.nodes.common import configure_and_activate
 from boiler_ctrl.nodes.optimizer import OptimizerNode
 from boiler_ctrl.nodes.options import PreparedRun, RunOptions, RunReport, namespace_args, rss_bytes
 from boiler_ctrl.nodes.predictor import PredictorNode
@@ -69,13 +68,6 @@ def _overrides(params: dict[str, Any]) -> list[Parameter]:
     return [Parameter(name, value=value) for name, value in params.items()]
 
 
-def _start(node: LifecycleNode) -> None:
-    """Configure and activate a lifecycle node (a launch file or manager does this elsewhere)."""
-    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-        raise ConfigError(f"node {node.get_name()} failed to configure (see its log)")
-    node.trigger_activate()
-
-
 def build_graph(prepared: PreparedRun, graph: Graph) -> None:
     """Create every node in this process (rclpy must be initialised), adding each to ``graph`` as
     soon as it exists so that an interrupted start still shuts down what it made. The lifecycle
@@ -87,10 +79,10 @@ def build_graph(prepared: PreparedRun, graph: Graph) -> None:
     if "recorder" in params:
         graph.recorder = RecorderNode(setup, parameter_overrides=_overrides(params["recorder"]))
         graph.add(graph.recorder)
-        _start(graph.recorder)
+        configure_and_activate(graph.recorder)
     graph.setpoint = SetpointNode(setup, parameter_overrides=_overrides(params["setpoint"]))
     graph.add(graph.setpoint)
-    _start(graph.setpoint)
+    configure_and_activate(graph.setpoint)
     if "plant_sim" in params:
         from boiler_ctrl.nodes.plant_sim import PlantSimNode
 

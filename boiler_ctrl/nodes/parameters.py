@@ -44,6 +44,12 @@ class Param:
 
 CATALOG = Param("catalog", "", "signal catalog YAML (empty: the catalog inside the model file)")
 CONFIG = Param("config", "", "controller YAML (empty: config/controller.yaml)")
+AUTOSTART = Param(
+    "autostart",
+    False,
+    "the console script configures and activates the node at start (run does); "
+    "false: a launch file or lifecycle manager drives its transitions (change_state service)",
+)
 MODEL_FOR_CATALOG = Param("model", "", "model file (only to find its catalog when 'catalog' is empty)")
 SOURCE = (
     CATALOG,
@@ -77,7 +83,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         CONFIG,
         Param("model", "", "model file (gives the catalog and the controllables' limits; required)"),
         Param("mode", "OFF", "mode at activation: OFF, ADVISORY, ON or IDENTIFY"),
-        Param("autostart", False, "configure and activate by itself (process mode)"),
+        AUTOSTART,
         Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
         Param(
             "command_hold_ticks",
@@ -95,7 +101,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("record_dir", "", "rosbag2 directory to record every topic into (required)"),
         Param("record_append", False, "continue an unfinished recording in a new file (restart)"),
         Param("sign_key", "", "ed25519 private key (PEM): sign the recording's chain of messages (empty: unsigned)"),
-        Param("autostart", False, "configure and activate by itself (process mode)"),
+        AUTOSTART,
     ),
     "plant_sim": (
         *SOURCE,

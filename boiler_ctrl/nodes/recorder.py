@@ -7,7 +7,9 @@ chunk in progress is written at the end of each tick (each decision), and with a
 every flush also signs the chain of messages (``io.signing``).
 
 Lifecycle: ``configure`` opens the recording and subscribes; ``activate``/``deactivate`` start and
-stop writing; ``cleanup`` closes the recording (``metadata.yaml``) and unsubscribes.
+stop writing; ``cleanup`` closes the recording (``metadata.yaml``) and unsubscribes. As for the
+setpoint node, the transitions come from outside (run, a launch file, a lifecycle manager, or
+the console script's main with ``autostart``).
 """
 
 from __future__ import annotations
@@ -60,10 +62,7 @@ class RecorderNode(LifecycleNode):
         self.latest_decided_ns = -1  # the newest frame whose decision is recorded
         self.published_decisions = 0  # decisions recorded that carry a command
         self.before_clock: list[tuple[str, str, bytes]] = []  # (topic, type, data) until the plant's clock starts
-        if self.params["autostart"]:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise BoilerCtrlError("recorder: configure failed (see the log above)")
-            self.trigger_activate()
+        # transitions from outside, as for the setpoint node (``autostart``: nodes.common.run)
 
     # --- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -8,7 +8,10 @@ change and can be requested on /controller/set_mode.
 
 Lifecycle: ``configure`` loads the setup and creates publishers, subscriptions and the service;
 ``activate`` starts deciding; ``deactivate`` stops every command (the DCS keeps its base
-control); ``cleanup`` releases what ``configure`` made. The recording is the recorder node's.
+control); ``cleanup`` releases what ``configure`` made. The node never drives its own
+transitions: ``boiler-ctrl run``, a launch file or a lifecycle manager does (through the
+``change_state`` service), or with ``autostart`` the console script's main. The recording is the
+recorder node's.
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ class SetpointNode(LifecycleNode):
         super().__init__("setpoint", **kwargs)
         self.params = declare_parameters(self, "setpoint")
         self.given_setup = setup
-        self.initial_mode, self.autostart = self.params["mode"], self.params["autostart"]
+        self.initial_mode = self.params["mode"]
         self.watchdog_s, self.hold_ticks = self.params["watchdog_s"], self.params["command_hold_ticks"]
         self.stats_file = self.params["stats_file"]
         # which setpoint instance decided: a new id in a recording is a restart (the heartbeat begins again)
@@ -64,10 +67,8 @@ class SetpointNode(LifecycleNode):
         self.ticks, self.commands = self._served_before()
         self.decisions = 0  # published on /controller/decision by this instance
         self.latest_decided_ns = -1
-        if self.autostart:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise BoilerCtrlError("setpoint: configure failed (see the log above)")
-            self.trigger_activate()
+        # the transitions are driven from outside: run, a launch file, a lifecycle manager, or
+        # with ``autostart`` the console script's main (nodes.common.run)
 
     def _served_before(self) -> tuple[int, int]:
         """A restarted node goes on counting where the one before it stopped (its stats file)."""

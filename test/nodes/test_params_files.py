@@ -10,10 +10,7 @@ and read back from the running nodes with the GetParameters service.
 from __future__ import annotations
 
 import itertools
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,13 +20,13 @@ import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rcl_interfaces.srv import GetParameters
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.nodes.options import RunOptions, load_params_file, node_fqn, node_parameters, resolve_parameters
+from test.nodes.ros_processes import Caller, NodeProcess, node_script
 
 FQNS = (("predictor", ""), ("predictor", "/unit3"), ("predictor", "/plant/unit3"), ("setpoint", "/unit3"))
 KEYS = (
@@ -52,7 +49,6 @@ KEYS = (
     "/**/*",
 )
 SENTINEL = -1
-STARTED_S = 60.0  # generous: a node process on a busy 2-core machine
 
 
 def _write(tmp_path: Path, document: dict[str, Any], name: str = "params.yaml") -> Path:
@@ -178,56 +174,18 @@ def _forms(model: Path) -> dict[str, tuple[dict[str, Any], dict[str, dict[str, A
     }
 
 
-def _read_back(client: Node, fqn: str, names: tuple[str, ...], proc: subprocess.Popen[str]) -> dict[str, Any]:
-    service = client.create_client(GetParameters, f"{fqn}/get_parameters")
-    deadline = time.monotonic() + STARTED_S
-    while not service.wait_for_service(timeout_sec=0.2):
-        assert proc.poll() is None, f"{fqn}: the process ended ({proc.returncode}): {_log(proc)[-2000:]}"
-        assert time.monotonic() < deadline, f"{fqn}: no get_parameters service after {STARTED_S:.0f} s"
-    future = service.call_async(GetParameters.Request(names=list(names)))
-    executor = SingleThreadedExecutor(context=client.context)
-    executor.add_node(client)
-    executor.spin_until_future_complete(future, timeout_sec=STARTED_S)
-    executor.remove_node(client)
-    assert future.done(), f"{fqn}: get_parameters did not answer"
-    client.destroy_client(service)
-    return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values, strict=True)}
+def _read_back(caller: Caller, fqn: str, names: tuple[str, ...], proc: NodeProcess) -> dict[str, Any]:
+    response = caller.call(GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=list(names)), proc)
+    return {n: parameter_value_to_python(v) for n, v in zip(names, response.values, strict=True)}
 
 
-def _stop(procs: list[subprocess.Popen[str]]) -> None:
-    for proc in procs:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-    for proc in procs:
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+def _console_scripts(params: Path) -> dict[str, NodeProcess]:
+    """Each node's console script, as ``ros2 run boiler_ctrl NODE --ros-args --params-file ...``."""
+    ros = ["--params-file", str(params), "-r", f"__ns:={NAMESPACE}", "-r", f"/clock:={NAMESPACE}/clock"]
+    return {node: node_script(node, *ros, log=params.parent / f"{node}.log") for node in CHECKED}
 
 
-def _start(command: list[str], log: Path) -> subprocess.Popen[str]:
-    with log.open("w") as err:  # a file, not a pipe: a chatty node never blocks on a full pipe
-        proc = subprocess.Popen(command, stdout=err, stderr=subprocess.STDOUT, text=True)
-    proc.log = log  # type: ignore[attr-defined]
-    return proc
-
-
-def _log(proc: subprocess.Popen[str]) -> str:
-    return Path(proc.log).read_text()  # type: ignore[attr-defined]
-
-
-def _console_scripts(params: Path) -> dict[str, subprocess.Popen[str]]:
-    """Each node's console script (its ``main``), as ``ros2 run`` would start it."""
-    ros = ["--ros-args", "--params-file", str(params), "-r", f"__ns:={NAMESPACE}", "-r", f"/clock:={NAMESPACE}/clock"]
-    logs = params.parent
-    return {
-        node: _start([sys.executable, "-m", f"boiler_ctrl.nodes.{node}", *ros], logs / f"{node}.log")
-        for node in CHECKED
-    }
-
-
-def _run(params: Path, model: Path, *extra: str) -> dict[str, subprocess.Popen[str]]:
+def _run(params: Path, model: Path, *extra: str) -> dict[str, NodeProcess]:
     """``boiler-ctrl run --params``: one process for the graph (or, with --processes, its supervisor)."""
     # --speed 1: one frame, then the graph waits a plant tick (432 s) for the next: alive and idle
     command = [
@@ -235,7 +193,7 @@ def _run(params: Path, model: Path, *extra: str) -> dict[str, subprocess.Popen[s
         *("--params", str(params), "--namespace", NAMESPACE.strip("/"), "--speed", "1", "--wall-limit-s", "120"),
         *extra,
     ]
-    return dict.fromkeys(CHECKED, _start(command, params.parent / "run.log"))
+    return dict.fromkeys(CHECKED, NodeProcess(command, params.parent / "run.log"))
 
 
 @pytest.mark.parametrize(
@@ -254,19 +212,17 @@ def test_one_params_file_gives_the_same_parameters_on_every_start_path_under_a_n
         procs = _console_scripts(params)
     else:
         procs = _run(params, model_file, *(["--processes"] if path == "run_processes" else []))
-    context = Context()
-    rclpy.init(context=context)
-    client = Node("params_reader", context=context)
+    caller = Caller("params_reader")
     try:
         for node, names in CHECKED.items():
-            got = _read_back(client, node_fqn(NAMESPACE, node), names, procs[node])
+            got = _read_back(caller, node_fqn(NAMESPACE, node), names, procs[node])
             assert got == expected[node], f"{path}, {form}: {node}"
     finally:
-        client.destroy_node()
-        rclpy.shutdown(context=context)
-        _stop(list(set(procs.values())))
+        caller.close()
+        for proc in set(procs.values()):
+            proc.stop()
     if path == "run" and form == "bare_names":
-        log = _log(procs["predictor"])
+        log = procs["predictor"].output()
         assert "params file key 'predictor' applies to no node under /unit3" in log, log[-2000:]
 
 
