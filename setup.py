@@ -30,6 +30,7 @@ setup(
             "predictor = boiler_ctrl.nodes.predictor:main",
             "optimizer = boiler_ctrl.nodes.optimizer:main",
             "setpoint = boiler_ctrl.nodes.setpoint:main",
+            "recorder = boiler_ctrl.nodes.recorder:main",
             "plant_sim = boiler_ctrl.nodes.plant_sim:main",
             "dcs_bridge = boiler_ctrl.nodes.dcs_bridge:main",
         ],

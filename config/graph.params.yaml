@@ -16,6 +16,9 @@
     mode: "ADVISORY"              # at activation: OFF, ADVISORY or ON; run's --mode overrides (default ADVISORY)
     watchdog_s: 864.0             # no fresh solution for this long: diagnostics ERROR (2 ticks)
     command_hold_ticks: 2         # the DCS keeps a command this long; each command is checked against the last
+/**/recorder:
+  ros__parameters:
+    sign_key: ""                  # ed25519 private key (PEM) that signs the recording's chain; empty: unsigned
 /**/plant_sim:
   ros__parameters:
     heartbeat_timeout_ticks: 2    # the DCS sheds to base control after this many ticks without a command

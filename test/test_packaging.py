@@ -65,21 +65,31 @@ def test_colcon_installs_every_console_script_where_ros2_run_looks(install_space
     assert (install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "config" / "foxglove_layout.json").is_file()
 
 
-def test_colcon_installs_the_launch_file_and_it_parses(install_space):
-    """The launch package has no PyPI wheel, so it cannot run here: the file is checked to be
-    installed, to parse, and to declare the arguments the README names."""
-    import ast
+def test_colcon_installs_the_launch_file_and_it_describes_the_graph(install_space, model_file, monkeypatch):
+    """The launch package has no PyPI wheel, so the installed file is imported against stand-ins
+    for launch and launch_ros (``test/nodes/launch_standins.py``; ``test/nodes/test_launch_file.py``
+    starts what it describes) and evaluated with the installed share directory."""
+    from test.nodes import launch_standins as ls
 
-    launch_file = install_space / "boiler_ctrl" / "share" / "boiler_ctrl" / "launch" / "boiler_ctrl.launch.py"
-    tree = ast.parse(launch_file.read_text())
-    functions = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
-    assert "generate_launch_description" in functions
-    declared = {
-        n.args[0].value
-        for n in ast.walk(tree)
-        if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "DeclareLaunchArgument"
+    share = install_space / "boiler_ctrl" / "share" / "boiler_ctrl"
+    launch_file = share / "launch" / "boiler_ctrl.launch.py"
+    assert launch_file.read_text() == (ROOT / "launch" / "boiler_ctrl.launch.py").read_text()
+    module = ls.load_launch_file(launch_file, monkeypatch)
+    launched = ls.describe(module, {"namespace": "unit2", "model": str(model_file)}, {"boiler_ctrl": share})
+    assert set(launched.declared) == {
+        "namespace",
+        "params_file",
+        "model",
+        "source",
+        "record_dir",
+        "sim_time",
+        "autostart",
     }
-    assert {"namespace", "params_file", "source"} <= declared
+    assert set(launched.nodes) == {"predictor", "optimizer", "setpoint", "dcs_bridge"}  # no record_dir: no recorder
+    for node in launched.nodes.values():
+        params_file = ls.perform(node.kwargs["parameters"][0], launched.context)
+        assert params_file == str(share / "config" / "graph.params.yaml")
+        assert ls.perform(node.kwargs["executable"], launched.context) in CONSOLE_SCRIPTS
 
 
 def test_the_install_space_replays_a_bag_and_audits_its_recording(install_space, model_file, tmp_path):

@@ -380,3 +380,70 @@ def rss_bytes(pid: int) -> int:
     except OSError:
         pass
     return 0
+
+
+LIFECYCLE_NODES = ("recorder", "setpoint")
+
+
+@dataclass(frozen=True)
+class LaunchedNode:
+    """A node the launch file starts: its name (also its console script) and the parameters the
+    launch file lays over the params file."""
+
+    name: str
+    parameters: dict[str, Any]
+
+    @property
+    def lifecycle(self) -> bool:
+        return self.name in LIFECYCLE_NODES
+
+
+def launch_plan(
+    namespace: str, params_file: str, model: str, source: str, record_dir: str = "", sim_time: bool = False
+) -> tuple[tuple[LaunchedNode, ...], tuple[str, ...]]:
+    """What ``launch/boiler_ctrl.launch.py`` starts under ``namespace``: the controller's nodes,
+    the recorder when ``record_dir`` is given, and ``source``; each with the parameters the launch
+    arguments set (laid over ``params_file``, whose keys rclpy resolves against each node's fully
+    qualified name, as :func:`resolve_parameters` does). Checked before anything starts, as run
+    checks: the params file, a model for the controller (``model``, else the params file's), and
+    the model, catalog and configuration together. Also the warnings for the console. Raises
+    ConfigError naming what is missing or wrong."""
+    if source not in SOURCE_NODES:
+        raise ConfigError(f"source:={source!r}: must be one of {', '.join(SOURCE_NODES)}")
+    try:
+        clean_namespace(namespace)
+    except ValueError as err:
+        raise ConfigError(f"namespace:={namespace!r}: {err}") from err
+    entries = load_params_file(Path(params_file))
+    recording = bool(record_dir)
+    names = [*CONTROLLER_NODES, *(["recorder"] if recording else []), source]
+    nodes, resolved = [], {}
+    for name in names:
+        given: dict[str, Any] = _given(model=model)
+        if name not in ("plant_sim", "sensor_replay"):  # they publish the plant's clock; the rest follow it
+            given["use_sim_time"] = source != "dcs_bridge" or sim_time
+        if name in LIFECYCLE_NODES:
+            given["autostart"] = False  # the launch file (or a lifecycle manager) drives the transitions
+        if name == "recorder":
+            given["record_dir"] = record_dir
+        if name in ("plant_sim", "sensor_replay"):
+            given.update(source_wiring(recording))
+        check_parameters(name, given, "launch arguments")
+        resolved[name] = {**parameters_from_file(entries, namespace, name), **given}
+        nodes.append(LaunchedNode(name, given))
+    controller = [*CONTROLLER_NODES, *(["recorder"] if recording else [])]  # one setup for all of them
+    for name in controller:
+        if not resolved[name].get("model"):
+            raise ConfigError(
+                f"no model for {node_fqn(namespace, name)}: give model:=/path/to/model.json, or 'model' "
+                f"for it in {params_file} (under '/**' for every node)"
+            )
+    models = {resolved[name]["model"] for name in controller}
+    if len(models) > 1:
+        raise ConfigError(f"{params_file}: the controller's nodes are given different models: {sorted(models)}")
+    load_setup(models.pop(), *_controller_files(resolved))  # a bad file is named now, not by a node half-way up
+    if source == "sensor_replay" and not (resolved[source].get("bag") or resolved[source].get("csv")):
+        raise ConfigError(
+            f"source:=sensor_replay needs 'bag' or 'csv' for {node_fqn(namespace, source)} in {params_file}"
+        )
+    return tuple(nodes), tuple(unmatched_keys(entries, namespace, names))

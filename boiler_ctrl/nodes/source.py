@@ -18,14 +18,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import PlantFrame, RecorderState, SetpointCommand
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, RecorderState, SetpointCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import CLOCK_QOS, OK, TICK_QOS, catalog_of, declare_parameters, diagnostics
+from boiler_ctrl.nodes.common import CLOCK_QOS, OK, STATE_QOS, TICK_QOS, catalog_of, declare_parameters, diagnostics
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
 FAULT_KINDS = (
@@ -129,6 +129,10 @@ class FrameSource(Node):
         self.recorded_ns = -1  # the newest frame the recorder has on disk; -1: the recorder is not ready
         if self.wait_for_recorder:
             self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, TICK_QOS)
+        # the setpoint node announces its mode once active: a launch file or lifecycle manager
+        # configures before it activates, and a frame sent between the two goes undecided
+        self.setpoint_active = False
+        self.create_subscription(ModeState, topics.MODE, self._on_mode, STATE_QOS)
         self.sequence = 0
         self.finished = False
         self.stopped = False  # stop_frames(): the run is ending, no frame goes out any more
@@ -173,6 +177,8 @@ class FrameSource(Node):
         if not self.started:
             if self.frame_pub.get_subscription_count() < self.subscribers or not self._graph_connected():
                 return
+            if self.subscribers and not self.setpoint_active:
+                return  # the graph is there, but the setpoint node does not decide yet
             if self.wait_for_recorder and self.recorded_ns < 0:
                 return  # the recorder has not heard every publisher yet
             self.started = True
@@ -200,6 +206,9 @@ class FrameSource(Node):
             self.last_answer_at = time.monotonic()
             self.latencies_s.append(self.last_answer_at - self.sent_at)
             self._next_in_lockstep()
+
+    def _on_mode(self, _msg: ModeState) -> None:
+        self.setpoint_active = True
 
     def _on_recorded(self, msg: RecorderState) -> None:
         self.recorded_ns = max(self.recorded_ns, stamp_ns(msg.decided_stamp))
