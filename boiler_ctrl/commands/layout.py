@@ -11,7 +11,9 @@ from boiler_ctrl.io.foxglove import write_layout
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     layout = sub.add_parser(
-        "layout", help="write a Foxglove layout (zone temperatures, O2 sides, commands, decisions) for recordings"
+        "layout",
+        help="write a Foxglove layout for recordings and the live graph: per group what is advised, commanded "
+        "and at the plant, predictions against what came, mode and reason, diagnostics (works in ADVISORY)",
     )
     layout.add_argument("--out", required=True, help="layout JSON to write")
     layout.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
