@@ -8,16 +8,20 @@ from pathlib import Path
 
 import numpy as np
 
+from boiler_ctrl.audit.identity import load_identity
+from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.commands.common import add_csv_format, history_of
 from boiler_ctrl.core.catalog import Catalog, Role, load_catalog
-from boiler_ctrl.core.errors import DataError
+from boiler_ctrl.core.errors import DataError, RecordingError
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.names import name_list
+from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.recording import recording_files
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    plot = sub.add_parser("plot", help="draw signals of a bag or CSV over time as a PNG")
-    plot.add_argument("bag", nargs="?", help="bag directory")
+    plot = sub.add_parser("plot", help="draw signals of a bag, a recording or a CSV over time as a PNG")
+    plot.add_argument("bag", nargs="?", help="bag directory, or a recording (RUN_DIR: plotted with its own catalog)")
     plot.add_argument("--csv", help="historian CSV instead of a bag")
     add_csv_format(plot)
     plot.add_argument("--out", required=True, help="PNG file to write")
@@ -26,16 +30,34 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="append",
         help="comma-separated signals for one panel (repeatable); default: zone temperatures, O2, load",
     )
-    plot.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
+    plot.add_argument(
+        "--catalog", help="catalog YAML (default: a recording's own, else config/signals.yaml)"
+    )
     plot.set_defaults(handler=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
-    catalog = load_catalog(args.catalog)
+    recorded = recording_catalog(Path(args.bag)) if args.bag and not args.catalog else None
+    catalog = recorded or load_catalog(args.catalog)
     history = history_of(args, catalog)
     panels = [tuple(p.split(",")) for p in args.signals] if args.signals else default_plot_groups(catalog)
     print(plot_history(history, catalog, args.out, panels))
     return 0
+
+
+def recording_catalog(run_dir: Path) -> Catalog | None:
+    """The catalog a controller recording carries (its attachments, as the audit reads them);
+    None for a bag that is not a recording (plant history from ``simulate`` or another tool).
+    Raises RecordingError when the attachments are there but do not hold."""
+    files = recording_files(run_dir)
+    attachments = scan_mcap(files[0]).attachments if files else {}
+    if not attachments:
+        return None
+    report = AuditReport(run_dir=str(run_dir))
+    setup = load_identity(report, attachments)
+    if setup is None:
+        raise RecordingError(f"{run_dir}: {'; '.join(report.failures)} (give --catalog to plot it anyway)")
+    return setup.catalog
 
 
 def default_plot_groups(catalog: Catalog) -> list[tuple[str, ...]]:
