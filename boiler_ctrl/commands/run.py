@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from boiler_ctrl.commands.common import add_csv_format, csv_format_of
+from boiler_ctrl.core.pace import pace_of
 from boiler_ctrl.nodes.discovery import CHOICES
 
 
@@ -28,7 +31,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument(
         "--start-day", type=float, default=0.0, help="the twin's clock starts this many days after 2026-01-01"
     )
-    run.add_argument("--speed", type=float, default=0.0, help="plant time per wall time; 0 = as fast as it goes")
+    run.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help="plant time per wall time; 0 = lockstep, as fast as the graph decides (run warns when a tick "
+        "at this speed is shorter than the graph's measured decision latency)",
+    )
     run.add_argument("--ticks", type=int, default=0, help="stop once this many ticks were served (any source)")
     run.add_argument("--wall-limit-s", type=float, default=0.0, help="stop after this many wall seconds (any source)")
     run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
@@ -93,7 +102,10 @@ def handle(args: argparse.Namespace) -> int:
         csv_format=csv_format_of(args, None),
         namespace=args.namespace,
     )
-    report = run_processes(options) if args.processes else run_in_process(options)
+    with tempfile.TemporaryDirectory(prefix="boiler_ctrl_run_") as scratch:
+        if args.processes:  # the source's own process writes its latencies here, for the summary
+            options = replace(options, stats_file=Path(scratch) / "source.json")
+        report = run_processes(options) if args.processes else run_in_process(options)
     line = f"{report.ticks} ticks served ({report.commands} commanded) in {report.wall_s:.1f} s wall"
     if report.latencies_s:
         p50, p99 = np.percentile(report.latencies_s, [50, 99]) * 1e3
@@ -103,6 +115,15 @@ def handle(args: argparse.Namespace) -> int:
     if report.restarts:
         line += f", restarts {report.restarts}"
     print(line)
+    if report.tick_wall_s > 0 and report.latencies_s:
+        pace = pace_of(report.tick_wall_s, report.speed, report.latencies_s)
+        print(f"pace: {pace.describe()}")
+        if pace.too_fast:
+            print(
+                "boiler-ctrl run: warning: --speed is faster than the graph decides: frames were decided late "
+                "(in closed loop the plant applied those commands a tick late; the audit says so)",
+                file=sys.stderr,
+            )
     if args.record:
         print(f"recording: {args.record}")
     return 0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -26,6 +27,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from boiler_ctrl.core import topics
+from boiler_ctrl.core.pace import pace_of
 from boiler_ctrl.io.recording import discard_unused_recording
 from boiler_ctrl.nodes.common import configure_and_activate
 from boiler_ctrl.nodes.optimizer import OptimizerNode
@@ -135,7 +137,7 @@ def run_in_process(options: RunOptions) -> RunReport:
     """Run the graph in this process until the source is done, ``ticks`` were served, the wall
     limit passed, or Ctrl-C. Raises BoilerCtrlError when it cannot start (nothing left behind)."""
     prepared = options.prepare()
-    report = RunReport()
+    report = RunReport(tick_wall_s=prepared.tick_wall_s, speed=options.speed)
     started = time.monotonic()
     new_recording = options.record is not None and not Path(options.record).exists()
     graph = Graph()
@@ -143,7 +145,7 @@ def run_in_process(options: RunOptions) -> RunReport:
         rclpy.init(args=namespace_args(options.namespace), signal_handler_options=SignalHandlerOptions.NO)
         try:
             build_graph(prepared, graph)
-            _spin(options, graph, started, stop)
+            _spin(options, graph, started, stop, prepared.tick_wall_s)
         except BaseException:
             if new_recording and options.record is not None:
                 shutdown_graph(graph)
@@ -158,7 +160,27 @@ def run_in_process(options: RunOptions) -> RunReport:
     return report
 
 
-def _spin(options: RunOptions, graph: Graph, started: float, stop: threading.Event) -> None:
+class PaceWatch:
+    """Says once, on the console, when a paced source sends frames faster than the graph decides
+    them (``core.pace``): as soon as a frame is decided late, or the graph's measured latency is
+    longer than a tick's wall time."""
+
+    def __init__(self, tick_wall_s: float, speed: float) -> None:
+        self.tick_wall_s, self.speed = tick_wall_s, speed
+        self.seen = 0
+        self.said = tick_wall_s <= 0  # lockstep: nothing to say
+
+    def check(self, latencies_s: list[float]) -> None:
+        if self.said or len(latencies_s) == self.seen:
+            return
+        self.seen = len(latencies_s)
+        pace = pace_of(self.tick_wall_s, self.speed, latencies_s)
+        if pace.too_fast:
+            print(f"boiler-ctrl run: warning: frames are decided late: {pace.describe()}", file=sys.stderr)
+            self.said = True
+
+
+def _spin(options: RunOptions, graph: Graph, started: float, stop: threading.Event, tick_wall_s: float) -> None:
     # rclpy's EventsExecutor (experimental in Jazzy) halves the per-message cost of the
     # wait-set executor; --executor single keeps the classic one.
     executor = EventsExecutor() if options.executor == "events" else SingleThreadedExecutor()
@@ -166,9 +188,12 @@ def _spin(options: RunOptions, graph: Graph, started: float, stop: threading.Eve
         executor.add_node(node)
     setpoint = graph.setpoint
     assert setpoint is not None  # build_graph made it
+    pace = PaceWatch(tick_wall_s, options.speed)
     while rclpy.ok() and not stop.is_set():
         if graph.source is not None and graph.source.finished:
             break
+        if graph.source is not None:
+            pace.check(graph.source.latencies_s)
         if options.wall_limit_s and time.monotonic() - started > options.wall_limit_s:
             break
         if options.ticks and setpoint.ticks >= options.ticks:

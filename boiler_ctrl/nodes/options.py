@@ -129,6 +129,12 @@ class PreparedRun:
     def source_node(self) -> str:
         return next(name for name in SOURCE_NODES if name in self.parameters)
 
+    @property
+    def tick_wall_s(self) -> float:
+        """Wall seconds between the frames of a paced twin or replay (0: lockstep, or the DCS's pace)."""
+        speed = self.options.speed
+        return self.setup.catalog.tick_s / speed if speed > 0 and self.options.source != "dcs" else 0.0
+
 
 @dataclass
 class RunReport:
@@ -141,6 +147,8 @@ class RunReport:
     commands_applied: int = 0
     commands: int = 0  # published by the setpoint node
     restarts: dict[str, int] = field(default_factory=dict)
+    tick_wall_s: float = 0.0  # a paced source's wall seconds between frames (0: lockstep or DCS)
+    speed: float = 0.0
 
 
 NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")

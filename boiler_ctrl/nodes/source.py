@@ -43,6 +43,9 @@ FAULT_KINDS = (
 )
 
 
+AWAITED_FRAMES = 64  # frames whose decision may still come (paced faster than the graph decides)
+
+
 @dataclass
 class Fault:
     """Bad input injected into published frames (the plant itself is untouched)."""
@@ -139,6 +142,9 @@ class FrameSource(Node):
         self.pending_ns: int | None = None
         self.sent_at = 0.0
         self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
+        # paced, a decision can come after the next frame went out: each frame's send time is kept
+        # until its decision comes, so the late ones are measured too (a few ticks' worth at most)
+        self.awaiting: dict[int, float] = {}
         self.timeouts = 0
         self.started = False
         self.first_sent_at = 0.0
@@ -201,10 +207,13 @@ class FrameSource(Node):
 
     def _on_decision(self, msg: SetpointCommand) -> None:
         source = stamp_ns(msg.source_stamp)
-        if source == self.pending_ns and self.decided_ns != source:
+        sent_at = self.awaiting.pop(source, None)
+        if sent_at is None:
+            return  # not a frame of ours, or already answered
+        self.last_answer_at = time.monotonic()
+        self.latencies_s.append(self.last_answer_at - sent_at)
+        if source == self.pending_ns:
             self.decided_ns = source
-            self.last_answer_at = time.monotonic()
-            self.latencies_s.append(self.last_answer_at - self.sent_at)
             self._next_in_lockstep()
 
     def _on_mode(self, _msg: ModeState) -> None:
@@ -241,6 +250,9 @@ class FrameSource(Node):
         self.last_published_ns = stamp_ns(msg.header.stamp)
         self.pending_ns, self.decided_ns = self.last_published_ns, None
         self.sent_at = time.monotonic()
+        self.awaiting[self.last_published_ns] = self.sent_at
+        if len(self.awaiting) > AWAITED_FRAMES:  # never decided (a node restarting): no latency
+            del self.awaiting[next(iter(self.awaiting))]
         if self.sequence == 0:
             self.first_sent_at = self.sent_at
         self.frame_pub.publish(msg)

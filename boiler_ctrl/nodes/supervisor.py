@@ -38,7 +38,7 @@ START_GRACE_S = 1.0  # let the controller's nodes come up before the source
 def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     """One process per node; a node that dies is restarted (its state restored from files)."""
     prepared = options.prepare()
-    report = RunReport()
+    report = RunReport(tick_wall_s=prepared.tick_wall_s, speed=options.speed)
     new_recording = options.record is not None and not Path(options.record).exists()
     params = prepared.parameters
     scratch = Path(tempfile.mkdtemp(prefix="boiler_ctrl_run_"))
