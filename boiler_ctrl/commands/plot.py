@@ -30,9 +30,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         action="append",
         help="comma-separated signals for one panel (repeatable); default: zone temperatures, O2, load",
     )
-    plot.add_argument(
-        "--catalog", help="catalog YAML (default: a recording's own, else config/signals.yaml)"
-    )
+    plot.add_argument("--catalog", help="catalog YAML (default: a recording's own, else config/signals.yaml)")
     plot.set_defaults(handler=handle)
 
 
