@@ -162,8 +162,8 @@ def run_in_process(options: RunOptions) -> RunReport:
 
 class PaceWatch:
     """Says once, on the console, when a paced source sends frames faster than the graph decides
-    them (``core.pace``): as soon as a frame is decided late, or the graph's measured latency is
-    longer than a tick's wall time."""
+    them (``core.pace``): as soon as a frame after the warm-up is decided later than a tick's wall
+    time."""
 
     def __init__(self, tick_wall_s: float, speed: float) -> None:
         self.tick_wall_s, self.speed = tick_wall_s, speed

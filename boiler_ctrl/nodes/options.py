@@ -89,13 +89,12 @@ class RunOptions:
             load_private_key(sign_key)
         if self.record is not None and recording_files(Path(self.record)):
             raise RecordingError(f"{self.record}: exists and is not empty; recordings are never overwritten")
-        warnings = tuple(unmatched_keys(entries, self.namespace, list(parameters)))
-        for warning in warnings:  # said before anything starts, where the run's command was typed
+        for warning in unmatched_keys(entries, self.namespace, list(parameters)):  # said before anything starts
             print(
                 f"boiler-ctrl run: warning: {self.params_file or 'config/graph.params.yaml'}: {warning}",
                 file=sys.stderr,
             )
-        return PreparedRun(self, setup, history, parameters, warnings)
+        return PreparedRun(self, setup, history, parameters)
 
     def _check_values(self) -> None:
         if self.executor not in EXECUTORS:
@@ -123,7 +122,6 @@ class PreparedRun:
     setup: ControllerSetup
     history: PlantHistory | None
     parameters: dict[str, dict[str, Any]]
-    warnings: tuple[str, ...] = ()  # for the console: what in the params file does not apply
 
     @property
     def source_node(self) -> str:
@@ -424,22 +422,21 @@ def launch_plan(
         raise ConfigError(f"namespace:={namespace!r}: {err}") from err
     entries = load_params_file(Path(params_file))
     recording = bool(record_dir)
-    names = [*CONTROLLER_NODES, *(["recorder"] if recording else []), source]
+    controller = [*CONTROLLER_NODES, *(["recorder"] if recording else [])]  # one setup for all of them
     nodes, resolved = [], {}
-    for name in names:
+    for name in (*controller, source):
         given: dict[str, Any] = _given(model=model)
-        if name not in ("plant_sim", "sensor_replay"):  # they publish the plant's clock; the rest follow it
+        if name in ("plant_sim", "sensor_replay"):  # they publish the plant's clock
+            given.update(source_wiring(recording))
+        else:  # the rest follow it, or the DCS side's
             given["use_sim_time"] = source != "dcs_bridge" or sim_time
         if name in LIFECYCLE_NODES:
             given["autostart"] = False  # the launch file (or a lifecycle manager) drives the transitions
         if name == "recorder":
             given["record_dir"] = record_dir
-        if name in ("plant_sim", "sensor_replay"):
-            given.update(source_wiring(recording))
         check_parameters(name, given, "launch arguments")
         resolved[name] = {**parameters_from_file(entries, namespace, name), **given}
         nodes.append(LaunchedNode(name, given))
-    controller = [*CONTROLLER_NODES, *(["recorder"] if recording else [])]  # one setup for all of them
     for name in controller:
         if not resolved[name].get("model"):
             raise ConfigError(
@@ -454,4 +451,4 @@ def launch_plan(
         raise ConfigError(
             f"source:=sensor_replay needs 'bag' or 'csv' for {node_fqn(namespace, source)} in {params_file}"
         )
-    return tuple(nodes), tuple(unmatched_keys(entries, namespace, names))
+    return tuple(nodes), tuple(unmatched_keys(entries, namespace, [*controller, source]))

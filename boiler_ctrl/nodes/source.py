@@ -143,7 +143,7 @@ class FrameSource(Node):
         self.sent_at = 0.0
         self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
         # paced, a decision can come after the next frame went out: each frame's send time is kept
-        # until its decision comes, so the late ones are measured too (a few ticks' worth at most)
+        # until its decision comes (AWAITED_FRAMES at most), so the late ones are measured too
         self.awaiting: dict[int, float] = {}
         self.timeouts = 0
         self.started = False
