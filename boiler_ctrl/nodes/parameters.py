@@ -45,6 +45,12 @@ class Param:
 
 CATALOG = Param("catalog", "", "signal catalog YAML (empty: the catalog inside the model file)")
 CONFIG = Param("config", "", "controller YAML (empty: config/controller.yaml)")
+AUTOSTART = Param(
+    "autostart",
+    False,
+    "the console script configures and activates the node at start (run does); "
+    "false: a launch file or lifecycle manager drives its transitions (change_state service)",
+)
 MODEL_FOR_CATALOG = Param("model", "", "model file (only to find its catalog when 'catalog' is empty)")
 SOURCE = (
     CATALOG,
@@ -52,7 +58,13 @@ SOURCE = (
     Param("speed", 0.0, "plant time per wall time; 0 = lockstep, as fast as the graph answers", 0.0, 1e6),
     Param("publish_clock", True, "publish each frame's plant stamp on /clock first"),
     Param("decision_timeout_s", 10.0, "lockstep: wall seconds to wait for a decision", 0.001, 3600.0),
-    Param("wait_for_subscribers", 1, "frame subscribers to wait for before the first frame", 0, 100),
+    Param(
+        "wait_for_subscribers",
+        1,
+        "frame subscribers to wait for before the first frame (with any, also the setpoint node active: its mode announced)",
+        0,
+        100,
+    ),
     Param("wait_for_recorder", False, "lockstep: the next frame only once the recorder has the last one on disk"),
     Param("exit_when_done", False, "leave the process after the last frame"),
     Param("fault", "", "inject bad input: KIND:SIGNAL:START_TICK:TICKS (tests, fault campaign)"),
@@ -78,7 +90,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         CONFIG,
         Param("model", "", "model file (gives the catalog and the controllables' limits; required)"),
         Param("mode", "OFF", "mode at activation: OFF, ADVISORY, ON or IDENTIFY"),
-        Param("autostart", False, "configure and activate by itself (process mode)"),
+        AUTOSTART,
         Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
         Param(
             "command_hold_ticks",
@@ -96,7 +108,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("record_dir", "", "rosbag2 directory to record every topic into (required)"),
         Param("record_append", False, "continue an unfinished recording in a new file (restart)"),
         Param("sign_key", "", "ed25519 private key (PEM): sign the recording's chain of messages (empty: unsigned)"),
-        Param("autostart", False, "configure and activate by itself (process mode)"),
+        AUTOSTART,
     ),
     "plant_sim": (
         *SOURCE,
@@ -140,6 +152,11 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
     ),
 }
 BUILT_IN = {"use_sim_time": Param("use_sim_time", False, "follow /clock (ROS)")}
+
+
+def parameter_table(node: str) -> tuple[Param, ...]:
+    """Every parameter ``node`` declares, ROS's own (use_sim_time) included."""
+    return (*NODE_PARAMETERS[node], *BUILT_IN.values())
 
 
 def check_parameters(node: str, values: Mapping[str, Any], source: str) -> dict[str, Any]:

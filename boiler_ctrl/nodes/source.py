@@ -18,14 +18,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import PlantFrame, RecorderState, SetpointCommand
+from boiler_ctrl_msgs.msg import ModeState, PlantFrame, RecorderState, SetpointCommand
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import CLOCK_QOS, OK, TICK_QOS, catalog_of, declare_parameters, diagnostics
+from boiler_ctrl.nodes.common import CLOCK_QOS, OK, STATE_QOS, TICK_QOS, catalog_of, declare_parameters, diagnostics
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
 FAULT_KINDS = (
@@ -41,6 +41,9 @@ FAULT_KINDS = (
     "old_stamp",
     "flagged",
 )
+
+
+AWAITED_FRAMES = 64  # frames whose decision may still come (paced faster than the graph decides)
 
 
 @dataclass
@@ -129,12 +132,19 @@ class FrameSource(Node):
         self.recorded_ns = -1  # the newest frame the recorder has on disk; -1: the recorder is not ready
         if self.wait_for_recorder:
             self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, TICK_QOS)
+        # the setpoint node announces its mode once active: a launch file or lifecycle manager
+        # configures before it activates, and a frame sent between the two goes undecided
+        self.setpoint_active = False
+        self.create_subscription(ModeState, topics.MODE, self._on_mode, STATE_QOS)
         self.sequence = 0
         self.finished = False
         self.stopped = False  # stop_frames(): the run is ending, no frame goes out any more
         self.pending_ns: int | None = None
         self.sent_at = 0.0
         self.latencies_s: list[float] = []  # frame published -> decision answering it (wall)
+        # paced, a decision can come after the next frame went out: each frame's send time is kept
+        # until its decision comes (AWAITED_FRAMES at most), so the late ones are measured too
+        self.awaiting: dict[int, float] = {}
         self.timeouts = 0
         self.started = False
         self.first_sent_at = 0.0
@@ -173,6 +183,8 @@ class FrameSource(Node):
         if not self.started:
             if self.frame_pub.get_subscription_count() < self.subscribers or not self._graph_connected():
                 return
+            if self.subscribers and not self.setpoint_active:
+                return  # the graph is there, but the setpoint node does not decide yet
             if self.wait_for_recorder and self.recorded_ns < 0:
                 return  # the recorder has not heard every publisher yet
             self.started = True
@@ -195,11 +207,17 @@ class FrameSource(Node):
 
     def _on_decision(self, msg: SetpointCommand) -> None:
         source = stamp_ns(msg.source_stamp)
-        if source == self.pending_ns and self.decided_ns != source:
+        sent_at = self.awaiting.pop(source, None)
+        if sent_at is None:
+            return  # not a frame of ours, or already answered
+        self.last_answer_at = time.monotonic()
+        self.latencies_s.append(self.last_answer_at - sent_at)
+        if source == self.pending_ns:
             self.decided_ns = source
-            self.last_answer_at = time.monotonic()
-            self.latencies_s.append(self.last_answer_at - self.sent_at)
             self._next_in_lockstep()
+
+    def _on_mode(self, _msg: ModeState) -> None:
+        self.setpoint_active = True
 
     def _on_recorded(self, msg: RecorderState) -> None:
         self.recorded_ns = max(self.recorded_ns, stamp_ns(msg.decided_stamp))
@@ -232,6 +250,9 @@ class FrameSource(Node):
         self.last_published_ns = stamp_ns(msg.header.stamp)
         self.pending_ns, self.decided_ns = self.last_published_ns, None
         self.sent_at = time.monotonic()
+        self.awaiting[self.last_published_ns] = self.sent_at
+        if len(self.awaiting) > AWAITED_FRAMES:  # never decided (a node restarting): no latency
+            del self.awaiting[next(iter(self.awaiting))]
         if self.sequence == 0:
             self.first_sent_at = self.sent_at
         self.frame_pub.publish(msg)
