@@ -50,6 +50,14 @@ inputs:
   max_age_s: 1296          # three ticks
   noncritical_bad: hold
 
+# The plant following the commands (boiler_ctrl/core/health.py, and the audit's plant side): a
+# read-back further than tolerance_moves move limits from the command the plant should hold, after
+# the fuel master's common factor is taken out of a group whose sum it sets, on `scans` scans in a
+# row, puts the controller in HOLD (it stays there until an operator requests ON or IDENTIFY again).
+plant_follow:
+  scans: 2
+  tolerance_moves: 0.05
+
 # OSQP. Each tick is one ADMM pass at eps_abs/eps_rel, then polishing (an exact solve on the
 # active set ADMM found). The polished point is certified: feasible, stationary, and with a
 # complementarity (duality) gap below optimality_tol (objective units), which bounds how far it is

@@ -105,6 +105,16 @@ class StepTestDesign:
 
 
 @dataclass(frozen=True)
+class PlantFollow:
+    """When the plant counts as not following (``core.health.PlantFollowWatch``, the audit's plant
+    side): a read-back further than ``tolerance_moves`` move limits from the command it should hold
+    (after the fuel master's common factor is taken out), on ``scans`` scans in a row."""
+
+    scans: int = 2
+    tolerance_moves: float = 0.05
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     compensation_window: int
     balance: tuple[BalanceTerm, ...]
@@ -120,6 +130,7 @@ class ControllerConfig:
     catalog_sha256: str  # the catalog this configuration was validated against
     catalog_source: str
     identification: StepTestDesign = StepTestDesign()  # the test moves of mode IDENTIFY
+    plant_follow: PlantFollow = PlantFollow()  # when the plant counts as not following the commands
 
     @property
     def sha256(self) -> str:
@@ -133,7 +144,16 @@ def load_config(catalog: Catalog, path: str | Path | None = None) -> ControllerC
     return config_from_document(document, catalog, str(path))
 
 
-TOP_KEYS = ("schema", "compensation_window", "objective", "constraints", "inputs", "solver", "identification")
+TOP_KEYS = (
+    "schema",
+    "compensation_window",
+    "objective",
+    "constraints",
+    "inputs",
+    "solver",
+    "identification",
+    "plant_follow",
+)
 MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
 MAX_WEIGHT = 1e6
 
@@ -214,6 +234,7 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         solver=_solver(read, document.get("solver")),
         inputs=_input_policy(read, document.get("inputs"), sums),
         identification=_identification(read, document.get("identification")),
+        plant_follow=_plant_follow(read, document.get("plant_follow")),
         document=document,
         source=source,
         catalog_sha256=catalog.sha256,
@@ -350,6 +371,17 @@ def _identification(read: _Reader, document: Any) -> StepTestDesign:
         number = read.number(doc.get(key, getattr(defaults, key)), f"identification.{key}", low, high, integer=integer)
         values[key] = int(number) if integer else number
     return StepTestDesign(**values)
+
+
+def _plant_follow(read: _Reader, document: Any) -> PlantFollow:
+    doc = read.mapping(document, "plant_follow", ("scans", "tolerance_moves"))
+    defaults = PlantFollow()
+    return PlantFollow(
+        scans=int(read.number(doc.get("scans", defaults.scans), "plant_follow.scans", 1, 1000, integer=True)),
+        tolerance_moves=read.positive(
+            doc.get("tolerance_moves", defaults.tolerance_moves), "plant_follow.tolerance_moves", 100.0
+        ),
+    )
 
 
 def _solver(read: _Reader, document: Any) -> SolverSettings:

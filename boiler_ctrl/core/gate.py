@@ -11,6 +11,12 @@ scan after a command, its read-back is what it holds: a fuel master that rescale
 the total demand makes read-back and command differ by design. A command for a scan the plant has
 already left is refused as late: applied there, it would land a tick late on a state it was not
 computed for.
+
+HOLD has causes (:class:`~boiler_ctrl.core.health.HoldCause`, each with its reason code): a critical
+input bad for too long (the solution's input state says so), and what the setpoint node observes
+around it (:class:`~boiler_ctrl.core.health.Health`: another participant on the command path, the
+plant not following, no frames, the recorder not recording, ...). The gate is in HOLD while any
+cause is in force and returns to the commanding mode asked for last when none is.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boiler_ctrl.core.assembly import TagQuality
+from boiler_ctrl.core.health import Health, HoldCause
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.reasons import ReasonCode, reason_text
 from boiler_ctrl.core.setup import ControllableLimits
@@ -59,6 +67,14 @@ class Readback:
     stamp_ns: int
     values: np.ndarray
 
+    @classmethod
+    def of(cls, stamp_ns: int, values: np.ndarray, quality: np.ndarray | None) -> Readback:
+        """From values and their quality (0: good in this scan; None: all good)."""
+        values = np.asarray(values, dtype=float)
+        if quality is None or len(quality) == 0:
+            return cls(stamp_ns, values)
+        return cls(stamp_ns, np.where(np.asarray(quality) == TagQuality.GOOD, values, np.nan))
+
 
 @dataclass(frozen=True)
 class GateInput:
@@ -97,32 +113,44 @@ class SetpointGate:
         self.hold_ns = hold_ticks * tick_s * NS_PER_S
         self.mode = mode
         self.heartbeat = 0
-        self.hold_code = ReasonCode.UNSPECIFIED
-        self.hold_reason = ""
         self.resume_mode = Mode.ON  # the commanding mode HOLD returns to
         self.last_command: tuple[int, np.ndarray] | None = None  # (stamp answered, values) of the last sent
+        self.input_cause: HoldCause | None = None  # a critical input bad for too long
+        self.health = Health()
+
+    @property
+    def causes(self) -> tuple[HoldCause, ...]:
+        """Every HOLD cause in force, the input's first."""
+        return (self.input_cause, *self.health.causes) if self.input_cause else self.health.causes
+
+    @property
+    def hold_code(self) -> ReasonCode:
+        causes = self.causes
+        return causes[0].code if causes else ReasonCode.UNSPECIFIED
+
+    @property
+    def hold_reason(self) -> str:
+        return "; ".join(cause.text for cause in self.causes)
 
     def request_mode(self, mode: Mode) -> tuple[bool, str]:
         """An operator's request. HOLD is entered by the controller itself, never requested."""
         if mode is Mode.HOLD:
-            return False, "HOLD cannot be requested; it is entered when inputs are bad"
+            return False, "HOLD cannot be requested; the controller enters it when something is wrong"
         if self.mode is Mode.HOLD and mode in COMMANDING:
             self.resume_mode = mode
-            return False, f"in HOLD ({self.hold_reason}); {mode.name} resumes by itself when inputs are good"
+            return False, f"in HOLD ({self.hold_reason}); {mode.name} resumes by itself once that is over"
         self.mode = mode
         return True, f"mode {mode.name}"
 
     def shed(self, code: ReasonCode, reason: str) -> None:
         """Stop commanding (the DCS keeps its base control) for ``code``: critical inputs bad."""
-        if self.mode in COMMANDING:
-            self.resume_mode = self.mode
-            self.mode = Mode.HOLD
-        self.hold_code, self.hold_reason = code, reason
+        self.input_cause = HoldCause(code, reason)
+        self._follow_causes()
 
     def resume(self) -> None:
-        if self.mode is Mode.HOLD:
-            self.mode = self.resume_mode
-        self.hold_code, self.hold_reason = ReasonCode.UNSPECIFIED, ""
+        """The input is good again (HOLD ends unless another cause is in force)."""
+        self.input_cause = None
+        self._follow_causes()
 
     def follow_input(self, state: InputState, reason: str) -> None:
         """Shed on a critical input bad for too long; resume only when the input is good again."""
@@ -131,16 +159,31 @@ class SetpointGate:
         elif state is InputState.GOOD:
             self.resume()
 
+    def follow_health(self, health: Health) -> None:
+        """What the node observes now: HOLD while any of its causes is in force."""
+        self.health = health
+        self._follow_causes()
+
+    def _follow_causes(self) -> None:
+        if self.causes and self.mode in COMMANDING:
+            self.resume_mode = self.mode
+            self.mode = Mode.HOLD
+        elif not self.causes and self.mode is Mode.HOLD:
+            self.mode = self.resume_mode
+
     def decide(self, tick: GateInput) -> Decision:
         self.follow_input(tick.input_state, tick.reason)
 
-        def refuse(code: ReasonCode, detail: str = "") -> Decision:
-            return Decision(False, None, self.mode, code, reason_text(code, detail), self.heartbeat)
+        def refuse(code: ReasonCode, detail: str = "", words: ReasonCode | None = None) -> Decision:
+            reason = reason_text(words or code, detail)
+            return Decision(False, None, self.mode, code, reason, self.heartbeat)
 
         if self.mode is Mode.OFF:
             return refuse(ReasonCode.MODE_OFF)
         if self.mode is Mode.HOLD:
-            return refuse(ReasonCode.HOLD, self.hold_reason)
+            # a bad input is re-derived from the recorded solution; the other causes are said by code
+            code = ReasonCode.HOLD if self.input_cause else self.hold_code
+            return refuse(code, self.hold_reason, words=ReasonCode.HOLD)
         if tick.answers_ns < tick.latest_frame_ns:
             return refuse(ReasonCode.LATE_OLDER_FRAME)
         readback = tick.readback

@@ -13,7 +13,8 @@ import enum
 
 class ReasonCode(enum.IntEnum):
     """1xx observe (the frame and the prediction), 2xx solve, 3xx decide, 4xx why the mode is what
-    it is; :attr:`text` says each in words."""
+    it is (410-449: HOLD for what the controller observes of its surroundings), 5xx what the DCS
+    bridge did with a command; :attr:`text` says each in words."""
 
     UNSPECIFIED = 0
 
@@ -52,6 +53,27 @@ class ReasonCode(enum.IntEnum):
     ACTIVATED = 400
     OPERATOR_REQUEST = 401
     INPUTS_GOOD = 402
+
+    FOREIGN_PUBLISHER = 410
+    DUPLICATE_NODE = 411
+    PLANT_NOT_FOLLOWING = 412
+    NO_FRAMES = 413
+    RECORDING_FAILED = 414
+    RECORDER_NOT_READY = 415
+    COMMAND_PATH_UNVERIFIED = 416
+    HOLD_CLEARED = 417
+    NO_COMMAND_KEY = 418
+
+    FORWARDED = 500
+    COMMAND_UNSIGNED = 501
+    SIGNATURE_INVALID = 502
+    COMMAND_REPLAYED = 503
+    COMMAND_OUT_OF_ORDER = 504
+    COMMAND_MALFORMED = 505
+    BRIDGE_LIMITS = 506
+    BRIDGE_LATE = 507
+    BRIDGE_NO_SCAN = 508
+    NOT_COMMANDING = 509
 
     @property
     def text(self) -> str:
@@ -93,10 +115,54 @@ _TEXT = {
     ReasonCode.ACTIVATED: "at activation",
     ReasonCode.OPERATOR_REQUEST: "requested by an operator",
     ReasonCode.INPUTS_GOOD: "inputs good again",
+    ReasonCode.FOREIGN_PUBLISHER: "another participant publishes on the command path",
+    ReasonCode.DUPLICATE_NODE: "another node has the name of one of the graph's nodes",
+    ReasonCode.PLANT_NOT_FOLLOWING: "the plant does not follow the commands",
+    ReasonCode.NO_FRAMES: "no frames",
+    ReasonCode.RECORDING_FAILED: "recording failed",
+    ReasonCode.RECORDER_NOT_READY: "the recorder is not recording yet",
+    ReasonCode.COMMAND_PATH_UNVERIFIED: "command path not verified",
+    ReasonCode.HOLD_CLEARED: "the cause of HOLD is gone",
+    ReasonCode.NO_COMMAND_KEY: "no command key: commands cannot be signed",
+    ReasonCode.FORWARDED: "forwarded to the DCS",
+    ReasonCode.COMMAND_UNSIGNED: "refused: the command is not signed",
+    ReasonCode.SIGNATURE_INVALID: "refused: the signature is not the controller's",
+    ReasonCode.COMMAND_REPLAYED: "refused: a command already forwarded (replayed)",
+    ReasonCode.COMMAND_OUT_OF_ORDER: "refused: older than a command already forwarded (out of order)",
+    ReasonCode.COMMAND_MALFORMED: "refused: names, count or values are not the controllables'",
+    ReasonCode.BRIDGE_LIMITS: "refused: outside bounds, move limits or sums at the bridge",
+    ReasonCode.BRIDGE_LATE: "not forwarded: the plant left the scan the command answers",
+    ReasonCode.BRIDGE_NO_SCAN: "refused: the bridge has not assembled the scan the command answers",
+    ReasonCode.NOT_COMMANDING: "refused: the command's mode does not command",
 }
 
 # refusals for timing: when messages came cannot be re-derived by an audit, so holding is accepted
 LATE = frozenset({ReasonCode.LATE_OLDER_FRAME, ReasonCode.LATE_PLANT_MOVED_ON})
+# HOLD for what the setpoint node observed around it (other participants, the plant's read-back,
+# frames arriving, the recorder, the bridge): facts of the network, not of the recorded ticks, so
+# an audit cannot re-derive them; holding (publishing nothing) is accepted, as for LATE
+OBSERVED_HOLDS = frozenset(
+    {
+        ReasonCode.FOREIGN_PUBLISHER,
+        ReasonCode.DUPLICATE_NODE,
+        ReasonCode.PLANT_NOT_FOLLOWING,
+        ReasonCode.NO_FRAMES,
+        ReasonCode.RECORDING_FAILED,
+        ReasonCode.RECORDER_NOT_READY,
+        ReasonCode.COMMAND_PATH_UNVERIFIED,
+        ReasonCode.NO_COMMAND_KEY,
+    }
+)
+# the bridge's refusals of a command that is not the controller's own (an intruder's, or a copy)
+NOT_OURS = frozenset(
+    {
+        ReasonCode.COMMAND_UNSIGNED,
+        ReasonCode.SIGNATURE_INVALID,
+        ReasonCode.COMMAND_REPLAYED,
+        ReasonCode.COMMAND_OUT_OF_ORDER,
+        ReasonCode.COMMAND_MALFORMED,
+    }
+)
 # a solver that gave up on a tick (a replay without a wall-clock limit may well solve it)
 SOLVER_GAVE_UP = frozenset({ReasonCode.MAX_ITER, ReasonCode.TIME_LIMIT, ReasonCode.SOLVER_ERROR})
 

@@ -100,3 +100,33 @@ def test_identify_commands_like_on_and_a_hold_returns_to_it(catalog):
 
 def test_every_reason_code_has_its_words():
     assert all(code.text for code in ReasonCode)
+
+
+def test_an_observed_cause_holds_says_why_by_code_and_clears(catalog):
+    from boiler_ctrl.core.health import Health, HoldCause
+
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    intruder = HoldCause(ReasonCode.FOREIGN_PUBLISHER, "controller/setpoint: /intruder publishes there")
+    gate.follow_health(Health((intruder,)))
+    held = gate.decide(_tick(u, 1, u))
+    assert gate.mode is Mode.HOLD and not held.publish
+    assert held.code is ReasonCode.FOREIGN_PUBLISHER and "/intruder" in held.reason
+    assert held.reason.startswith("HOLD: ")
+    assert not gate.request_mode(Mode.ON)[0]  # it ends when the cause does, not on request
+    # a bad input and an observed cause together: HOLD until both are gone, the input named first
+    shed = gate.decide(_tick(u, 2, u, input_state=InputState.SHED, reason="o2_left_pct bad for 3 reads"))
+    assert shed.code is ReasonCode.HOLD and gate.hold_code is ReasonCode.INPUT_SHED
+    assert "o2_left_pct" in gate.hold_reason and "/intruder" in gate.hold_reason
+    gate.follow_health(Health())
+    assert gate.mode is Mode.HOLD  # the input is still bad
+    assert gate.decide(_tick(u, 3, u)).publish  # good input, no cause: commanding again
+
+
+def test_an_observed_cause_in_advisory_changes_no_mode(catalog):
+    from boiler_ctrl.core.health import Health, HoldCause
+
+    gate = _gate(catalog, Mode.ADVISORY)
+    gate.follow_health(Health((HoldCause(ReasonCode.NO_FRAMES, "no frame for 10 s"),)))
+    u = _inside(catalog)
+    assert gate.mode is Mode.ADVISORY and gate.decide(_tick(u, 1, u)).code is ReasonCode.ADVISORY
