@@ -1,11 +1,12 @@
-"""The tag map: which DCS topic carries each catalog signal in, each command out, the heartbeat and
-the echo of the scan each command answers; and which historian column holds each signal.
+"""The tag map: which DCS topic carries each catalog signal in, each command out, the heartbeat, the
+echo of the scan each command answers and the whole signed command; and which historian column
+holds each signal.
 
 A YAML file renames any of them: ``{in: {signal: topic}, out: {signal: topic}, heartbeat: topic,
-answers: topic, historian: {signal: column}}``; what it does not name keeps the default
-(``dcs/in/<signal>``, ``dcs/out/<signal>``, ``dcs/out/heartbeat``, ``dcs/out/answers_scan_s``, relative
-to the graph's namespace; a name starting with ``/`` is taken as it is,
-and the column named as the signal).
+answers: topic, command: topic, historian: {signal: column}}``; what it does not name keeps the
+default (``dcs/in/<signal>``, ``dcs/out/<signal>``, ``dcs/out/heartbeat``, ``dcs/out/answers_scan_s``,
+``dcs/out/command``, relative to the graph's namespace; a name starting with ``/`` is taken as it
+is, and the column named as the signal).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.names import name_list
 
 DEFAULT_IN, DEFAULT_OUT = "dcs/in/", "dcs/out/"  # relative: under the graph's namespace
-TAG_MAP_KEYS = ("in", "out", "heartbeat", "answers", "historian")
+TAG_MAP_KEYS = ("in", "out", "heartbeat", "answers", "command", "historian")
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,11 @@ class TagMap:
     outputs: Mapping[str, str]  # controllable -> topic
     heartbeat: str  # the command counter (Float64), one per command
     answers: str  # the plant stamp (s since the epoch, Float64) of the scan each command answers
+    command: str = DEFAULT_OUT + "command"  # each command once, whole and signed (SetpointCommand)
+
+    def written(self) -> tuple[str, ...]:
+        """Every topic the bridge writes towards the DCS."""
+        return (*self.outputs.values(), self.heartbeat, self.answers, self.command)
 
 
 def _document(path: str | Path) -> dict[str, Any]:
@@ -59,6 +65,7 @@ def load_tag_map(path: str | Path, signals: Sequence[str], controllables: Sequen
         outputs={n: str(outgoing.get(n, DEFAULT_OUT + n)) for n in controllables},
         heartbeat=str(mapping.get("heartbeat", DEFAULT_OUT + "heartbeat")),
         answers=str(mapping.get("answers", DEFAULT_OUT + "answers_scan_s")),
+        command=str(mapping.get("command", DEFAULT_OUT + "command")),
     )
 
 

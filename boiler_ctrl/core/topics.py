@@ -15,6 +15,7 @@ DECISION = "controller/decision"  # every tick: what was decided and why (comman
 RUN_INFO = "controller/run_info"
 MODE = "controller/mode"
 RECORDED = "controller/recorded"  # the recorder: what is on disk, and whether it can record
+COMMAND_PATH = "controller/command_path"  # the DCS bridge: who else is on the command path, and each command's fate
 SET_MODE = "controller/set_mode"  # service
 DIAGNOSTICS = "diagnostics"
 CLOCK = "clock"  # the graph's plant clock; the ROS time source's /clock is remapped onto it
@@ -28,6 +29,7 @@ GRAPH_TOPICS = (
     RUN_INFO,
     MODE,
     RECORDED,
+    COMMAND_PATH,
     DIAGNOSTICS,
     CLOCK,
 )
@@ -62,3 +64,4 @@ SETPOINT_TYPE = f"{MSG_PACKAGE}/msg/SetpointCommand"
 RUN_INFO_TYPE = f"{MSG_PACKAGE}/msg/RunInfo"
 MODE_TYPE = f"{MSG_PACKAGE}/msg/ModeState"
 RECORDER_STATE_TYPE = f"{MSG_PACKAGE}/msg/RecorderState"
+COMMAND_PATH_TYPE = f"{MSG_PACKAGE}/msg/CommandPath"

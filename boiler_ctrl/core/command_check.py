@@ -1,0 +1,97 @@
+"""The DCS bridge's own check of every command, before a single tag goes out: the last hop checks
+again, with its own state, as a DCS checks what it takes.
+
+The same logic as the controller's, in instances of its own: the setpoint gate
+(``core.gate.SetpointGate``: finite values, bounds, move limits from the frame answered, from the
+freshest read-back the bridge assembled and from the last command it forwarded; a command for a
+scan the plant has left is late) and the QP's own sum rows and final check
+(``core.qp.QPBuilder.verify``, with the identification's widened region for a command of mode
+IDENTIFY, as the audit checks them). Its state is what the bridge itself assembled: the frames it
+published (by stamp) and the read-back.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, Readback, SetpointGate
+from boiler_ctrl.core.identification import widened
+from boiler_ctrl.core.qp import QPBuilder, TickProblem
+from boiler_ctrl.core.reasons import LATE, ReasonCode
+from boiler_ctrl.core.setup import ControllerSetup
+
+FRAMES_KEPT = 8  # frames the bridge remembers (a command answers the latest, or it is late)
+
+
+@dataclass(frozen=True)
+class Check:
+    code: ReasonCode  # FORWARDED, or why not
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.code is ReasonCode.FORWARDED
+
+
+class LastHopCheck:
+    def __init__(self, setup: ControllerSetup, hold_ticks: int) -> None:
+        catalog, config = setup.catalog, setup.config
+        self.setup = setup
+        self.gate = SetpointGate(setup.limits, catalog.tick_s, Mode.ON, hold_ticks)
+        self.builder = QPBuilder(catalog, config, setup.gain, setup.validity)
+        reach = config.identification.reach_moves * config.move_limits
+        region = widened(setup.validity, catalog, reach) if setup.validity is not None else None
+        self.identify_builder = QPBuilder(catalog, config, setup.gain, region)
+        self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.latest_frame_ns = -1
+        self.readback: Readback | None = None
+
+    def frame(self, stamp_ns: int, values: np.ndarray) -> None:
+        """A frame the bridge published (catalog order)."""
+        self.frames[stamp_ns] = np.array(values, dtype=float)
+        self.latest_frame_ns = max(self.latest_frame_ns, stamp_ns)
+        while len(self.frames) > FRAMES_KEPT:
+            self.frames.popitem(last=False)
+
+    def read_back(self, readback: Readback) -> None:
+        if self.readback is None or readback.stamp_ns >= self.readback.stamp_ns:
+            self.readback = readback
+
+    def check(self, names: tuple[str, ...], values: np.ndarray, answers_ns: int, mode: int) -> Check:
+        """Whether the command may go out; when it may, the gate takes it as the last one sent."""
+        catalog = self.setup.catalog
+        values = np.asarray(values, dtype=float)
+        if names != catalog.controllables or values.shape != (len(catalog.controllables),):
+            return Check(ReasonCode.COMMAND_MALFORMED, f"{len(names)} names, {values.size} values")
+        if mode not in {int(m) for m in COMMANDING}:
+            return Check(ReasonCode.NOT_COMMANDING, f"mode {mode}")
+        frame = self.frames.get(answers_ns)
+        if frame is None:
+            if answers_ns < self.latest_frame_ns:
+                return Check(ReasonCode.BRIDGE_LATE, "it answers a scan older than the latest frame")
+            return Check(ReasonCode.BRIDGE_NO_SCAN, "no frame of that scan was published")
+        builder = self.identify_builder if mode == Mode.IDENTIFY else self.builder
+        problem = TickProblem.limits_only(self.setup, frame)
+        why = builder.verify(values, problem, builder.bounds(problem))
+        if why:
+            return Check(ReasonCode.BRIDGE_LIMITS, why)
+        decision = self.gate.decide(
+            GateInput(
+                answers_ns,
+                values,
+                True,
+                ReasonCode.COMMANDED,
+                "",
+                self.latest_frame_ns,
+                frame[self.setup.u_cols],
+                self.readback,
+            )
+        )
+        if decision.publish:
+            return Check(ReasonCode.FORWARDED)
+        if decision.code in LATE:
+            return Check(ReasonCode.BRIDGE_LATE, decision.reason)
+        return Check(ReasonCode.BRIDGE_LIMITS, decision.reason)

@@ -1,0 +1,112 @@
+"""Who else is on the graph's topics: the command path's writers, checked against the ones the graph
+has, and nodes that take the names of the graph's own.
+
+DDS Security is not available in the pinned Jazzy wheels, so anyone on the domain can publish on
+any topic. The graph knows its own participants: each topic of the command path has exactly one
+writer, a node of the graph in the graph's namespace (``controller/setpoint``: the setpoint node;
+every ``dcs/out/*`` topic, the frames, the read-back and the bridge's report: the DCS bridge).
+Any other writer is foreign; a second writer with the expected node's name, or a second node
+with the name of one of the graph's nodes, is an impostor. The DCS side's own writers are on
+``dcs/in/*`` (and /clock), which the graph reads and does not watch.
+
+Pure logic over what the ROS graph API reports (``get_publishers_info_by_topic``,
+``get_node_names_and_namespaces``); the nodes ask, this module judges.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+from boiler_ctrl.core.health import HoldCause
+from boiler_ctrl.core.reasons import ReasonCode
+
+# the nodes of a controller's graph (a second one with any of these names in the namespace is not ours)
+GRAPH_NODES = ("predictor", "optimizer", "setpoint", "recorder", "dcs_bridge", "plant_sim", "sensor_replay")
+
+
+def full_name(namespace: str, name: str) -> str:
+    """``/unit2/setpoint`` (``/setpoint`` in the root namespace)."""
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+@dataclass(frozen=True)
+class Finding:
+    """Another participant where only the graph's own may be."""
+
+    code: ReasonCode  # FOREIGN_PUBLISHER or DUPLICATE_NODE
+    topic: str  # the topic (full name), or '' for a node name taken twice
+    participant: str  # the other one's full node name
+
+    @property
+    def text(self) -> str:
+        if self.code is ReasonCode.DUPLICATE_NODE and not self.topic:
+            return f"a second node named {self.participant}"
+        if self.code is ReasonCode.DUPLICATE_NODE:
+            return f"{self.topic}: a second publisher named {self.participant}"
+        return f"{self.topic}: {self.participant} publishes there"
+
+
+def foreign_writers(topic: str, writers: Iterable[str], expected: str) -> list[Finding]:
+    """``writers`` (full node names, one per publisher) of ``topic``, where only one publisher of
+    ``expected`` may be."""
+    found, own = [], 0
+    for writer in writers:
+        if writer != expected:
+            found.append(Finding(ReasonCode.FOREIGN_PUBLISHER, topic, writer))
+        else:
+            own += 1
+    if own > 1:
+        found.append(Finding(ReasonCode.DUPLICATE_NODE, topic, expected))
+    return found
+
+
+def duplicate_nodes(nodes: Iterable[tuple[str, str]], namespace: str, names: Collection[str]) -> list[Finding]:
+    """Nodes (``(name, namespace)`` as the graph API lists them, one entry per node) that take one
+    of the graph's ``names`` in ``namespace`` more than once."""
+    counts = Counter(full_name(ns, name) for name, ns in nodes)
+    ours = {full_name(namespace, n) for n in names}
+    return [Finding(ReasonCode.DUPLICATE_NODE, "", node) for node in sorted(ours) if counts[node] > 1]
+
+
+def occupied(nodes: Iterable[tuple[str, str]], namespace: str, names: Collection[str] = GRAPH_NODES) -> list[str]:
+    """The graph's node names already taken in ``namespace`` (another controller runs there)."""
+    ours = {full_name(namespace, n) for n in names}
+    return sorted({full_name(ns, name) for name, ns in nodes} & ours)
+
+
+def cause_of(findings: Sequence[Finding]) -> HoldCause | None:
+    """One HOLD cause naming every finding (its code: the first's), or None."""
+    if not findings:
+        return None
+    unique = list(dict.fromkeys(findings))
+    return HoldCause(unique[0].code, "; ".join(f.text for f in unique))
+
+
+def elsewhere(topic_names: Iterable[str], wanted: Sequence[str]) -> list[str]:
+    """Where else topics of the ``wanted`` names are published: the prefixes under which at least
+    half of them appear with the same last two name parts (``/unit_2`` for ``/unit2/dcs/in/*``),
+    most first. What a namespace or tag-map typo looks like from the graph's side."""
+    tails = {"/" + "/".join(w.rsplit("/", 2)[-2:]): w for w in wanted}
+    prefixes: Counter[str] = Counter()
+    for name in topic_names:
+        for tail, want in tails.items():
+            if name != want and name.endswith(tail):
+                prefixes[name[: -len(tail)] or "/"] += 1
+    return [prefix for prefix, count in prefixes.most_common() if 2 * count >= len(wanted)]
+
+
+@dataclass(frozen=True)
+class WatchedTopic:
+    topic: str  # full name
+    writer: str  # the full node name that is its only writer
+
+
+def watched_topics(writers: Mapping[str, Sequence[str]]) -> tuple[WatchedTopic, ...]:
+    """``{writer full name: [topic full names]}`` as watched topics, each once."""
+    seen: dict[str, str] = {}
+    for writer, topics in writers.items():
+        for topic in topics:
+            seen.setdefault(topic, writer)
+    return tuple(WatchedTopic(t, w) for t, w in seen.items())

@@ -1,0 +1,32 @@
+from __future__ import annotations
+
+from boiler_ctrl.core.participants import cause_of, duplicate_nodes, elsewhere, foreign_writers, occupied
+from boiler_ctrl.core.reasons import ReasonCode
+
+
+def test_a_writer_other_than_the_graph_s_own_is_foreign_and_named():
+    assert foreign_writers("/u/dcs/out/x", ["/u/dcs_bridge"], "/u/dcs_bridge") == []
+    found = foreign_writers("/u/dcs/out/x", ["/u/dcs_bridge", "/u/intruder"], "/u/dcs_bridge")
+    assert [(f.code, f.participant) for f in found] == [(ReasonCode.FOREIGN_PUBLISHER, "/u/intruder")]
+    cause = cause_of(found)
+    assert cause is not None and cause.code is ReasonCode.FOREIGN_PUBLISHER
+    assert "/u/dcs/out/x" in cause.text and "/u/intruder" in cause.text
+
+
+def test_a_second_writer_or_node_with_a_graph_node_s_name_is_an_impostor():
+    found = foreign_writers("/u/controller/setpoint", ["/u/setpoint", "/u/setpoint"], "/u/setpoint")
+    assert [f.code for f in found] == [ReasonCode.DUPLICATE_NODE]
+    nodes = [("setpoint", "/u"), ("setpoint", "/u"), ("predictor", "/u"), ("setpoint", "/v"), ("dcs_sim", "/u")]
+    dup = duplicate_nodes(nodes, "/u", ("setpoint", "predictor"))
+    assert [(f.code, f.participant) for f in dup] == [(ReasonCode.DUPLICATE_NODE, "/u/setpoint")]
+    assert "a second node named /u/setpoint" in dup[0].text
+
+
+def test_an_occupied_namespace_and_where_the_tags_went():
+    nodes = [("setpoint", "/unit2"), ("dcs_bridge", "/unit2"), ("dcs_sim", "/unit2"), ("setpoint", "/")]
+    assert occupied(nodes, "/unit2") == ["/unit2/dcs_bridge", "/unit2/setpoint"]
+    assert occupied(nodes, "/unit3") == []
+    assert occupied([("setpoint", "/")], "/") == ["/setpoint"]
+    wanted = [f"/unit2/dcs/in/s{i}" for i in range(4)]
+    published = [f"/unit_2/dcs/in/s{i}" for i in range(4)] + ["/unit_2/clock", "/other/dcs/in/s0"]
+    assert elsewhere(published, wanted) == ["/unit_2/dcs"]
