@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/RunInfo.msg"
   "msg/ModeState.msg"
   "msg/RecorderState.msg"
+  "msg/CommandPath.msg"
   "srv/SetMode.srv"
   DEPENDENCIES builtin_interfaces std_msgs
 )

@@ -122,8 +122,12 @@ def save_state(document: dict[str, Any], path: Path) -> None:
     """Write atomically (a crash mid-write leaves the previous state)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(document, separators=(",", ":")) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(document, separators=(",", ":")) + "\n", encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a full disk: nothing half-written left behind
+        raise
 
 
 def load_state(path: Path) -> dict[str, Any]:

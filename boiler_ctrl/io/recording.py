@@ -5,17 +5,25 @@ attachments when the recording opens, so a recording alone can be audited even i
 killed. :meth:`Recorder.flush` closes the chunk in progress; called once per tick, an abrupt kill
 loses at most the tick in flight. ``metadata.yaml`` is written on close. With a signing key, every
 flush also writes a signed link of the hash chain over the messages (``io.signing``).
+
+A write that fails (the disk full) raises :class:`RecordingWriteError` and leaves the file as a
+crash would: it is cut back to the end of the last flush, nothing half-written in it; the messages
+since that flush stay at hand (:attr:`Recorder.unflushed`) for the next file. A file is
+made under a hidden name and takes its own only once its header and attachments are on disk, so
+a recording never holds an empty or headless file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shutil
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import Any
 
 import yaml
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
@@ -31,6 +39,58 @@ ATTACHMENT_MODEL = "model.json"
 ATTACHMENT_CONFIG = "config.json"
 
 
+class RecordingWriteError(RecordingError):
+    """Writing failed (the disk full, a size limit): ``recording failed: <what> in <folder>``."""
+
+
+def _write_error(err: OSError, run_dir: Path) -> RecordingWriteError:
+    what = (err.strerror or str(err)).lower()
+    return RecordingWriteError(f"recording failed: {what} in {run_dir}")
+
+
+class _RecordingFile:
+    """A recording's file: bytes reach the disk only at :meth:`flush`, in whole; a flush that fails
+    is taken back to the end of the last one that worked (truncating frees what it took)."""
+
+    def __init__(self, path: Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self.pending = bytearray()
+        self.durable = 0  # bytes on disk, up to the end of the last flush
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        self.pending += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.durable + len(self.pending)
+
+    def flush(self) -> None:
+        data, written = bytes(self.pending), 0
+        try:
+            while written < len(data):
+                written += os.write(self.fd, data[written:])
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self.fd, self.durable)
+            raise
+        self.durable += written
+        self.pending.clear()
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            self.abandon()
+
+    def abandon(self) -> None:
+        """Close without writing what is pending (after a failed flush)."""
+        self.pending.clear()
+        fd, self.fd = self.fd, -1
+        if fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
 class Recorder:
     """Context manager; ``close`` is idempotent. Raises RecordingError when the folder is unusable."""
 
@@ -42,40 +102,59 @@ class Recorder:
         *,
         append: bool = False,
         signing_key: Ed25519PrivateKey | None = None,
+        previous: list[FileSummary] | None = None,
     ) -> None:
-        """``append``: a recorder restarted after a crash continues the run in the next file
-        (``NAME_1.mcap``, ...); without it an existing non-empty folder is refused.
-        ``signing_key``: sign the chain of messages at every flush."""
+        """``append``: a recorder restarted after a crash, or after a write error, continues the run
+        in the next file (``NAME_1.mcap``, ...); without it an existing non-empty folder is refused.
+        ``signing_key``: sign the chain of messages at every flush. ``previous``: what the files
+        already in the folder hold, when the caller knows (else they are read). Raises
+        RecordingWriteError when the file cannot be written (no file is left behind)."""
         self.run_dir = Path(run_dir)
         existing = recording_files(self.run_dir) if self.run_dir.is_dir() else []
         if existing and not append:
             raise RecordingError(f"{self.run_dir}: exists and is not empty; recordings are never overwritten")
         if append and (self.run_dir / "metadata.yaml").exists():
             raise RecordingError(f"{self.run_dir}: the recording was closed; start a new one")
-        # what the files before this one hold (a crash cut them): metadata.yaml counts the whole run
-        self._previous = [_summary(p) for p in existing]
         name = self.run_dir.name if not existing else f"{self.run_dir.name}_{len(existing)}"
+        self.path = self.run_dir / f"{name}.mcap"
+        hidden = self.run_dir / f".{name}.mcap.partial"
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
-            self.path = self.run_dir / f"{name}.mcap"
-            self._stream: IO[bytes] | None = self.path.open("xb")
+            hidden.unlink(missing_ok=True)  # a start that failed before this one
+            self._stream: _RecordingFile | None = _RecordingFile(hidden)
         except OSError as err:
-            raise RecordingError(f"{self.run_dir}: cannot record here: {err.strerror or err}") from err
-        # the data-section CRC covers every byte up to the data end, index records included
-        self._writer = Writer(
-            self._stream, chunk_size=64 * 1024, compression=CompressionType.NONE, enable_data_crcs=True
-        )
-        self._writer.start(profile="ros2", library="boiler_ctrl")
+            raise _write_error(err, self.run_dir) from err
+        try:
+            # the data-section CRC covers every byte up to the data end, index records included
+            self._writer = Writer(
+                self._stream,  # type: ignore[arg-type]
+                chunk_size=64 * 1024,
+                compression=CompressionType.NONE,
+                enable_data_crcs=True,
+            )
+            self._writer.start(profile="ros2", library="boiler_ctrl")
+            for attachment, data in (attachments or {}).items():
+                self._writer.add_attachment(log_time_ns, log_time_ns, attachment, "application/json", data)
+            self._writer.flush()
+            os.link(hidden, self.path)  # its own name only now, and never over another file
+            hidden.unlink()
+        except OSError as err:
+            self._stream.abandon()
+            self._stream = None
+            hidden.unlink(missing_ok=True)
+            raise _write_error(err, self.run_dir) from err
+        # what the files before this one hold (a crash cut them): metadata.yaml counts the whole run
+        self._previous = list(previous) if previous is not None else [_summary(p) for p in existing]
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
         self._counts: Counter[str] = Counter()
+        self._durable = FileSummary(self.path.name, Counter(), {}, 0, 0)  # what is on disk
+        self._closed = False
+        self._unflushed: list[tuple[str, str, int, bytes]] = []
         self._sequence = 0
         self._start_ns: int | None = None
         self._end_ns = 0
-        for name, data in (attachments or {}).items():
-            self._writer.add_attachment(log_time_ns, log_time_ns, name, "application/json", data)
         self._signer = None if signing_key is None else ChainSigner(signing_key, attachments or {})
-        self._writer.flush()
 
     def _channel(self, topic: str, msgtype: str) -> int:
         if topic in self._channels:
@@ -101,39 +180,76 @@ class Recorder:
         self._counts[topic] += 1
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
+        self._unflushed.append((topic, msgtype, log_time_ns, bytes(data)))
+
+    @property
+    def unflushed(self) -> list[tuple[str, str, int, bytes]]:
+        """``(topic, type, log time, data)`` written since the last flush that reached the disk:
+        after a failed one, what the next file must begin with (the tick in flight)."""
+        return list(self._unflushed)
 
     def flush(self) -> None:
-        """Write the chunk in progress to disk (once per tick), then its signature if signing."""
+        """Write the chunk in progress to disk (once per tick), then its signature if signing.
+        Raises RecordingWriteError when the disk refuses: the file is cut back to the last flush
+        and takes nothing more (the recording goes on in a new Recorder, the next file)."""
         if self._stream is None:
             return
-        self._writer.flush()
-        record = self._signer.record() if self._signer is not None else None
-        if record is not None:
-            self._writer.add_metadata(SIGNATURE_RECORD, record)  # after the chunk it signs
+        try:
             self._writer.flush()
+            self._durable = self._summary_now()
+            self._unflushed.clear()
+            record = self._signer.record() if self._signer is not None else None
+            if record is not None:
+                self._writer.add_metadata(SIGNATURE_RECORD, record)  # after the chunk it signs
+                self._writer.flush()
+        except OSError as err:
+            self._stream.abandon()
+            self._stream = None
+            raise _write_error(err, self.run_dir) from err
+
+    @property
+    def broken(self) -> bool:
+        """A write failed: nothing more goes into this file."""
+        return self._stream is None and not self._closed
 
     @property
     def message_count(self) -> int:
         return sum(self._counts.values())
 
+    def files(self) -> list[FileSummary]:
+        """What the run's files hold on disk, this one up to its last flush (for the next file)."""
+        return [*self._previous, self._durable]
+
     def close(self) -> None:
+        """Finish the file and write ``metadata.yaml``. Raises RecordingWriteError when the disk
+        refuses (the file then ends at its last flush; no metadata.yaml)."""
         if self._stream is None:
             return
         self.flush()
-        self._writer.finish()
-        self._stream.close()
-        self._stream = None
-        self._write_metadata()
+        stream = self._stream
+        assert stream is not None
+        try:
+            self._writer.finish()
+            stream.close()
+            self._stream, self._closed = None, True
+            self._durable = self._summary_now()
+            self._write_metadata()
+        except OSError as err:
+            stream.abandon()
+            self._stream = None
+            raise _write_error(err, self.run_dir) from err
 
-    def _write_metadata(self) -> None:
-        own = _FileSummary(
+    def _summary_now(self) -> FileSummary:
+        return FileSummary(
             self.path.name,
-            self._counts,
+            Counter(self._counts),
             {topic: msgtype for topic, (_, msgtype) in self._channels.items()},
             self._start_ns or 0,
             self._end_ns,
         )
-        files = [*self._previous, own]
+
+    def _write_metadata(self) -> None:
+        files = self.files()
         counts = sum((f.counts for f in files), Counter[str]())
         types = {topic: msgtype for f in files for topic, msgtype in f.types.items()}
         start = min((f.start_ns for f in files if f.counts), default=0)
@@ -187,7 +303,7 @@ class Recorder:
 
 
 @dataclass(frozen=True)
-class _FileSummary:
+class FileSummary:
     name: str
     counts: Counter[str]  # messages per topic
     types: dict[str, str]  # topic -> message type
@@ -195,10 +311,10 @@ class _FileSummary:
     end_ns: int
 
 
-def _summary(path: Path) -> _FileSummary:
+def _summary(path: Path) -> FileSummary:
     messages = scan_mcap(path).messages
     times = [m.log_time_ns for m in messages]
-    return _FileSummary(
+    return FileSummary(
         path.name,
         Counter(m.topic for m in messages),
         {m.topic: m.schema for m in messages},

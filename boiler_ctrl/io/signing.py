@@ -148,10 +148,10 @@ def _load(path: str | Path, *, private: bool) -> Ed25519PrivateKey | Ed25519Publ
     return key
 
 
-def generate_keys(out: Path) -> tuple[Path, Path]:
-    """A new key pair: ``out/recording_key.pem`` (private, mode 600) and ``out/recording_key.pub.pem``."""
+def generate_keys(out: Path, name: str = "recording_key") -> tuple[Path, Path]:
+    """A new key pair: ``out/NAME.pem`` (private, mode 600) and ``out/NAME.pub.pem``."""
     out.mkdir(parents=True, exist_ok=True)
-    private_path, public_path = out / "recording_key.pem", out / "recording_key.pub.pem"
+    private_path, public_path = out / f"{name}.pem", out / f"{name}.pub.pem"
     if private_path.exists() or public_path.exists():
         raise RecordingError(f"{out}: a key pair exists already; keys are never overwritten")
     key = Ed25519PrivateKey.generate()

@@ -48,6 +48,7 @@ class PredictorNode(Node):
         params = declare_parameters(self, "predictor")
         self.source = params["source"]
         self.state_file, self.state_every = params["state_file"], params["state_every_ticks"]
+        self.state_unsaved = False  # the last save failed (said once)
         self.setup = setup or setup_of_params(self, params)
         self.instance = f"predictor pid {os.getpid()} started {time.time_ns()}"
         self.observer = Observer(self.setup, self._restore_compensator())
@@ -122,7 +123,16 @@ class PredictorNode(Node):
         if self.state_file and self.ticks % self.state_every == 0:
             # a restart loses at most state_every_ticks - 1 of the S errors averaged
             compensator = self.observer.compensator
-            save_state(compensator.state(self.setup.model_sha256, observation.stamp_ns), Path(self.state_file))
+            try:
+                save_state(compensator.state(self.setup.model_sha256, observation.stamp_ns), Path(self.state_file))
+            except OSError as err:  # a full disk must not stop the prediction; a restart would lose it
+                if not self.state_unsaved:
+                    self.get_logger().warning(
+                        f"compensator state not saved to {self.state_file}: {err.strerror or err}"
+                    )
+                self.state_unsaved = True
+            else:
+                self.state_unsaved = False
 
 
 def main(args: list[str] | None = None) -> int:

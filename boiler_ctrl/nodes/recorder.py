@@ -6,6 +6,14 @@ stored as their CDR bytes under their full names (a recording says which unit it
 chunk in progress is written at the end of each tick (each decision), and with a signing key
 every flush also signs the chain of messages (``io.signing``).
 
+A recorder that cannot write (the disk full) does not stop: it says so on /controller/recorded
+(``recording`` false, with the reason: the setpoint node holds, so nothing is commanded that is not
+recorded), on the console and on /diagnostics, and tries again at the end of every tick; when
+writing works again the recording goes on in the next file (``NAME_1.mcap``, ...) from the next
+tick's frame, after a gap the audit sees, and says so: the next file begins with the tick that was
+in flight when writing failed (its command is never lost) and the mode announced meanwhile. A restarted recorder (``record_append``) that finds the disk full
+starts in that state rather than refusing; never is an empty file left.
+
 Lifecycle: ``configure`` opens the recording and subscribes; ``activate``/``deactivate`` start and
 stop writing; ``cleanup`` closes the recording (``metadata.yaml``) and unsubscribes.
 """
@@ -16,18 +24,39 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RecorderState, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import (
+    CommandPath,
+    ModeState,
+    PlantFrame,
+    Prediction,
+    RecorderState,
+    RunInfo,
+    SetpointCommand,
+    Solution,
+)
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.serialization import deserialize_message
 
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.errors import BoilerCtrlError, RecordingError
+from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
-from boiler_ctrl.io.recording import Recorder, run_attachments
+from boiler_ctrl.io.recording import FileSummary, Recorder, RecordingWriteError, run_attachments
 from boiler_ctrl.io.signing import load_private_key
-from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare_parameters, now_ns, run, setup_of_params
+from boiler_ctrl.nodes.common import (
+    ERROR,
+    STATE_QOS,
+    TICK_QOS,
+    WARN,
+    declare_parameters,
+    diagnostics,
+    now_ns,
+    run,
+    setup_of_params,
+)
 from boiler_ctrl.nodes.convert import stamp_ns, time_msg
 
 # Every topic of the graph, recorded as received.
@@ -40,6 +69,7 @@ RECORDED = (
     (topics.DECISION, SetpointCommand, topics.SETPOINT_TYPE),
     (topics.RUN_INFO, RunInfo, topics.RUN_INFO_TYPE),
     (topics.MODE, ModeState, topics.MODE_TYPE),
+    (topics.COMMAND_PATH, CommandPath, topics.COMMAND_PATH_TYPE),
     (topics.DIAGNOSTICS, DiagnosticArray, "diagnostic_msgs/msg/DiagnosticArray"),
 )
 STATE_TOPICS = (topics.RUN_INFO, topics.MODE)  # transient local: a late joiner gets the last one
@@ -60,6 +90,14 @@ class RecorderNode(LifecycleNode):
         self.latest_decided_ns = -1  # the newest frame whose decision is recorded
         self.published_decisions = 0  # decisions recorded that carry a command
         self.before_clock: list[tuple[str, str, bytes]] = []  # (topic, type, data) until the plant's clock starts
+        # a write failed: the reason, what the files hold, the tick in flight then (kept for the next
+        # file, so no command goes unrecorded), and what was not recorded since
+        self.failure: str = ""
+        self.files: list[FileSummary] | None = None
+        self.unflushed: list[tuple[str, str, int, bytes]] = []
+        self.state_in_outage: dict[str, tuple[str, bytes]] = {}  # the latest mode and run info meanwhile
+        self.lost = 0
+        self.lost_since_ns = 0
         if self.params["autostart"]:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise BoilerCtrlError("recorder: configure failed (see the log above)")
@@ -70,15 +108,27 @@ class RecorderNode(LifecycleNode):
         params = self.params
         try:
             setup = self.given_setup or setup_of_params(self, params)
-            key = load_private_key(params["sign_key"]) if params["sign_key"] else None
-            attachments = run_attachments(setup.model_text, setup.config.document, dict(setup.catalog.document))
+            self.signing_key = load_private_key(params["sign_key"]) if params["sign_key"] else None
+            self.attachments = run_attachments(setup.model_text, setup.config.document, dict(setup.catalog.document))
+            self.run_dir = Path(params["record_dir"])
             self.recorder = Recorder(
-                Path(params["record_dir"]), attachments, now_ns(self), append=params["record_append"], signing_key=key
+                self.run_dir,
+                self.attachments,
+                now_ns(self),
+                append=params["record_append"],
+                signing_key=self.signing_key,
             )
+        except RecordingWriteError as err:
+            if not params["record_append"]:  # a new recording that cannot start: nothing ran yet
+                self.get_logger().error(f"configure failed: {err}")
+                return TransitionCallbackReturn.FAILURE
+            self._failed(str(err), 0)  # a restart on a full disk: hold the graph and keep trying
         except (BoilerCtrlError, OSError) as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
-        self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, TICK_QOS)
+        # transient local: a setpoint node that joins later still learns whether the recording runs
+        self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, STATE_QOS)
+        self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:
             qos = STATE_QOS if topic in STATE_TOPICS else TICK_QOS
@@ -103,7 +153,7 @@ class RecorderNode(LifecycleNode):
     def _on_connect_poll(self) -> None:
         """Ready once every tick topic's publisher is matched: a lockstep source sends its first
         frame only then, so no message of the first ticks goes unrecorded."""
-        if self.recorder is not None and all(sub.get_publisher_count() >= 1 for sub in self.tick_subs):
+        if all(sub.get_publisher_count() >= 1 for sub in self.tick_subs):
             self.destroy_timer(self.connect_timer)
             self._announce(now_ns(self))
 
@@ -125,25 +175,31 @@ class RecorderNode(LifecycleNode):
 
     def _close(self) -> None:
         if self.recorder is not None:
-            self._write_before_clock(0)  # the clock never started: kept at 0 rather than lost
-            self.recorder.close()
+            try:
+                self._write_before_clock(0)  # the clock never started: kept at 0 rather than lost
+                self.recorder.close()
+            except RecordingWriteError as err:
+                self.get_logger().error(f"{err}: the recording ends at its last complete tick, without metadata.yaml")
             self.recorder = None
 
     def settled(self) -> bool:
         """True when the latest frame recorded has its decision recorded, every published
         decision its command, and every solution its prediction: what a clean stop waits for
         before the recording closes."""
-        return self.recorder is None or (
-            self.latest_decided_ns >= self.latest_frame_ns
-            and self.recorded[topics.SETPOINT] >= self.published_decisions
-            and self.recorded[topics.PREDICTION] >= self.recorded[topics.SOLUTION]
+        return (
+            self.recorder is None
+            or bool(self.failure)
+            or (
+                self.latest_decided_ns >= self.latest_frame_ns
+                and self.recorded[topics.SETPOINT] >= self.published_decisions
+                and self.recorded[topics.PREDICTION] >= self.recorded[topics.SOLUTION]
+            )
         )
 
     # --- recording ---------------------------------------------------------------------------
     def _record(self, relative: str, topic: str, type_name: str, data: bytes) -> None:
-        if self.recorder is None:
+        if self.recorder is None and not self.failure:
             return
-        self.recorded[relative] += 1
         end_of_tick = relative == topics.DECISION
         if relative == topics.PLANT_FRAME:
             frame = deserialize_message(data, PlantFrame)
@@ -153,28 +209,89 @@ class RecorderNode(LifecycleNode):
             self.latest_decided_ns = max(self.latest_decided_ns, stamp_ns(decision.source_stamp))
             self.published_decisions += len(decision.values) > 0
         now = now_ns(self)
+        self.recorded[relative] += 1  # (handled: written, or lost while writing fails)
+        if self.failure:
+            if relative in STATE_TOPICS:
+                self.state_in_outage[topic] = (type_name, data)
+            # a tick begins with its frame: the recording goes on from a whole tick
+            if not (relative == topics.PLANT_FRAME and self._reopen(now)):
+                self.lost += 1
+                if end_of_tick:
+                    self._announce(now)  # not recorded, and said so: the source goes on, the setpoint holds
+                return
+        assert self.recorder is not None
         if now == 0:  # sim time before the first /clock: logged at the plant's first time instead
             self.before_clock.append((topic, type_name, data))
             return
-        self._write_before_clock(now)
-        self.recorder.write(topic, type_name, now, data)
+        try:
+            self._write_before_clock(now)
+            self.recorder.write(topic, type_name, now, data)
+            if end_of_tick:
+                self.recorder.flush()  # a crash loses at most the tick in flight
+        except RecordingWriteError as err:
+            self.files, self.unflushed = self.recorder.files(), self.recorder.unflushed
+            self.recorder = None
+            self._failed(str(err), now)
         if end_of_tick:
-            self.recorder.flush()  # a crash loses at most the tick in flight
             self._announce(now)
 
+    def _failed(self, reason: str, now: int) -> None:
+        """Writing failed: hold the graph (``recording`` false), say so once, try again each tick."""
+        self.failure, self.lost, self.lost_since_ns = reason, 0, now
+        self.get_logger().error(f"{reason}; the controller holds (no command unrecorded); trying again every tick")
+        if hasattr(self, "diag_pub"):
+            self.diag_pub.publish(diagnostics(self, ERROR, reason, now, reason_code=int(ReasonCode.RECORDING_FAILED)))
+
+    def _reopen(self, now: int) -> bool:
+        """Try to go on in the next file; True when writing works again."""
+        try:
+            self.recorder = Recorder(
+                self.run_dir,
+                self.attachments,
+                now,
+                append=True,
+                signing_key=self.signing_key,
+                previous=self.files,
+            )
+        except RecordingWriteError:
+            return False
+        try:
+            for topic, type_name, log_time_ns, data in self.unflushed:  # the tick in flight at the failure
+                self.recorder.write(topic, type_name, log_time_ns, data)
+            for topic, (type_name, data) in self.state_in_outage.items():  # what a late joiner gets: the mode in force
+                self.recorder.write(topic, type_name, now, data)
+        except RecordingError:
+            return False
+        kept, self.unflushed, self.state_in_outage = len(self.unflushed), [], {}
+        text = (
+            f"recording resumed in {self.recorder.path.name} after a write failure ({self.failure}): "
+            f"{self.lost} messages not recorded since {iso_from_ns(self.lost_since_ns)}; the {kept} of the tick in "
+            "flight then recorded here"
+        )
+        self.failure, self.files = "", None
+        self.get_logger().warning(text)
+        self.diag_pub.publish(diagnostics(self, WARN, text, now, not_recorded=self.lost))  # recorded: the gap says why
+        return True
+
     def _announce(self, now: int) -> None:
-        """What is on disk now (the newest decided frame): a lockstep source waits for it."""
-        assert self.recorder is not None
-        msg = RecorderState(messages=self.recorder.message_count, recording=True)
+        """What is on disk now (the newest decided frame): a lockstep source waits for it. While
+        writing fails, the decided frame with ``recording`` false: passed, not recorded."""
+        recording = self.recorder is not None and not self.failure
+        msg = RecorderState(
+            messages=self.recorder.message_count if self.recorder is not None else 0,
+            recording=recording,
+            reason_code=int(ReasonCode.UNSPECIFIED if recording else ReasonCode.RECORDING_FAILED),
+            reason="" if recording else self.failure,
+        )
         msg.header.stamp = time_msg(now)
         msg.decided_stamp = time_msg(max(self.latest_decided_ns, 0))
         self.state_pub.publish(msg)
 
     def _write_before_clock(self, log_time_ns: int) -> None:
         if self.recorder is not None:
-            for topic, type_name, data in self.before_clock:
+            waiting, self.before_clock = self.before_clock, []
+            for topic, type_name, data in waiting:
                 self.recorder.write(topic, type_name, log_time_ns, data)
-        self.before_clock = []
 
 
 def main(args: list[str] | None = None) -> int:

@@ -10,7 +10,16 @@ import time
 from typing import Any
 
 import rclpy
-from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RecorderState, RunInfo, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import (
+    CommandPath,
+    ModeState,
+    PlantFrame,
+    Prediction,
+    RecorderState,
+    RunInfo,
+    SetpointCommand,
+    Solution,
+)
 from boiler_ctrl_msgs.srv import SetMode
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -42,7 +51,13 @@ def sample_messages() -> dict[str, Any]:
         accepted=True,
     )
     command = SetpointCommand(
-        names=["u1", "u2"], values=[10.0, 20.0], mode=SetpointCommand.MODE_ON, reason="optimum", heartbeat=3
+        names=["u1", "u2"],
+        values=[10.0, 20.0],
+        mode=SetpointCommand.MODE_ON,
+        reason="optimum",
+        heartbeat=3,
+        sequence=1_767_225_600_000_000_001,
+        signature=bytes(range(64)),
     )
     info = RunInfo(
         model_sha256="cd" * 32,
@@ -54,6 +69,17 @@ def sample_messages() -> dict[str, Any]:
     )
     mode = ModeState(mode=SetpointCommand.MODE_HOLD, name="HOLD", reason="o2_left_pct bad for 3 reads")
     recorded = RecorderState(messages=42, recording=False, reason_code=7, reason="no space left on device")
+    path = CommandPath(
+        clean=False,
+        reason_code=410,
+        reason="dcs/out/u1: /intruder publishes there",
+        command_heartbeat=3,
+        command_code=501,
+        command_reason="not signed",
+        forwarded=2,
+        refused=1,
+        late=0,
+    )
     return {
         "selfcheck/frame": frame,
         "selfcheck/prediction": prediction,
@@ -62,6 +88,7 @@ def sample_messages() -> dict[str, Any]:
         "selfcheck/info": info,
         "selfcheck/mode": mode,
         "selfcheck/recorded": recorded,
+        "selfcheck/command_path": path,
     }
 
 
