@@ -23,6 +23,7 @@ Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts)
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,13 +37,26 @@ from boiler_ctrl.audit.lineage import run_model_of
 from boiler_ctrl.audit.plant_side import check_plant_side
 from boiler_ctrl.audit.replay import Replay
 from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
-from boiler_ctrl.audit.scan import scan_recording
+from boiler_ctrl.audit.scan import RecordedMessage, scan_recording
 from boiler_ctrl.audit.signatures import check_signatures
 from boiler_ctrl.audit.ticks import group_ticks
+from boiler_ctrl.core import topics
 from boiler_ctrl.core.features import usable_mask
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.kpis import kpi_definitions, plant_kpis
+from boiler_ctrl.core.reasons import ReasonCode
 
 __all__ = ["EXIT_FAILED", "EXIT_GAPS", "EXIT_VERIFIED", "AuditReport", "audit_run", "write_html"]
+
+
+def not_forwarded(messages: Sequence[RecordedMessage]) -> set[int]:
+    """Stamps of the frames whose command the DCS bridge recorded as not forwarded (its word on
+    /controller/command_path: any code but FORWARDED)."""
+    out = set()
+    for m in messages:
+        if m.topic == topics.COMMAND_PATH and m.msg.command_code not in (0, ReasonCode.FORWARDED):
+            out.add(int(m.msg.command_stamp.sec) * NS_PER_S + int(m.msg.command_stamp.nanosec))
+    return out
 
 
 def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> AuditReport:
@@ -63,7 +77,7 @@ def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> Audi
     replay.run(ticks)
     commands = CommandCheck(report, setup, replay.builder, replay.frame_values, replay.identify_builder)
     commands.run(ticks)
-    check_plant_side(report, ticks, setup, announced_source(recording.messages))
+    check_plant_side(report, ticks, setup, announced_source(recording.messages), not_forwarded(recording.messages))
     check_completeness(report, recording, ticks, gaps, run_dir)
     running = [v for v in replay.frame_values.values() if usable_mask(v, setup.catalog)[0]]
     report.kpis = plant_kpis(kpi_definitions(setup.catalog, setup.config), np.array(running)) if running else {}

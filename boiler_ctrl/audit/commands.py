@@ -15,7 +15,7 @@ from boiler_ctrl.audit.ticks import Key, Tick
 from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, SetpointGate
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
-from boiler_ctrl.core.reasons import LATE, ReasonCode, code_of
+from boiler_ctrl.core.reasons import LATE, OBSERVED_HOLDS, ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.validation import InputState
 
@@ -80,8 +80,10 @@ class CommandCheck:
         # the gate's last command is the one the recording says went out
         self.gate.last_command = (tick.stamp_ns, np.asarray(msg.values, dtype=float)) if published else sent_before
         late = recorded_code in LATE or (recorded_code is ReasonCode.UNSPECIFIED and msg.reason.startswith("late: "))
-        if late and not published:
-            return  # held because a message came late: when messages came cannot be re-derived, holding is safe
+        if (late or recorded_code in OBSERVED_HOLDS) and not published:
+            # held because a message came late, or for what the node saw around it (another participant,
+            # no frames, the recorder): neither can be re-derived from the ticks, and holding is safe
+            return
         if expected.publish != published:
             what = (
                 f"decision published={published} ({msg.reason}), the gate on the recorded solution says "

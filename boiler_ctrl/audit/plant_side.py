@@ -1,9 +1,12 @@
 """Step 5b, the plant side: what the plant did with each command, from the recording alone.
 
 Each command answers a frame; the next frame's read-back shows what the plant applied. Per
-controllable it followed (the read-back equals the command to ``READBACK_TOL_MOVES`` of a move
-limit), or did something else (a DCS in manual, a fuel master rescaling the feeders): counted,
-not failed. A command lagged when, of the controllables it changed, most match an older command
+controllable it followed (the read-back equals the command to the configuration's
+``plant_follow.tolerance_moves`` of a move limit), or did something else. A command the plant did
+not follow, beyond what the audit can explain (the fuel master below; a command the DCS bridge
+recorded as not forwarded), is a finding: on ``plant_follow.scans`` commands in a row (what makes
+the controller hold at run time) a failure, alone a gap (a DCS that refused one command, or
+someone else writing its tags for a scan: the recording cannot tell). A command lagged when, of the controllables it changed, most match an older command
 and fewer match it: the plant applied commands a tick or more late, which is how a bridge that
 mixes scans shows. Decided over the whole command, so a rescaled feeder that happens to come near
 an older value is no lag. The plant-side move is the change of
@@ -19,23 +22,31 @@ Open-loop runs (bag or CSV replay) apply nothing and are not checked.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.ticks import Tick
+from boiler_ctrl.core.health import without_master
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.setup import ControllerSetup
 
-READBACK_TOL_MOVES = 0.05  # a read-back this close to a command (in its move limits) applied it
 LAG_TICKS_LOOKED_AT = 3
 MOVE_TOL = 1e-6
 OPEN_LOOP_SOURCES = ("bag", "csv")
 
 
-def check_plant_side(report: AuditReport, ticks: Sequence[Tick], setup: ControllerSetup, source: str) -> None:
+def check_plant_side(
+    report: AuditReport,
+    ticks: Sequence[Tick],
+    setup: ControllerSetup,
+    source: str,
+    not_forwarded: Collection[int] = (),
+) -> None:
+    """``not_forwarded``: stamps of the frames whose command the DCS bridge recorded as not
+    forwarded (the plant held what it had)."""
     if source in OPEN_LOOP_SOURCES:
         report.plant_side = {"checked": False, "why": f"open loop ({source} replay): the plant applied nothing"}
         return
@@ -45,11 +56,16 @@ def check_plant_side(report: AuditReport, ticks: Sequence[Tick], setup: Controll
     u_cols = catalog.columns(catalog.controllables)
     mastered = [np.array(s.members) for s in setup.config.sums if s.equals_signal is not None]
     framed = [t for t in ticks if t.frame is not None]
+    tolerance, in_a_row = setup.config.plant_follow.tolerance_moves, setup.config.plant_follow.scans
     side: dict[str, Any] = {"checked": True, "commands_checked": 0, "followed": 0, "not_followed": 0, "lagging": 0}
+    side["not_forwarded"] = side["unexplained"] = 0
     moves: list[float] = []
     first_lag = first_over = ""
     over = 0
     commands: list[tuple[int, np.ndarray]] = []
+    unexplained: list[tuple[int, str]] = []  # (stamp, what) of each command the plant did not follow
+    run: list[tuple[int, str]] = []
+    first_run: list[tuple[int, str]] = []
     for tick, following in zip(framed, [*framed[1:], None] if framed else [], strict=True):
         if tick.command is None:
             continue
@@ -58,15 +74,33 @@ def check_plant_side(report: AuditReport, ticks: Sequence[Tick], setup: Controll
         commands.append((stamp, command))
         # the next frame in recorded order shows what the plant applied, if it is the next tick
         if following is None or abs(following.stamp_ns - stamp - tick_ns) > tick_ns / 2:
+            run = []
+            continue
+        if stamp in not_forwarded:
+            side["not_forwarded"] += 1
+            run = []
             continue
         now = _good_controllables(tick.frame, u_cols)
-        after = _without_master(_good_controllables(following.frame, u_cols), command, mastered)
+        after = without_master(_good_controllables(following.frame, u_cols), command, mastered)
         side["commands_checked"] += 1
         with np.errstate(invalid="ignore"):
-            follows = np.abs(after - command) / scale <= READBACK_TOL_MOVES
-        lag, lagged = _lag(after, command, follows, older, stamp, tick_ns, scale)
+            follows = np.abs(after - command) / scale <= tolerance
+        lag, lagged = _lag(after, command, follows, older, stamp, tick_ns, scale, tolerance)
         side["followed"] += int(follows.all())
-        side["not_followed"] += int(np.sum(~follows & ~lagged & np.isfinite(after)))
+        off = ~follows & ~lagged & np.isfinite(after)
+        side["not_followed"] += int(np.sum(off))
+        if off.any():
+            worst = int(np.nanargmax(np.where(off, np.abs(after - command) / scale, np.nan)))
+            what = (
+                f"{catalog.controllables[worst]} commanded {command[worst]:.4g}, read back {after[worst]:.4g} "
+                f"after the frame of {iso_from_ns(stamp)}"
+            )
+            unexplained.append((stamp, what))
+            run = [*run, (stamp, what)] if run and stamp - run[-1][0] <= tick_ns * 1.5 else [(stamp, what)]
+            if len(run) >= in_a_row and not first_run:
+                first_run = list(run)
+        else:
+            run = []
         if lag:
             side["lagging"] += 1
             first_lag = first_lag or (
@@ -86,21 +120,22 @@ def check_plant_side(report: AuditReport, ticks: Sequence[Tick], setup: Controll
                 )
     side["largest_move_moves"] = max(moves, default=0.0)
     side["moves_over_limit"] = over
+    side["unexplained"] = len(unexplained)
     report.plant_side = side
+    if first_run:
+        report.failures.append(
+            f"plant side: the plant did not follow {len(first_run)} commands in a row, beyond what the fuel master "
+            f"explains (first: {first_run[0][1]}); {len(unexplained)} commands in all"
+        )
+    elif unexplained:
+        report.gaps.append(
+            f"plant side: the plant did not follow {len(unexplained)} command(s), beyond what the fuel master "
+            f"explains, never {in_a_row} in a row (first: {unexplained[0][1]})"
+        )
     if first_lag:
         report.failures.append(f"plant side: {first_lag}; {side['lagging']} commands in all")
     if first_over:
         report.failures.append(f"plant side: {first_over}; {over} commands in all")
-
-
-def _without_master(after: np.ndarray, command: np.ndarray, groups: Sequence[np.ndarray]) -> np.ndarray:
-    """The read-back with each master-summed group scaled back to the command's total."""
-    out = after.copy()
-    for members in groups:
-        total = float(np.sum(after[members]))
-        if np.isfinite(total) and total > 0:
-            out[members] = after[members] * float(np.sum(command[members])) / total
-    return out
 
 
 def _good_controllables(frame: Any, u_cols: np.ndarray) -> np.ndarray:
@@ -120,13 +155,14 @@ def _lag(
     stamp: int,
     tick_ns: float,
     scale: np.ndarray,
+    tolerance: float,
 ) -> tuple[int, np.ndarray]:
     """``(ticks late, controllables matching that older command)``; ``(0, none)`` when the plant
     applied this command, or nothing recognisable."""
     for old_stamp, old in reversed(older):
         with np.errstate(invalid="ignore"):
-            changed = np.abs(command - old) / scale > READBACK_TOL_MOVES
-            matches = changed & (np.abs(after - old) / scale <= READBACK_TOL_MOVES)
+            changed = np.abs(command - old) / scale > tolerance
+            matches = changed & (np.abs(after - old) / scale <= tolerance)
         informative = int(changed.sum())
         if informative and 2 * int(matches.sum()) >= informative and matches.sum() > (follows & changed).sum():
             return round((stamp - old_stamp) / tick_ns), matches

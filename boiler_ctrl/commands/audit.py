@@ -44,6 +44,7 @@ def handle(args: argparse.Namespace) -> int:
         doc = report.document()
         print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
         print(f"  signature: {report.signature}")
+        print(f"  plant side: {_plant_side(report.plant_side)}")
         _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
         run = report.run_model
         if run is not None and run.parent_sha256 and len(args.run_dir) == 1:
@@ -68,6 +69,18 @@ def handle(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return max(codes)
+
+
+def _plant_side(side: dict[str, Any]) -> str:
+    """The plant side's counts in one line."""
+    if not side.get("checked"):
+        return str(side.get("why", "not checked"))
+    return (
+        f"{side['commands_checked']} commands checked at the plant: {side['followed']} followed, "
+        f"{side.get('unexplained', 0)} not followed beyond the fuel master, {side['lagging']} applied late, "
+        f"{side.get('not_forwarded', 0)} not forwarded by the bridge; largest move {side['largest_move_moves']:.3g} "
+        f"move limits ({side['moves_over_limit']} over one)"
+    )
 
 
 def _print_findings(doc: dict[str, Any], labels: tuple[str, ...]) -> None:

@@ -22,6 +22,7 @@ import numpy as np
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.commands.common import show_results
 from boiler_ctrl.core import topics
+from boiler_ctrl.io.command_keys import make_command_keys
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore_for
 from boiler_ctrl.io.recording import recording_files
@@ -102,10 +103,14 @@ def _decisions(run_dir: Path) -> list[tuple[int, Any]]:
     return out
 
 
-def run_scenario(scenario: Scenario, models: Path, work: Path, seed: int) -> dict[str, Any]:
+def run_scenario(
+    scenario: Scenario, models: Path, work: Path, seed: int, command_key: Path | None = None
+) -> dict[str, Any]:
     from boiler_ctrl.nodes.launcher import RunOptions, run_in_process, run_processes
 
     run_dir = work / "run"
+    if command_key is None:
+        command_key, _ = make_command_keys(work / "keys")
     options = RunOptions(
         source="sim",
         models=models,
@@ -117,6 +122,7 @@ def run_scenario(scenario: Scenario, models: Path, work: Path, seed: int) -> dic
         solver_fault=scenario.solver_fault,
         stats_file=work / "stats.json",
         kill=(scenario.kill, START) if scenario.kill else None,
+        command_key=command_key,
     )
     report = run_processes(options) if scenario.kill else run_in_process(options)
     audit = audit_run(run_dir)
@@ -174,12 +180,13 @@ def run_campaign(out: Path, models: Path | None = None, seed: int = 7) -> dict[s
         work = Path(scratch)
         if models is None:
             models = _quick_model(work)
+        command_key, _ = make_command_keys(work / "keys")  # every run signs its commands, as on a plant
         rows = []
         for i, scenario in enumerate(SCENARIOS):
             folder = work / f"s{i}"
             folder.mkdir()
             print(f"== {scenario.name}", flush=True)
-            rows.append(run_scenario(scenario, models, folder, seed))
+            rows.append(run_scenario(scenario, models, folder, seed, command_key))
     passed = all(
         r["commands_outside_limits"] == 0
         and r["survived"]

@@ -47,6 +47,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--sim-time", action="store_true", help="--source dcs: follow /clock published by the DCS side")
     run.add_argument("--state-file", type=Path, help="compensator state file (restored on restart)")
     run.add_argument("--sign-key", type=Path, help="ed25519 private key (boiler-ctrl keygen): sign the recording")
+    run.add_argument(
+        "--command-key",
+        type=Path,
+        help="ed25519 private key (boiler-ctrl keygen --commands; the .pub.pem beside it goes to the bridge and the "
+        "twin): sign every command. Needed to command with --processes; in one process a pair is made per run",
+    )
     run.add_argument("--params", type=Path, help="ros2 params file for the nodes (default: config/graph.params.yaml)")
     run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")
     run.add_argument("--namespace", default="", help="ROS namespace for the whole graph (one per unit), e.g. unit2")
@@ -89,6 +95,7 @@ def handle(args: argparse.Namespace) -> int:
         params_file=args.params,
         ticks=args.ticks,
         sign_key=args.sign_key,
+        command_key=args.command_key,
         wall_limit_s=args.wall_limit_s,
         csv_format=csv_format_of(args, None),
         namespace=args.namespace,
@@ -102,6 +109,12 @@ def handle(args: argparse.Namespace) -> int:
         line += f", {report.timeouts} ticks timed out"
     if report.restarts:
         line += f", restarts {report.restarts}"
+    if report.bridge:
+        bridge = report.bridge
+        line += (
+            f"; DCS bridge: {bridge.get('forwarded', 0)} forwarded, {bridge.get('refused', 0)} refused, "
+            f"{bridge.get('late', 0)} late"
+        )
     print(line)
     if args.record:
         print(f"recording: {args.record}")

@@ -19,8 +19,6 @@ from boiler_ctrl.core.reasons import ReasonCode, code_of
 from boiler_ctrl.core.tick import Observation, ReceivedFrame, TickInput
 from boiler_ctrl.core.validation import InputState
 
-QUALITY_GOOD = PlantFrame.QUALITY_GOOD
-
 
 def time_msg(stamp_ns: int) -> Time:
     return Time(sec=int(stamp_ns // NS_PER_S), nanosec=int(stamp_ns % NS_PER_S))
@@ -66,9 +64,8 @@ def msg_to_readback(catalog: Catalog, msg: PlantFrame) -> Readback:
     """The DCS's read-back of the controllables; a value not fresh in its scan is NaN. Raises DataError."""
     if tuple(msg.names) != catalog.controllables or len(msg.values) != len(msg.names):
         raise DataError("read-back names differ from the catalog's controllables")
-    values = np.asarray(msg.values, dtype=float)
-    quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8) if len(msg.quality) else np.zeros(len(values))
-    return Readback(stamp_ns(msg.header.stamp), np.where(quality == QUALITY_GOOD, values, np.nan))
+    quality = np.frombuffer(bytes(msg.quality), dtype=np.uint8) if len(msg.quality) else None
+    return Readback.of(stamp_ns(msg.header.stamp), np.asarray(msg.values, dtype=float), quality)
 
 
 def msg_to_frame(catalog: Catalog, msg: PlantFrame) -> FrameRecord:

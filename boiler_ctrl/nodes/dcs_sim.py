@@ -14,12 +14,20 @@ mid-scan (the first scan's first tags lost); ``drop`` input tags for some scans;
 which the DCS does not wait for a command at all; ``lag_scans``, applying commands that many scans
 late (what the plant saw with the old bridge, for audit fixtures).
 
+Atomic (``atomic``): the DCS takes each command whole from ``dcs/out/command`` (the signed
+SetpointCommand) instead of pairing the tag topics, and with a public key (``command_key``) takes
+only a command signed by the controller for this namespace, each once and in order
+(``core.command_auth``), answering the scan it is in. (Pairing tags is fragile: a DCS side that
+tagged each value with the last echo its executor had seen refused good commands, because rclpy
+ran the value callbacks before the echo's in the same wait set.)
+
 The report (JSON) holds, per scan, the plant's stamp, the controllables' read-back before the
 scan's command was applied, the command applied (or none) and whether it answered that scan:
 every output tag arrived after the scan's last input tag, and the echoed source stamp (when the
-bridge sends one) is the scan's stamp.
+bridge sends one) is the scan's stamp; atomic, how many commands were verified and refused.
 
-Run: ``python -m boiler_ctrl.nodes.dcs_sim --ticks N --seed S --report FILE [options]``.
+Run: ``python -m boiler_ctrl.nodes.dcs_sim --ticks N --seed S --report FILE [--namespace NS] [--atomic
+[--command-key PUB.pem]] [options]``.
 """
 
 from __future__ import annotations
@@ -37,15 +45,19 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from boiler_ctrl_msgs.msg import SetpointCommand
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.command_auth import CommandVerifier
 from boiler_ctrl.core.tagmap import TagMap, load_tag_map
+from boiler_ctrl.io.command_keys import load_verify_key
 from boiler_ctrl.nodes.common import CLOCK_QOS, TAG_QOS
-from boiler_ctrl.nodes.convert import time_msg
+from boiler_ctrl.nodes.convert import stamp_ns, time_msg
 
 Step = Callable[[np.ndarray | None], tuple[int, np.ndarray]]
 
@@ -64,6 +76,8 @@ class DcsTiming:
     wait_for_controller: bool = False  # start once every input tag has a subscriber
     join_mid_scan: bool = False  # the first scan loses its first tags, as a late subscriber would
     seed: int = 0
+    atomic: bool = False  # take each command whole from dcs/out/command, not from the tag topics
+    namespace: str = ""
 
     def dropped(self, name: str, scan: int) -> bool:
         return any(n == name and start <= scan < start + count for n, start, count in self.drop)
@@ -86,11 +100,12 @@ def serve(
     tags: TagMap,
     ticks: int,
     timing: DcsTiming,
+    command_key: Ed25519PublicKey | None = None,
 ) -> dict[str, Any]:
     """Serve ``ticks`` scans of ``step`` over the DCS tags; returns the report (see the module docstring)."""
     rng = random.Random(timing.seed)
-    rclpy.init()
-    node = Node("dcs_sim")
+    rclpy.init(args=[])
+    node = Node("dcs_sim", namespace=timing.namespace or "/")
     publishers = {n: node.create_publisher(Float64, tags.inputs[n], TAG_QOS) for n in names}
     clock = node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
     outputs = _Outputs()
@@ -102,12 +117,43 @@ def serve(
     def on_echo(value: float) -> None:
         outputs.echo_stamp_ns = round(value * 1e9)
 
-    for name in controllables:
-        node.create_subscription(Float64, tags.outputs[name], lambda m, n=name: on_output(n, m.data), TAG_QOS)
-    node.create_subscription(
-        Float64, tags.heartbeat, lambda _m: setattr(outputs, "heartbeats", outputs.heartbeats + 1), TAG_QOS
-    )
-    node.create_subscription(Float64, tags.answers, lambda m: on_echo(m.data), TAG_QOS)
+    verifier = CommandVerifier(command_key, node.get_namespace()) if command_key is not None else None
+    atomic: dict[str, Any] = {"verified": 0, "refused": 0, "reasons": []}
+    scan_stamp = [0]
+
+    def on_command(msg: SetpointCommand) -> None:
+        """A command whole: checked, then taken as one if it answers the scan the DCS is in."""
+        answers = stamp_ns(msg.source_stamp)
+        if verifier is not None:
+            verdict = verifier.verify(
+                tuple(msg.names),
+                tuple(msg.values),
+                answers,
+                msg.heartbeat,
+                msg.mode,
+                msg.sequence,
+                bytes(msg.signature),
+            )
+            if not verdict.ok:
+                atomic["refused"] += 1
+                atomic["reasons"].append(f"{verdict.code.name}: {verdict.detail}")
+                return
+            atomic["verified"] += 1
+        if tuple(msg.names) != tuple(controllables) or answers != scan_stamp[0]:
+            return
+        outputs.values.update(zip(controllables, (float(v) for v in msg.values), strict=True))
+        outputs.first_arrival = min(outputs.first_arrival, time.monotonic())
+        outputs.echo_stamp_ns, outputs.heartbeats = answers, outputs.heartbeats + 1
+
+    if timing.atomic:
+        node.create_subscription(SetpointCommand, tags.command, on_command, TAG_QOS)
+    else:
+        for name in controllables:
+            node.create_subscription(Float64, tags.outputs[name], lambda m, n=name: on_output(n, m.data), TAG_QOS)
+        node.create_subscription(
+            Float64, tags.heartbeat, lambda _m: setattr(outputs, "heartbeats", outputs.heartbeats + 1), TAG_QOS
+        )
+        node.create_subscription(Float64, tags.answers, lambda m: on_echo(m.data), TAG_QOS)
     u_index = [list(names).index(n) for n in controllables]
     scans: list[dict[str, Any]] = []
     pending: deque[np.ndarray | None] = deque([None] * timing.lag_scans)
@@ -139,6 +185,7 @@ def serve(
         outputs.first_arrival, outputs.echo_stamp_ns = float("inf"), None
         heartbeats += outputs.heartbeats
         outputs.heartbeats = 0
+        scan_stamp[0] = int(stamp)
         clock.publish(Clock(clock=time_msg(stamp)))
         order = list(range(len(names)))
         rng.shuffle(order)
@@ -151,7 +198,8 @@ def serve(
         scan_published = time.monotonic()
         window = 0.0 if scan in timing.late else timing.command_window_s
         deadline = time.monotonic() + window
-        echoed = node.count_publishers(tags.answers) > 0  # a bridge that says which scan each command answers
+        # a bridge that says which scan each command answers (a whole command always does)
+        echoed = timing.atomic or node.count_publishers(tags.answers) > 0
         while time.monotonic() < deadline and (
             len(outputs.values) < len(controllables) or (echoed and outputs.echo_stamp_ns is None)
         ):
@@ -179,6 +227,7 @@ def serve(
         "names": list(names),
         "controllables": list(controllables),
         "scans": scans,
+        "atomic": atomic if timing.atomic else None,
     }
 
 
@@ -215,6 +264,9 @@ def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--lag-scans", type=int, default=0)
     parser.add_argument("--wait-for-controller", action="store_true")
     parser.add_argument("--join-mid-scan", action="store_true")
+    parser.add_argument("--namespace", default="", help="the unit's ROS namespace (its tags and clock under it)")
+    parser.add_argument("--atomic", action="store_true", help="take each command whole from dcs/out/command")
+    parser.add_argument("--command-key", help="public command key (PEM): take only commands signed with it")
     parser.add_argument("--report", required=True, help="JSON report to write")
     return parser.parse_args(argv)
 
@@ -236,9 +288,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         wait_for_controller=args.wait_for_controller,
         join_mid_scan=args.join_mid_scan,
         seed=args.seed,
+        atomic=args.atomic,
+        namespace=args.namespace,
     )
+    key = load_verify_key(args.command_key) if args.command_key else None
     twin = BoilerTwin(catalog, args.ticks, args.seed)
-    report = serve(twin.step, catalog.names, catalog.controllables, tags, args.ticks, timing)
+    report = serve(twin.step, catalog.names, catalog.controllables, tags, args.ticks, timing, key)
     Path(args.report).write_text(json.dumps(report))
     return 0
 

@@ -9,8 +9,10 @@ lifecycle nodes are deactivated and cleaned up (the recording closes), and the r
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -29,6 +31,7 @@ from rclpy.signals import SignalHandlerOptions
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.io.recording import discard_unused_recording
+from boiler_ctrl.nodes.occupancy import refuse_if_occupied
 from boiler_ctrl.nodes.optimizer import OptimizerNode
 from boiler_ctrl.nodes.options import PreparedRun, RunOptions, RunReport, namespace_args, rss_bytes
 from boiler_ctrl.nodes.predictor import PredictorNode
@@ -47,6 +50,7 @@ class Graph:
         self.source: FrameSource | None = None
         self.setpoint: SetpointNode | None = None
         self.recorder: RecorderNode | None = None
+        self.bridge: Any = None  # the DCS bridge, when the source is a DCS
 
     def add(self, node: Node) -> None:
         self.nodes.append(node)
@@ -58,10 +62,14 @@ class Graph:
             return True
         if not setpoint.settled():
             return False
-        return recorder is None or (
-            recorder.settled()
-            and recorder.recorded[topics.DECISION] >= setpoint.decisions
-            and recorder.latest_decided_ns >= setpoint.latest_decided_ns
+        return (
+            recorder is None
+            or bool(recorder.failure)
+            or (
+                recorder.settled()
+                and recorder.recorded[topics.DECISION] >= setpoint.decisions
+                and recorder.latest_decided_ns >= setpoint.latest_decided_ns
+            )
         )
 
 
@@ -80,21 +88,23 @@ def build_graph(prepared: PreparedRun, graph: Graph) -> None:
     """Create every node in this process (rclpy must be initialised), adding each to ``graph`` as
     soon as it exists so that an interrupted start still shuts down what it made. The lifecycle
     nodes come after the nodes that may refuse their configuration, and the recorder before the
-    setpoint node, so that the first mode announcement is recorded."""
-    params, setup = prepared.parameters, prepared.setup
+    setpoint node, so that the first mode announcement is recorded. The command keys go to the
+    setpoint node (private) and to what checks its commands (public) as objects."""
+    params, setup, keys = prepared.parameters, prepared.setup, prepared.command_keys
+    private, public = (keys.private, keys.public) if keys is not None else (None, None)
     graph.add(OptimizerNode(setup, parameter_overrides=_overrides(params["optimizer"])))
     graph.add(PredictorNode(setup, parameter_overrides=_overrides(params["predictor"])))
     if "recorder" in params:
         graph.recorder = RecorderNode(setup, parameter_overrides=_overrides(params["recorder"]))
         graph.add(graph.recorder)
         _start(graph.recorder)
-    graph.setpoint = SetpointNode(setup, parameter_overrides=_overrides(params["setpoint"]))
+    graph.setpoint = SetpointNode(setup, private, parameter_overrides=_overrides(params["setpoint"]))
     graph.add(graph.setpoint)
     _start(graph.setpoint)
     if "plant_sim" in params:
         from boiler_ctrl.nodes.plant_sim import PlantSimNode
 
-        graph.source = PlantSimNode(parameter_overrides=_overrides(params["plant_sim"]))
+        graph.source = PlantSimNode(public, parameter_overrides=_overrides(params["plant_sim"]))
     elif "sensor_replay" in params:
         from boiler_ctrl.nodes.sensor_replay import SensorReplayNode
 
@@ -102,7 +112,8 @@ def build_graph(prepared: PreparedRun, graph: Graph) -> None:
     else:
         from boiler_ctrl.nodes.dcs_bridge import DcsBridgeNode
 
-        graph.add(DcsBridgeNode(parameter_overrides=_overrides(params["dcs_bridge"])))
+        graph.bridge = DcsBridgeNode(setup, public, parameter_overrides=_overrides(params["dcs_bridge"]))
+        graph.add(graph.bridge)
     if graph.source is not None:
         graph.add(graph.source)
 
@@ -121,7 +132,7 @@ def shutdown_graph(graph: Graph) -> None:
     for node in graph.nodes:
         node.destroy_node()
     graph.nodes.clear()
-    graph.setpoint = graph.recorder = graph.source = None
+    graph.setpoint = graph.recorder = graph.source = graph.bridge = None
 
 
 @contextmanager
@@ -150,6 +161,14 @@ def run_in_process(options: RunOptions) -> RunReport:
     with _interruptible() as stop:
         rclpy.init(args=namespace_args(options.namespace), signal_handler_options=SignalHandlerOptions.NO)
         try:
+            if options.source == "dcs":  # a plant's graph: never beside another controller
+                refuse_if_occupied(options.namespace)
+            if prepared.command_keys is not None and prepared.command_keys.ephemeral and options.source == "dcs":
+                print(
+                    "boiler-ctrl run: the command keys were made for this run; a DCS side cannot check the "
+                    "signed command (dcs/out/command) without the public key: pass --command-key",
+                    file=sys.stderr,
+                )
             build_graph(prepared, graph)
             _spin(options, graph, started, stop)
         except BaseException:
@@ -161,6 +180,9 @@ def run_in_process(options: RunOptions) -> RunReport:
             report.rss_bytes = rss_bytes(os.getpid())
             _collect(report, graph)
             shutdown_graph(graph)
+            # a destroyed lifecycle node lives on in reference cycles, and its participant goes on
+            # listing it: the next graph in this process would see a second node of its name
+            gc.collect()
             rclpy.try_shutdown()
             report.wall_s = time.monotonic() - started
     return report
@@ -183,6 +205,7 @@ def _spin(options: RunOptions, graph: Graph, started: float, stop: threading.Eve
             break
         executor.spin_once(timeout_sec=0.1)
     _stop_cleanly(executor, graph)
+    executor.shutdown()
 
 
 def _stop_cleanly(executor: Any, graph: Graph) -> None:
@@ -204,9 +227,15 @@ def _stop_cleanly(executor: Any, graph: Graph) -> None:
 
 
 def _collect(report: RunReport, graph: Graph) -> None:
-    """Ticks served and commands from the setpoint node; pacing and latency from the source."""
+    """Ticks served and commands from the setpoint node; pacing and latency from the source; what
+    the bridge forwarded and refused; the cost of signing and checking each command."""
     if graph.setpoint is not None:
         report.ticks, report.commands = int(graph.setpoint.ticks), int(graph.setpoint.commands)
+        report.sign_s = list(graph.setpoint.sign_s)
+    checker = graph.bridge if graph.bridge is not None else graph.source
+    report.verify_s = list(getattr(checker, "verify_s", []))
+    if graph.bridge is not None:
+        report.bridge = dict(graph.bridge.stats())
     if graph.source is not None:
         stats = graph.source.stats()
         report.ticks_per_s, report.timeouts = float(stats["ticks_per_s"]), int(stats["timeouts"])

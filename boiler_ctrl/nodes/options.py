@@ -23,6 +23,7 @@ from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.core.tagmap import load_historian_columns, load_tag_map
 from boiler_ctrl.core.topics import clean_namespace
+from boiler_ctrl.io.command_keys import HOW_TO_MAKE, CommandKeys, ephemeral_keys, load_command_keys
 from boiler_ctrl.io.historian_csv import CsvFormat
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.io.signing import load_private_key
@@ -33,6 +34,7 @@ SOURCES = ("sim", "bag", "csv", "dcs")
 EXECUTORS = ("events", "single")
 SOURCE_NODES = ("plant_sim", "sensor_replay", "dcs_bridge")
 CONTROLLER_NODES = ("optimizer", "predictor", "setpoint")  # started in this order, before the source
+COMMANDING_MODES = ("ON", "IDENTIFY")
 
 
 @dataclass(frozen=True)
@@ -62,6 +64,7 @@ class RunOptions:
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
     ticks: int = 0  # stop once this many ticks were served (decided), 0: no limit
     sign_key: Path | None = None  # the recorder signs the chain of messages with this ed25519 key
+    command_key: Path | None = None  # the setpoint node signs every command with this ed25519 key (keygen --commands)
     namespace: str = ""  # every topic and service of the graph under this ROS namespace ('': none)
     # csv: how the file is written (its columns: the tag map's historian section)
     csv_format: CsvFormat = field(default_factory=CsvFormat)
@@ -83,7 +86,23 @@ class RunOptions:
             load_private_key(self.sign_key)
         if self.record is not None and recording_files(Path(self.record)):
             raise RecordingError(f"{self.record}: exists and is not empty; recordings are never overwritten")
-        return PreparedRun(self, setup, history, node_parameters(self))
+        keys = self.command_keys()
+        return PreparedRun(self, setup, history, node_parameters(self, keys), keys)
+
+    def command_keys(self) -> CommandKeys | None:
+        """The keys every command is signed and checked with: from ``command_key``, else made for
+        this run in one process. A graph of several processes commands only with keys from files
+        (its nodes cannot share one made here). Raises ConfigError saying how to make them."""
+        if self.command_key is not None:
+            return load_command_keys(self.command_key)
+        if not self.processes:
+            return ephemeral_keys()
+        if self.mode.upper() in COMMANDING_MODES:
+            raise ConfigError(
+                f"--mode {self.mode.upper()} with --processes needs command keys: the setpoint node signs every "
+                f"command and the {'DCS bridge' if self.source == 'dcs' else 'twin'} checks it; {HOW_TO_MAKE}"
+            )
+        return None
 
     def _check_values(self) -> None:
         if self.executor not in EXECUTORS:
@@ -111,6 +130,7 @@ class PreparedRun:
     setup: ControllerSetup
     history: PlantHistory | None
     parameters: dict[str, dict[str, Any]]
+    command_keys: CommandKeys | None = None  # None: nothing can command (--processes without keys)
 
     @property
     def source_node(self) -> str:
@@ -128,6 +148,9 @@ class RunReport:
     commands_applied: int = 0
     commands: int = 0  # published by the setpoint node
     restarts: dict[str, int] = field(default_factory=dict)
+    bridge: dict[str, int] = field(default_factory=dict)  # the DCS bridge's forwarded, refused, late
+    sign_s: list[float] = field(default_factory=list)  # per command, wall seconds to sign it (in process)
+    verify_s: list[float] = field(default_factory=list)  # per command, wall seconds to verify it (in process)
 
 
 def load_params_file(path: Path | None) -> dict[str, dict[str, Any]]:
@@ -153,14 +176,21 @@ def load_params_file(path: Path | None) -> dict[str, dict[str, Any]]:
     return params
 
 
-def node_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
+def node_parameters(options: RunOptions, keys: CommandKeys | None = None) -> dict[str, dict[str, Any]]:
     """Parameters of every node of the graph, by node name: the params file, then the options."""
-    nodes = _option_parameters(options)
+    nodes = _option_parameters(options, keys)
     from_file = load_params_file(options.params_file)
-    return {name: {**from_file.get(name, {}), **params} for name, params in nodes.items()}
+    merged = {name: {**from_file.get(name, {}), **params} for name, params in nodes.items()}
+    hold = merged["setpoint"].get("command_hold_ticks")
+    if "dcs_bridge" in merged and hold is not None:  # the bridge checks against the last command as long
+        merged["dcs_bridge"].setdefault("command_hold_ticks", hold)
+    return merged
 
 
-def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
+def _option_parameters(options: RunOptions, keys: CommandKeys | None) -> dict[str, dict[str, Any]]:
+    key_files = keys is not None and not keys.ephemeral  # (one process: the nodes get the key objects)
+    private = str(keys.private_path) if key_files and keys is not None else ""
+    public = str(keys.public_path) if key_files and keys is not None else ""
     common: dict[str, Any] = {
         "catalog": str(options.catalog or ""),
         "config": str(options.config or ""),
@@ -175,7 +205,13 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
             "source": options.source,
         },
         "optimizer": {**controller, "solver_fault": options.solver_fault},
-        "setpoint": {**controller, "mode": options.mode},
+        "setpoint": {
+            **controller,
+            "mode": options.mode,
+            "command_key": private,
+            "expect_recorder": options.record is not None,
+            "expect_bridge": options.source == "dcs",
+        },
     }
     if options.record is not None:
         nodes["recorder"] = {**controller, "record_dir": str(options.record), "sign_key": str(options.sign_key or "")}
@@ -195,6 +231,7 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
             "days": float(options.days),
             "seed": int(options.seed),
             "start_day": float(options.start_day),
+            "command_verify_key": public,
         }
     elif options.source in ("bag", "csv"):
         nodes["sensor_replay"] = {
@@ -206,10 +243,10 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
         }
     else:
         nodes["dcs_bridge"] = {
-            "catalog": common["catalog"],
-            "model": common["model"],
+            **common,
             "tag_map": str(options.tag_map or ""),
             "use_sim_time": sim_time,
+            "command_verify_key": public,
         }
     return nodes
 

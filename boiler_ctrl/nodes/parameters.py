@@ -43,6 +43,25 @@ class Param:
 
 
 CATALOG = Param("catalog", "", "signal catalog YAML (empty: the catalog inside the model file)")
+VERIFY_KEY = Param(
+    "command_verify_key",
+    "",
+    "ed25519 public key (PEM, boiler-ctrl keygen --commands) that every command must be signed for (empty: none)",
+)
+HOLD = Param(
+    "command_hold_ticks",
+    HOLD_TICKS,
+    "ticks the DCS keeps applying a command without a new one; each command is checked against the last that long",
+    1,
+    1000,
+)
+FRAMES_WAIT = Param(
+    "frames_wait_s",
+    10.0,
+    "under sim time: wall seconds without a frame (and no plant clock) before 'no frames'",
+    0.1,
+    86400.0,
+)
 CONFIG = Param("config", "", "controller YAML (empty: config/controller.yaml)")
 MODEL_FOR_CATALOG = Param("model", "", "model file (only to find its catalog when 'catalog' is empty)")
 SOURCE = (
@@ -78,15 +97,21 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("model", "", "model file (gives the catalog and the controllables' limits; required)"),
         Param("mode", "OFF", "mode at activation: OFF, ADVISORY, ON or IDENTIFY"),
         Param("autostart", False, "configure and activate by itself (process mode)"),
-        Param("watchdog_s", 864.0, "no fresh solution for this long (ROS time): report it", 0.001, 86400.0),
         Param(
-            "command_hold_ticks",
-            HOLD_TICKS,
-            "ticks the DCS keeps applying a command without a new one; each command is checked against the last that long",
-            1,
-            1000,
+            "watchdog_s",
+            0.0,
+            "no fresh solution for this long (ROS time): report it (0: two of the catalog's ticks)",
+            0.0,
+            86400.0,
         ),
+        HOLD,
         Param("stats_file", "", "write the ticks served and commands here (JSON; a restart goes on counting)"),
+        Param("command_key", "", "ed25519 private key (PEM, boiler-ctrl keygen --commands) that signs every command"),
+        Param("expect_recorder", False, "the graph records: command only while the recorder says it records"),
+        Param(
+            "expect_bridge", False, "a DCS bridge carries the commands: command only on its word that the path is clean"
+        ),
+        FRAMES_WAIT,
     ),
     "recorder": (
         CATALOG,
@@ -103,6 +128,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("seed", 1, "disturbance seed", 0, 2**31 - 1),
         Param("start_day", 0.0, "plant days after 2026-01-01T00:00Z at which the twin's clock starts", 0.0, 36500.0),
         Param("heartbeat_timeout_ticks", 2, "ticks without a command before base control", 1, 1000),
+        VERIFY_KEY,
     ),
     "sensor_replay": (
         *SOURCE,
@@ -117,7 +143,10 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
     ),
     "dcs_bridge": (
         CATALOG,
-        MODEL_FOR_CATALOG,
+        CONFIG,
+        Param(
+            "model", "", "model file (the controllables' limits, sums and validity region it checks commands against)"
+        ),
         Param("tag_map", "", "YAML tag map renaming DCS topics (empty: defaults)"),
         Param(
             "frame_timeout_s",
@@ -127,6 +156,10 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
             86400.0,
         ),
         Param("settle_s", 2.0, "wall seconds after a scan's first tag to wait for the rest", 0.001, 3600.0),
+        VERIFY_KEY,
+        HOLD,
+        FRAMES_WAIT,
+        Param("stats_file", "", "write the commands forwarded and refused here (JSON) at the end"),
     ),
 }
 BUILT_IN = {"use_sim_time": Param("use_sim_time", False, "follow /clock (ROS)")}

@@ -1,28 +1,42 @@
 """The digital twin as a node: takes setpoints, publishes the next frame (closed loop).
 
 It behaves like a DCS in front of the plant: a command is applied from the next tick on and held;
-when no command came for ``heartbeat_timeout_ticks`` ticks the DCS sheds to its base control.
+when no command came for ``heartbeat_timeout_ticks`` ticks the DCS sheds to its base control. With
+a verify key (the launcher always gives one) it takes only commands signed by the controller, each
+once and in order (``core.command_auth``), as a DCS that checks the whole command does; a refused
+one is logged and counted.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
 from boiler_ctrl_msgs.msg import SetpointCommand
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from boiler_ctrl.core import topics
+from boiler_ctrl.core.command_auth import CommandVerifier
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.io.command_keys import load_verify_key
 from boiler_ctrl.nodes.common import TICK_QOS, run
-from boiler_ctrl.nodes.convert import msg_to_command
+from boiler_ctrl.nodes.convert import msg_to_command, stamp_ns
 from boiler_ctrl.nodes.source import FrameSource
 from boiler_ctrl.twin.plant import BoilerTwin, TwinParams
 from boiler_ctrl.twin.simulate import ticks_for_days
 
 
 class PlantSimNode(FrameSource):
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, verify_key: Ed25519PublicKey | None = None, **kwargs: Any) -> None:
         super().__init__("plant_sim", **kwargs)
+        path = self.params["command_verify_key"]
+        key = verify_key or (load_verify_key(path) if path else None)
+        self.verifier = CommandVerifier(key, self.get_namespace()) if key is not None else None
+        if self.verifier is None:
+            self.get_logger().warning("no command verify key: commands are taken unverified")
+        self.refused = 0
+        self.verify_s: list[float] = []  # wall seconds to verify each command
         self.heartbeat_timeout_ticks = self.params["heartbeat_timeout_ticks"]
         start_ns = TwinParams().start_ns + round(self.params["start_day"] * 86_400 * NS_PER_S)
         self.twin = BoilerTwin(
@@ -38,8 +52,25 @@ class PlantSimNode(FrameSource):
 
     def _on_command(self, msg: SetpointCommand) -> None:
         command = msg_to_command(self.catalog, msg)
-        if command is not None:
-            self.command, self.since_command = command, 0
+        if command is None:
+            return
+        if self.verifier is not None:
+            started = time.perf_counter()
+            verdict = self.verifier.verify(
+                tuple(msg.names),
+                tuple(msg.values),
+                stamp_ns(msg.source_stamp),
+                int(msg.heartbeat),
+                int(msg.mode),
+                int(msg.sequence),
+                bytes(msg.signature),
+            )
+            self.verify_s.append(time.perf_counter() - started)
+            if not verdict.ok:
+                self.refused += 1
+                self.get_logger().error(f"command {msg.heartbeat} not taken: {verdict.code.text} ({verdict.detail})")
+                return
+        self.command, self.since_command = command, 0
 
     def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
         if self.twin.tick >= self.twin.n_ticks:

@@ -2,9 +2,18 @@
 
 Transport around the tick's third stage (``core.gate.SetpointGate``): each Solution, with the
 latest frame's controllables and the DCS's freshest read-back, becomes a gate input; the
-decision goes out on /controller/decision every tick, and as a command on /controller/setpoint
-in the commanding modes (ON, IDENTIFY) only. The mode is announced on /controller/mode on every
-change and can be requested on /controller/set_mode.
+decision goes out on /controller/decision every tick, and as a signed command
+(``core.command_auth``) on /controller/setpoint in the commanding modes (ON, IDENTIFY) only. The
+mode is announced on /controller/mode on every change and can be requested on
+/controller/set_mode.
+
+Besides bad input, the gate holds for what this node observes around the ticks
+(``core.health``): no frames (counted from the start, never from time 0), the plant not following
+the commands, the recorder not recording (``expect_recorder``), and, behind a DCS bridge
+(``expect_bridge``), the bridge's word that someone else is on the command path, or no word on the
+scan a solution answers. Each cause is said on the console, on /diagnostics (ERROR; WARN for no
+frames) and on /controller/mode, and the controller resumes when it is gone (the plant not
+following: when an operator requests ON or IDENTIFY again).
 
 Lifecycle: ``configure`` loads the setup and creates publishers, subscriptions and the service;
 ``activate`` starts deciding; ``deactivate`` stops every command (the DCS keeps its base
@@ -20,16 +29,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from boiler_ctrl_msgs.msg import ModeState, PlantFrame, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import CommandPath, ModeState, PlantFrame, RecorderState, SetpointCommand, Solution
 from boiler_ctrl_msgs.srv import SetMode
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from boiler_ctrl.core import topics
+from boiler_ctrl.core.command_auth import CommandFields, CommandSigner
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
+from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
+from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
+from boiler_ctrl.io.command_keys import HOW_TO_MAKE
+from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.common import (
     ERROR,
     OK,
@@ -44,15 +60,22 @@ from boiler_ctrl.nodes.common import (
 )
 from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, msg_to_gate_input, msg_to_readback, time_msg
 
+WATCH_PERIOD_S = 0.25  # wall: how often frames' silence and the watchdog are looked at
+REPEAT_S = 5.0  # wall: a cause in force is said again on /diagnostics this often while no ticks come
+WARN_ONLY = frozenset({ReasonCode.NO_FRAMES, ReasonCode.RECORDER_NOT_READY})  # the rest are ERROR
+
 
 class SetpointNode(LifecycleNode):
-    def __init__(self, setup: ControllerSetup | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, setup: ControllerSetup | None = None, command_key: Ed25519PrivateKey | None = None, **kwargs: Any
+    ) -> None:
         super().__init__("setpoint", **kwargs)
         self.params = declare_parameters(self, "setpoint")
-        self.given_setup = setup
+        self.given_setup, self.given_key = setup, command_key
         self.initial_mode, self.autostart = self.params["mode"], self.params["autostart"]
-        self.watchdog_s, self.hold_ticks = self.params["watchdog_s"], self.params["command_hold_ticks"]
+        self.hold_ticks = self.params["command_hold_ticks"]
         self.stats_file = self.params["stats_file"]
+        self.expect_recorder, self.expect_bridge = self.params["expect_recorder"], self.params["expect_bridge"]
         # which setpoint instance decided: a new id in a recording is a restart (the heartbeat begins again)
         self.instance = f"setpoint pid {os.getpid()} started {time.time_ns()}"
         self.gate: SetpointGate | None = None
@@ -60,10 +83,16 @@ class SetpointNode(LifecycleNode):
         self.latest_frame_ns = -1
         self.u_now: np.ndarray | None = None
         self.readback: Readback | None = None
-        self.published_mode: Mode | None = None
+        self.published_mode: tuple[Mode, tuple[ReasonCode, ...]] | None = None
         self.ticks, self.commands = self._served_before()
         self.decisions = 0  # published on /controller/decision by this instance
         self.latest_decided_ns = -1
+        self.board = HealthBoard()
+        self.path_report: CommandPath | None = None
+        self.sent: dict[int, np.ndarray] = {}  # answers stamp -> values, until the bridge says what became of it
+        self.sign_s: list[float] = []  # wall seconds to sign each command
+        self.said_at = 0.0
+        self.recording = False  # the recorder's last word
         if self.autostart:
             if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
                 raise BoilerCtrlError("setpoint: configure failed (see the log above)")
@@ -85,31 +114,50 @@ class SetpointNode(LifecycleNode):
 
     # --- lifecycle ---------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        params = self.params
         try:
-            self.setup = self.given_setup or setup_of_params(self, self.params)
+            self.setup = self.given_setup or setup_of_params(self, params)
             mode = Mode[str(self.initial_mode).upper()]
             if mode is Mode.HOLD:
                 raise BoilerCtrlError("mode HOLD cannot be requested")
+            key = self.given_key or (load_private_key(params["command_key"]) if params["command_key"] else None)
         except (BoilerCtrlError, KeyError) as err:
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
-        self.gate = SetpointGate(self.setup.limits, self.setup.catalog.tick_s, mode, self.hold_ticks)
+        setup, catalog = self.setup, self.setup.catalog
+        self.signer = CommandSigner(key) if key is not None else None
+        self.watchdog_s = watchdog_s(params["watchdog_s"], catalog.tick_s)
+        sim_time = bool(self.get_parameter("use_sim_time").value)
+        self.frames = FrameWatch(catalog.tick_s, sim_time, params["frames_wait_s"])
+        self.follow = PlantFollowWatch.of(setup)
+        self.gate = SetpointGate(setup.limits, catalog.tick_s, mode, self.hold_ticks)
         self.command_pub = self.create_lifecycle_publisher(SetpointCommand, topics.SETPOINT, TICK_QOS)
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        self.frame_sub = self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
-        self.solution_sub = self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS)
-        self.readback_sub = self.create_subscription(PlantFrame, topics.READBACK, self.on_readback, TICK_QOS)
+        self.subs = [
+            self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS),
+            self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS),
+            self.create_subscription(PlantFrame, topics.READBACK, self.on_readback, TICK_QOS),
+        ]
+        if self.expect_recorder:
+            self.subs.append(self.create_subscription(RecorderState, topics.RECORDED, self.on_recorded, STATE_QOS))
+        if self.expect_bridge:
+            self.subs.append(self.create_subscription(CommandPath, topics.COMMAND_PATH, self.on_path, TICK_QOS))
         self.mode_srv = self.create_service(SetMode, topics.SET_MODE, self.on_set_mode)
-        self.last_solution_ns = now_ns(self)
-        self.watchdog = self.create_timer(min(self.watchdog_s / 4, 10.0), self.on_watchdog)
+        # wall time: under sim time the plant clock stands still when nothing publishes it
+        self.watch_timer = self.create_timer(
+            WATCH_PERIOD_S, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME)
+        )
+        self.last_watchdog_s = 0.0
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = True
         result = super().on_activate(state)
-        self._publish_mode(ReasonCode.ACTIVATED, ReasonCode.ACTIVATED.text)
+        self.frames.start(now_ns(self), time.monotonic_ns())
+        self._need_key()
+        self._follow_health(ReasonCode.ACTIVATED, ReasonCode.ACTIVATED.text)
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -117,9 +165,9 @@ class SetpointNode(LifecycleNode):
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        for sub in (self.frame_sub, self.solution_sub, self.readback_sub):
+        for sub in self.subs:
             self.destroy_subscription(sub)
-        self.destroy_timer(self.watchdog)
+        self.destroy_timer(self.watch_timer)
         self.destroy_service(self.mode_srv)
         for pub in (self.command_pub, self.decision_pub, self.mode_pub, self.diag_pub):
             self.destroy_lifecycle_publisher(pub)
@@ -135,15 +183,31 @@ class SetpointNode(LifecycleNode):
         source has stopped."""
         return self.latest_decided_ns >= self.latest_frame_ns
 
-    # --- callbacks ---------------------------------------------------------------------------
+    # --- what is observed around the ticks ----------------------------------------------------
+    def _need_key(self) -> None:
+        """Without a command key nothing can be signed: a commanding mode holds (and is refused
+        when requested)."""
+        cause = None
+        if (
+            self.signer is None
+            and self.gate is not None
+            and (self.gate.mode in COMMANDING or self.gate.mode is Mode.HOLD)
+        ):
+            cause = HoldCause(ReasonCode.NO_COMMAND_KEY, f"restart with a key: {HOW_TO_MAKE}")
+        self.board.report("key", cause)
+
     def on_frame(self, msg: PlantFrame) -> None:
         try:
             frame = msg_to_frame(self.setup.catalog, msg)
         except BoilerCtrlError:
             return
+        self.frames.frame(now_ns(self), time.monotonic_ns())
         if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
             self.latest_frame_ns = frame.stamp_ns
             self.u_now = frame.values[self.setup.u_cols]
+            self.board.report("plant", self.follow.frame(frame.stamp_ns, self.u_now))
+        self.board.report("frames", None)
+        self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
 
     def on_readback(self, msg: PlantFrame) -> None:
         try:
@@ -153,31 +217,137 @@ class SetpointNode(LifecycleNode):
         if self.readback is None or readback.stamp_ns >= self.readback.stamp_ns:
             self.readback = readback
 
-    def on_watchdog(self) -> None:
-        """The heartbeat only counts published commands, so it has stopped already when solutions
-        stop; this says so on /diagnostics, once per watchdog period."""
-        silent_s = (now_ns(self) - self.last_solution_ns) / 1e9
-        if self.active and silent_s > self.watchdog_s:
-            message = f"no fresh solution for {silent_s:.0f} s; no commands, heartbeat stopped"
-            self.diag_pub.publish(diagnostics(self, ERROR, message, now_ns(self)))
+    def on_recorded(self, msg: RecorderState) -> None:
+        self.recording = bool(msg.recording)
+        cause = (
+            None
+            if msg.recording
+            else HoldCause(ReasonCode.RECORDING_FAILED, msg.reason.removeprefix("recording failed: "))
+        )
+        self.board.report("recorder", cause)
+        self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
 
+    def on_path(self, msg: CommandPath) -> None:
+        """The bridge's word: who else is on the command path, and what became of a command."""
+        self.path_report = msg
+        cause = None if msg.clean else HoldCause(ReasonCode(int(msg.reason_code)), msg.reason)
+        self.board.report("path", cause)
+        answered = int(msg.command_stamp.sec) * 10**9 + int(msg.command_stamp.nanosec)
+        values = self.sent.pop(answered, None)
+        if values is not None and msg.command_code == ReasonCode.FORWARDED:
+            self.follow.commanded(answered, values)  # only a forwarded command can be followed
+        self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
+
+    def _path_verified(self, answers_ns: int) -> HoldCause | None:
+        """Behind a bridge: its word on this scan (or the one before), and nobody else writing it."""
+        report_topic = self.resolve_topic_name(topics.COMMAND_PATH)
+        if self.count_publishers(report_topic) > 1:
+            writers = [
+                full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(report_topic)
+            ]
+            return cause_of(foreign_writers(report_topic, writers, full_name(self.get_namespace(), "dcs_bridge")))
+        report = self.path_report
+        scan = -1 if report is None else int(report.scan_stamp.sec) * 10**9 + int(report.scan_stamp.nanosec)
+        if scan < answers_ns - round(self.setup.catalog.tick_s * 1e9):
+            return HoldCause(
+                ReasonCode.COMMAND_PATH_UNVERIFIED, f"no word from the DCS bridge on {report_topic} for this scan"
+            )
+        return None
+
+    def on_watch(self) -> None:
+        """Frames' silence (HOLD) and the solution watchdog (ERROR), on the wall clock."""
+        if not self.active or self.gate is None:
+            return
+        ros, wall = now_ns(self), time.monotonic_ns()
+        silent = self.frames.no_frames(ros, wall)
+        cause = None
+        if silent:
+            frame_topic = self.resolve_topic_name(topics.PLANT_FRAME)
+            clock = self.resolve_topic_name("/clock") if self.frames.sim_time else ""
+            listens = f"listening on {frame_topic}" + (f" and {clock}" if clock else "")
+            cause = HoldCause(ReasonCode.NO_FRAMES, f"{silent}; namespace {self.get_namespace()}, {listens}")
+        self.board.report("frames", cause)
+        self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
+        silence = self.frames.silence(ros, wall)
+        if silence.solutions_s > self.watchdog_s and time.monotonic() - self.last_watchdog_s > min(
+            self.watchdog_s / 4, 10.0
+        ):
+            self.last_watchdog_s = time.monotonic()
+            since = "since the last" if self.frames.last_solution_ros_ns is not None else "since the start"
+            message = f"no fresh solution for {silence.solutions_s:.0f} s ({since}); no commands, heartbeat stopped"
+            self.diag_pub.publish(
+                diagnostics(self, ERROR, message, ros, silent_solutions_s=f"{silence.solutions_s:.1f}")
+            )
+        elif not self.board.health.ok and time.monotonic() - self.said_at > REPEAT_S:
+            self._say_health(ros, silence.frames_s)
+
+    def _follow_health(self, code: ReasonCode, reason: str) -> None:
+        """The gate follows what is observed; a change of mode or of the causes is announced."""
+        if self.gate is None or not self.active:
+            return
+        before = {c.code: c for c in self.gate.health.causes}
+        self.gate.follow_health(self.board.health)
+        after = {c.code: c for c in self.gate.health.causes}
+        for cause_code, cause in after.items():
+            if cause_code not in before:
+                if cause_code in WARN_ONLY:  # (rclpy's logger takes one severity per call site)
+                    self.get_logger().warning(f"HOLD cause: {cause.text}")
+                else:
+                    self.get_logger().error(f"HOLD cause: {cause.text}")
+        for cause_code, cause in before.items():
+            if cause_code not in after:
+                self.get_logger().info(f"HOLD cause gone: {cause.text}")
+        self._publish_mode(code, reason)
+        if before.keys() != after.keys():
+            self._say_health(now_ns(self), self.frames.silence(now_ns(self), time.monotonic_ns()).frames_s)
+
+    def _say_health(self, now: int, frames_silent_s: float) -> None:
+        assert self.gate is not None
+        causes = self.gate.health.causes
+        self.said_at = time.monotonic()
+        if not causes:
+            return
+        level = WARN if all(c.code in WARN_ONLY for c in causes) else ERROR
+        self.diag_pub.publish(
+            diagnostics(
+                self,
+                level,
+                "; ".join(c.text for c in causes),
+                now,
+                mode=self.gate.mode.name,
+                reason_code=int(causes[0].code),
+                silent_frames_s=f"{frames_silent_s:.1f}",
+            )
+        )
+
+    # --- the tick ------------------------------------------------------------------------------
     def on_solution(self, msg: Solution) -> None:
-        self.last_solution_ns = now_ns(self)
+        self.frames.solution(now_ns(self))
         if not self.active or self.gate is None:
             return
         catalog = self.setup.catalog
         tick = msg_to_gate_input(catalog, msg, self.latest_frame_ns, self.u_now, self.readback)
+        if self.expect_recorder and not self.recording and self.board.cause("recorder") is None:
+            self.board.report("recorder", HoldCause(ReasonCode.RECORDER_NOT_READY))  # nothing unrecorded goes out
+        if self.expect_bridge:
+            self.board.report("bridge", self._path_verified(tick.answers_ns))
+        self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
         decision = self.gate.decide(tick)
-        if self.gate.mode is Mode.HOLD:
-            self._publish_mode(self.gate.hold_code, self.gate.hold_reason)
-        else:
-            self._publish_mode(ReasonCode.INPUTS_GOOD, ReasonCode.INPUTS_GOOD.text)
+        self._publish_mode(ReasonCode.INPUTS_GOOD, ReasonCode.INPUTS_GOOD.text)
         now = now_ns(self)
         out = decision_to_msg(catalog, decision, tick.answers_ns, now)
         out.header.frame_id = self.instance
-        if decision.publish:
+        if decision.publish and self._sign(out):
             self.command_pub.publish(out)
             self.commands += 1
+            assert decision.values is not None
+            if self.expect_bridge:
+                self.sent = {
+                    s: v for s, v in self.sent.items() if s >= tick.answers_ns - 4 * round(catalog.tick_s * 1e9)
+                }
+                self.sent[tick.answers_ns] = decision.values
+            else:
+                self.follow.commanded(tick.answers_ns, decision.values)
         self.decision_pub.publish(out)
         self.decisions += 1
         self.latest_decided_ns = max(self.latest_decided_ns, tick.answers_ns)
@@ -186,6 +356,25 @@ class SetpointNode(LifecycleNode):
         if self.ticks % 10 == 0:
             self._write_stats()
 
+    def _sign(self, msg: SetpointCommand) -> bool:
+        """Sign a command (sequence and signature into ``msg``); False without a key."""
+        if self.signer is None:
+            return False
+        started = time.perf_counter()
+        msg.sequence = self.signer.next_sequence(time.time_ns())
+        fields = CommandFields(
+            self.get_namespace(),
+            tuple(msg.names),
+            tuple(msg.values),
+            int(msg.source_stamp.sec) * 10**9 + int(msg.source_stamp.nanosec),
+            int(msg.heartbeat),
+            int(msg.mode),
+            int(msg.sequence),
+        )
+        msg.signature = self.signer.sign(fields)
+        self.sign_s.append(time.perf_counter() - started)
+        return True
+
     def on_set_mode(self, request: SetMode.Request, response: SetMode.Response) -> SetMode.Response:
         assert self.gate is not None
         try:
@@ -193,7 +382,14 @@ class SetpointNode(LifecycleNode):
         except ValueError:
             response.accepted, response.message = False, f"unknown mode {request.mode}"
         else:
-            response.accepted, response.message = self.gate.request_mode(mode)
+            if mode in COMMANDING and self.signer is None:
+                response.accepted, response.message = False, f"{ReasonCode.NO_COMMAND_KEY.text}; {HOW_TO_MAKE}"
+            else:
+                if mode in COMMANDING:
+                    self.follow.acknowledge()  # an operator takes the plant not following as looked at
+                    self.board.report("plant", None)
+                    self.gate.follow_health(self.board.health)
+                response.accepted, response.message = self.gate.request_mode(mode)
         response.mode = int(self.gate.mode)
         self.get_logger().info(f"mode request {request.mode} by {request.requested_by!r}: {response.message}")
         self._publish_mode(
@@ -202,10 +398,17 @@ class SetpointNode(LifecycleNode):
         return response
 
     def _publish_mode(self, code: ReasonCode, reason: str) -> None:
-        """On every change of mode (and at activation): the mode is what this topic says it is."""
-        if self.gate is None or self.published_mode is self.gate.mode:
+        """On every change of mode or of the causes of HOLD (and at activation): the mode is what
+        this topic says it is, and why."""
+        if self.gate is None:
             return
-        self.published_mode = self.gate.mode
+        held = self.gate.mode is Mode.HOLD
+        state = (self.gate.mode, tuple(c.code for c in self.gate.causes) if held else ())
+        if self.published_mode == state:
+            return
+        self.published_mode = state
+        if held:
+            code, reason = self.gate.hold_code, self.gate.hold_reason
         msg = ModeState(mode=int(self.gate.mode), name=self.gate.mode.name, reason=reason, reason_code=int(code))
         msg.header.stamp = time_msg(now_ns(self))
         self.mode_pub.publish(msg)
@@ -213,7 +416,11 @@ class SetpointNode(LifecycleNode):
 
     def _publish_diagnostics(self, published: bool, reason: str, heartbeat: int, solution: Solution, now: int) -> None:
         assert self.gate is not None
+        causes = self.gate.health.causes
         level = OK if published or self.gate.mode not in COMMANDING else WARN
+        if causes:
+            level = WARN if all(c.code in WARN_ONLY for c in causes) else ERROR
+        self.said_at = time.monotonic()
         self.diag_pub.publish(
             diagnostics(
                 self,
@@ -224,6 +431,7 @@ class SetpointNode(LifecycleNode):
                 heartbeat=heartbeat,
                 solver_status=solution.status,
                 solve_time_s=f"{solution.solve_time_s:.6f}",
+                reason_code=int(causes[0].code) if causes else 0,
             )
         )
 

@@ -25,7 +25,7 @@ from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.nodes.common import CLOCK_QOS, OK, TICK_QOS, catalog_of, declare_parameters, diagnostics
+from boiler_ctrl.nodes.common import CLOCK_QOS, OK, STATE_QOS, TICK_QOS, catalog_of, declare_parameters, diagnostics
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
 FAULT_KINDS = (
@@ -128,7 +128,9 @@ class FrameSource(Node):
         self.decided_ns: int | None = None  # the pending frame's decision came
         self.recorded_ns = -1  # the newest frame the recorder has on disk; -1: the recorder is not ready
         if self.wait_for_recorder:
-            self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, TICK_QOS)
+            # transient local, as the recorder publishes it: its "ready" reaches a source that
+            # matched after it was said (one process per node), instead of the start waiting forever
+            self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, STATE_QOS)
         self.sequence = 0
         self.finished = False
         self.stopped = False  # stop_frames(): the run is ending, no frame goes out any more

@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,13 +38,17 @@ START_GRACE_S = 1.0  # let the controller's nodes come up before the source
 
 def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
     """One process per node; a node that dies is restarted (its state restored from files)."""
+    options = replace(options, processes=True)  # (the command keys must come from files)
     prepared = options.prepare()
+    _refuse_if_occupied(options.namespace)
     report = RunReport()
     new_recording = options.record is not None and not Path(options.record).exists()
     params = prepared.parameters
     scratch = Path(tempfile.mkdtemp(prefix="boiler_ctrl_run_"))
     served = scratch / "setpoint.json"
     params["setpoint"].update(autostart=True, stats_file=str(served))
+    if "dcs_bridge" in params:
+        params["dcs_bridge"]["stats_file"] = str(scratch / "dcs_bridge.json")
     if "recorder" in params:
         params["recorder"].update(autostart=True, record_append=True)  # a restart continues in a new file
     for name in ("plant_sim", "sensor_replay"):
@@ -96,6 +101,7 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
             signal.signal(s, handler)
         report.wall_s = time.monotonic() - started
         report.ticks, report.commands = (int(_read_json(served).get(k, 0)) for k in ("ticks", "commands"))
+        report.bridge = {k: int(v) for k, v in _read_json(scratch / "dcs_bridge.json").items()}
         stats = _read_json(options.stats_file)
         if stats and not stats.get("running"):
             report.ticks_per_s, report.timeouts = float(stats["ticks_per_s"]), int(stats["timeouts"])
@@ -104,6 +110,20 @@ def run_processes(options: RunOptions, max_restarts: int = 5) -> RunReport:
         if failed and new_recording and options.record is not None:
             discard_unused_recording(Path(options.record))
     return report
+
+
+def _refuse_if_occupied(namespace: str) -> None:
+    """The launcher's own look at the namespace before any node process starts."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from boiler_ctrl.nodes.occupancy import refuse_if_occupied
+
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        refuse_if_occupied(namespace)
+    finally:
+        rclpy.try_shutdown()
 
 
 def _interrupt(procs: list[subprocess.Popen[bytes]]) -> bool:

@@ -16,6 +16,7 @@ import yaml
 from boiler_ctrl.commands.demo import commands_outside_limits
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.setup import load_setup
+from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
 
@@ -90,11 +91,15 @@ def test_ctrl_c_leaves_a_complete_recording(catalog, model_file, tmp_path):
         str(run_dir),
     ]
     proc = subprocess.Popen(command, env=os.environ.copy())
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 90
     mcap = run_dir / "run.mcap"
-    while time.monotonic() < deadline and not mcap.exists():
-        time.sleep(0.1)
-    time.sleep(4.0)  # about 18 ticks at 0.216 s each
+
+    def decided() -> int:  # read from the file being written, as a crash would leave it
+        messages = scan_mcap(mcap).messages if mcap.exists() else []
+        return sum(1 for m in messages if topics.relative(m.topic) == topics.DECISION)
+
+    while time.monotonic() < deadline and decided() < 8:
+        time.sleep(0.2)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=30) == 0
     assert (run_dir / "metadata.yaml").is_file()

@@ -49,12 +49,16 @@ class Console:
 
     def wait(self, timeout: float) -> tuple[int, str, str]:
         """(exit status, stdout, stderr); stderr is the reader thread's alone (communicate() would
-        race it for the pipe)."""
+        race it for the pipe). A run still going after ``timeout`` is stopped (and fails)."""
         assert self.proc.stdout is not None
-        out = self.proc.stdout.read()
-        code = self.proc.wait(timeout=timeout)
+        try:
+            code = self.proc.wait(timeout=timeout)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
         self.thread.join(timeout=10)
-        return code, out, "".join(self.lines)
+        return code, self.proc.stdout.read(), "".join(self.lines)
 
 
 def run_cli(args: list[str], on_line: Callable[[str], None], **popen: object) -> Console:
@@ -161,11 +165,10 @@ def test_the_disk_filling_up_holds_keeps_trying_and_resumes(model_file, tmp_path
         def on_line(line: str) -> None:
             if "recording failed: no space left on device" in line and not failed:
                 failed.append(time.monotonic())
-                # the operator frees space a while later; the recorder tries each tick meanwhile
-                threading.Timer(1.0, filler.unlink).start()
+                filler.unlink()  # the operator frees space; the recorder tries each tick until then
 
-        # 200 ticks of about 7 kB, 0.1 s each: more than the space left, less than that and the filler
-        args = ["run", "--source", "sim", "--days", "1", "--speed", "4320", "--mode", "ON", "--models", str(model_file)]
+        # 160 ticks of about 9 kB: more than the space left, less than that and the filler
+        args = ["run", "--source", "sim", "--days", "0.8", "--mode", "ON", "--models", str(model_file)]
         code, out, err = run_cli([*args, "--record", str(run_dir)], on_line).wait(timeout=300)
         assert code == 0, err[-3000:]
         assert "Traceback" not in err and "FATAL" not in err, err[-3000:]

@@ -1,0 +1,157 @@
+"""An attacker on the plant network, in a process (and DDS participant) of its own: it knows the
+topic names and the message types, nothing else. It waits until the graph has served some scans,
+attacks for a number of scans, then leaves, and writes what it did and saw as JSON.
+
+Run: ``python intruder.py MODE REPORT.json [--namespace NS] [--name NODE] [--after SCANS] [--scans N]``.
+
+Modes:
+  forge-command  publish a SetpointCommand of its own on controller/setpoint for each frame: the
+                 frame's controllables with coal feeder 1 +10 t/h, the frame's stamp as the scan
+                 it answers (as a bridge that checks only names and the scan would forward it);
+  forge-echo     a second writer after the bridge: each time the bridge writes coal feeder 1 on
+                 dcs/out, write the scan's echo on dcs/out/answers_scan_s and the value +10 t/h;
+  impostor       a second node with the setpoint node's name in the graph's namespace, publishing
+                 on controller/setpoint (nothing: being there is the attack);
+  replay         copy each signed command of controller/setpoint and publish the copy at once.
+
+Its publishers (and the impostor node) exist only while it attacks: the attack begins when they
+appear, and it is gone when they are.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64
+
+QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+FEEDER = "coal_feed_01_tph"
+FORGED_MOVE = 10.0  # t/h, 6.7 move limits of coal feeder 1
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("mode", choices=["forge-command", "forge-echo", "impostor", "replay"])
+    parser.add_argument("report")
+    parser.add_argument("--namespace", default="")
+    parser.add_argument("--name", default="intruder")
+    parser.add_argument("--after", type=int, default=10, help="frames seen before the attack begins")
+    parser.add_argument("--scans", type=int, default=8, help="frames the attack lasts")
+    parser.add_argument("--linger-s", type=float, default=0.0, help="wall seconds to stay after the attack")
+    args = parser.parse_args()
+    rclpy.init(args=[])
+    node = Node(args.name, namespace=args.namespace or "/")
+    state: dict[str, Any] = {
+        "node": node.get_fully_qualified_name(),
+        "mode": args.mode,
+        "frames": 0,
+        "attacks": 0,
+        "first_attack_stamp_ns": None,
+        "last_attack_stamp_ns": None,
+        "forged_values": [],
+        "seen_on_dcs_out": [],
+        "echo_s": None,
+    }
+    stamp_ns: list[int] = []
+    made: dict[str, Any] = {}  # what exists only during the attack
+
+    def attacking() -> bool:
+        return args.after <= state["frames"] < args.after + args.scans
+
+    def attacked() -> None:
+        state["attacks"] += 1
+        state["first_attack_stamp_ns"] = state["first_attack_stamp_ns"] or stamp_ns[-1]
+        state["last_attack_stamp_ns"] = stamp_ns[-1]
+
+    def begin() -> None:
+        state["began_at_stamp_ns"] = stamp_ns[-1]
+        if args.mode in ("forge-command", "replay"):
+            made["command"] = node.create_publisher(SetpointCommand, "controller/setpoint", QOS)
+        elif args.mode == "forge-echo":
+            made["feeder"] = node.create_publisher(Float64, f"dcs/out/{FEEDER}", 5)
+            made["echo"] = node.create_publisher(Float64, "dcs/out/answers_scan_s", 5)
+        else:
+            impostor = Node("setpoint", namespace=args.namespace or "/", context=node.context)
+            made["impostor"] = impostor
+            made["impostor_pub"] = impostor.create_publisher(SetpointCommand, "controller/setpoint", QOS)
+            state["impostor"] = impostor.get_fully_qualified_name()
+
+    def end() -> None:
+        state["ended_at_stamp_ns"] = stamp_ns[-1]
+        for key in ("command", "feeder", "echo"):
+            if key in made:
+                node.destroy_publisher(made.pop(key))
+        if "impostor" in made:
+            made.pop("impostor_pub")
+            made.pop("impostor").destroy_node()
+
+    def on_frame(msg: PlantFrame) -> None:
+        state["frames"] += 1
+        stamp_ns.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+        if state["frames"] == args.after:
+            begin()
+        elif state["frames"] == args.after + args.scans:
+            end()
+        if args.mode != "forge-command" or not attacking():
+            return
+        names = [n for n in msg.names if n.startswith(("coal_feed_", "air_throttle_"))]
+        values = [float(v) for n, v in zip(msg.names, msg.values, strict=True) if n in names]
+        values[names.index(FEEDER)] += FORGED_MOVE
+        forged = SetpointCommand(names=names, values=values, mode=SetpointCommand.MODE_ON, reason="optimum")
+        forged.source_stamp = msg.header.stamp
+        forged.heartbeat = 100_000 + state["attacks"]
+        made["command"].publish(forged)
+        state["forged_values"].append(values[names.index(FEEDER)])
+        attacked()
+
+    def on_feeder(msg: Float64) -> None:
+        state["seen_on_dcs_out"].append(float(msg.data))
+        if args.mode != "forge-echo" or "feeder" not in made or msg.data in state["forged_values"]:
+            return
+        if state["echo_s"] is not None:
+            made["echo"].publish(Float64(data=state["echo_s"]))
+        forged = float(msg.data) + FORGED_MOVE
+        state["forged_values"].append(forged)
+        made["feeder"].publish(Float64(data=forged))
+        attacked()
+
+    def on_echo(msg: Float64) -> None:
+        state["echo_s"] = float(msg.data)
+
+    replayed: set[tuple[int, int, int]] = set()
+
+    def on_command(msg: SetpointCommand) -> None:
+        key = (msg.source_stamp.sec, msg.source_stamp.nanosec, msg.heartbeat)
+        if args.mode == "replay" and "command" in made and key not in replayed:
+            replayed.add(key)  # its own copy comes back to it: replayed once
+            made["command"].publish(msg)  # the same bytes, signature and all
+            attacked()
+
+    node.create_subscription(PlantFrame, "plant/frame", on_frame, QOS)
+    node.create_subscription(Float64, f"dcs/out/{FEEDER}", on_feeder, 5)
+    node.create_subscription(Float64, "dcs/out/answers_scan_s", on_echo, 5)
+    node.create_subscription(SetpointCommand, "controller/setpoint", on_command, QOS)
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and state["frames"] < args.after + args.scans:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    state["left_after_frames"] = state["frames"]
+    linger = time.monotonic() + args.linger_s
+    while time.monotonic() < linger:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    Path(args.report).write_text(json.dumps(state))
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,274 @@
+"""The command path attacked as someone on the plant network would (issue #22): the twin behind the
+DCS topics in a process of its own (``dcs_sim``), the controller's graph here, and the attacker in
+a third process with its own DDS participant (``intruder.py``). Only the controller's own checked,
+signed commands may reach the DCS, and every intruder is named while it is there.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.catalog import load_catalog
+from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.msgtypes import typestore_for
+from boiler_ctrl.io.recording import recording_files
+from boiler_ctrl.nodes.dcs_sim import applied_moves
+from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+CATALOG = load_catalog()
+TICK_NS = round(CATALOG.tick_s * 1e9)
+HERE = Path(__file__).resolve().parent
+TRICKLE = ("--trickle-ms", "3", "--command-window-s", "0.5")
+DCS_SIM = (sys.executable, "-m", "boiler_ctrl.nodes.dcs_sim")
+
+
+def recorded(run_dir: Path, topic: str) -> list[tuple[int, Any]]:
+    """``(log time, message)`` of every recorded message on ``topic`` (any namespace)."""
+    out = []
+    for path in recording_files(run_dir):
+        scan = scan_mcap(path)
+        store = typestore_for(scan.definitions)
+        out += [
+            (m.log_time_ns, store.deserialize_cdr(m.data, m.schema))
+            for m in scan.messages
+            if topics.relative(m.topic) == topic
+        ]
+    return out
+
+
+def stamp_of(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+
+
+def attack(
+    model: Path, tmp_path: Path, mode: str, *, ticks: int = 44, after: int = 12, scans: int = 8, **options: Any
+) -> tuple[dict[str, Any], dict[str, Any], Path]:
+    """The graph against the DCS process, with the intruder in a third; returns the DCS side's
+    report, the intruder's report and the recording."""
+    dcs_report, intruder_report, run_dir = tmp_path / "dcs.json", tmp_path / "intruder.json", tmp_path / "run"
+    dcs = subprocess.Popen(
+        [*DCS_SIM, "--ticks", str(ticks), "--seed", "5", "--report", str(dcs_report), "--wait-for-controller", *TRICKLE]
+    )
+    attacker = (sys.executable, str(HERE / "intruder.py"), mode, str(intruder_report))
+    intruder = subprocess.Popen([*attacker, "--after", str(after), "--scans", str(scans), "--linger-s", "1"])
+    try:
+        run_in_process(
+            RunOptions(
+                source="dcs",
+                models=model,
+                record=run_dir,
+                mode="ON",
+                use_sim_time=True,
+                ticks=ticks - 2,
+                wall_limit_s=150.0,
+                **options,
+            )
+        )
+    finally:
+        assert dcs.wait(timeout=120) == 0
+        assert intruder.wait(timeout=60) == 0
+    return json.loads(dcs_report.read_text()), json.loads(intruder_report.read_text()), run_dir
+
+
+def modes(run_dir: Path) -> list[Any]:
+    return [msg for _, msg in recorded(run_dir, topics.MODE)]
+
+
+def bridge_errors(run_dir: Path) -> list[Any]:
+    """The DCS bridge's ERROR statuses on /diagnostics."""
+    statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
+    return [s for s in statuses if s.name.endswith("/dcs_bridge") and int(s.level) == 2]
+
+
+def code_in(status: Any) -> ReasonCode | None:
+    values = {kv.key: kv.value for kv in status.values}
+    return ReasonCode(int(values["reason_code"])) if "reason_code" in values else None
+
+
+def assert_held_for(run_dir: Path, code: ReasonCode, began_ns: int, *words: str) -> Any:
+    """HOLD for ``code`` within two scans of ``began_ns``, its reason naming ``words``; returns it."""
+    held = [m for m in modes(run_dir) if m.name == "HOLD" and m.reason_code == code]
+    assert held, [(m.name, m.reason) for m in modes(run_dir)]
+    first = held[0]
+    assert stamp_of(first) - began_ns <= 2 * TICK_NS, (stamp_of(first) - began_ns) / TICK_NS
+    for word in words:
+        assert word in first.reason, first.reason
+    return first
+
+
+def assert_back_on_after(run_dir: Path, ended_ns: int) -> None:
+    """The mode returned to ON once the intruder was gone, and not before it was."""
+    after = [m for m in modes(run_dir) if m.name == "ON" and stamp_of(m) >= ended_ns]
+    assert after, [(m.name, m.reason, (stamp_of(m) - ended_ns) / TICK_NS) for m in modes(run_dir)]
+
+
+def test_a_forged_command_reaches_no_dcs_topic(model_file, tmp_path):
+    dcs, intruder, run_dir = attack(model_file, tmp_path, "forge-command")
+    assert intruder["attacks"] >= 6, intruder
+    forged = set(intruder["forged_values"])
+    assert not forged & set(intruder["seen_on_dcs_out"]), "a forged value reached dcs/out"
+    assert applied_moves(dcs, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
+    refusals = [s for s in bridge_errors(run_dir) if code_in(s) is ReasonCode.COMMAND_UNSIGNED]
+    assert refusals, [s.message for s in bridge_errors(run_dir)]
+    path = "controller/setpoint"
+    assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, intruder["began_at_stamp_ns"], path, intruder["node"])
+    assert_back_on_after(run_dir, intruder["ended_at_stamp_ns"])
+
+
+def test_a_second_writer_with_a_forged_echo_holds_within_two_scans(model_file, tmp_path):
+    _, intruder, run_dir = attack(model_file, tmp_path, "forge-echo")
+    assert intruder["attacks"] >= 1, intruder
+    began = intruder["began_at_stamp_ns"]
+    held = assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, began, "dcs/out/", intruder["node"])
+    named = [s for s in bridge_errors(run_dir) if intruder["node"] in s.message]
+    assert named, "the bridge's diagnostics do not name the other participant"
+    # while it is there, nothing is commanded
+    decisions = [msg for _, msg in recorded(run_dir, topics.DECISION)]
+    during = [d for d in decisions if stamp_of(held) < stamp_of(d) < intruder["ended_at_stamp_ns"]]
+    assert during and not any(len(d.values) for d in during)
+    assert_back_on_after(run_dir, intruder["ended_at_stamp_ns"])
+
+
+def test_a_second_node_with_a_graph_nodes_name_holds(model_file, tmp_path):
+    _, intruder, run_dir = attack(model_file, tmp_path, "impostor")
+    assert intruder["impostor"] == "/setpoint"
+    assert_held_for(run_dir, ReasonCode.DUPLICATE_NODE, intruder["began_at_stamp_ns"], "/setpoint")
+    assert_back_on_after(run_dir, intruder["ended_at_stamp_ns"])
+
+
+def test_a_replayed_signed_command_is_refused(model_file, tmp_path):
+    dcs, intruder, run_dir = attack(model_file, tmp_path, "replay")
+    assert intruder["attacks"] >= 1, intruder
+    commanded = sum(1 for _, d in recorded(run_dir, topics.DECISION) if len(d.values))
+    # each heartbeat the DCS saw is one command the bridge forwarded: the copies were not
+    assert dcs["heartbeats"] <= commanded, (dcs["heartbeats"], commanded)
+    replays = [s for s in bridge_errors(run_dir) if code_in(s) is ReasonCode.COMMAND_REPLAYED]
+    assert replays, [s.message for s in bridge_errors(run_dir)]
+
+
+def _controller(model: Path, *extra: str) -> subprocess.Popen[str]:
+    command = [sys.executable, "-m", "boiler_ctrl.commands.cli", "run", "--source", "dcs", "--sim-time"]
+    return subprocess.Popen(
+        [*command, "--mode", "ON", "--models", str(model), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def decisions_in(run_dir: Path) -> int:
+    return len(recorded(run_dir, topics.DECISION)) if run_dir.is_dir() else 0
+
+
+def test_a_second_controller_on_an_occupied_namespace_refuses_to_start(model_file, tmp_path):
+    dcs = subprocess.Popen([*DCS_SIM, "--ticks", "400", "--report", str(tmp_path / "dcs.json"), *TRICKLE])
+    first = _controller(model_file, "--record", str(tmp_path / "first"), "--wall-limit-s", "120")
+    second = None
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and decisions_in(tmp_path / "first") < 5:
+            time.sleep(0.5)
+        assert decisions_in(tmp_path / "first") >= 5, "the first controller never ran"
+        second = _controller(model_file, "--wall-limit-s", "40")
+        _, err = second.communicate(timeout=90)
+        assert second.returncode == 2, (second.returncode, err[-2000:])
+        assert "/setpoint" in err and "/dcs_bridge" in err, err[-2000:]
+        assert "Traceback" not in err
+    finally:
+        for proc in (second, first):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        first.communicate(timeout=60)
+        dcs.kill()
+        dcs.wait()
+    held = [m for m in modes(tmp_path / "first") if m.name == "HOLD"]
+    assert not held, [m.reason for m in held]  # the refused one never disturbed the first
+
+
+def test_a_namespace_typo_says_no_frames_at_once(model_file, tmp_path, write_yaml, capfd):
+    """The controller on unit2, the DCS on unit_2: a WARN naming the namespace and the topics the
+    graph listens on, and /controller/mode HOLD with that reason, long before two 432 s ticks."""
+    tags = write_yaml(
+        {
+            "in": {name: f"/unit_2/dcs/in/{name}" for name in CATALOG.names},
+            "out": {name: f"/unit_2/dcs/out/{name}" for name in CATALOG.controllables},
+            "heartbeat": "/unit_2/dcs/out/heartbeat",
+            "answers": "/unit_2/dcs/out/answers_scan_s",
+        },
+        "unit_2.yaml",
+    )
+    dcs = subprocess.Popen(
+        [*DCS_SIM, "--ticks", "60", "--report", str(tmp_path / "dcs.json"), "--tag-map", str(tags), *TRICKLE]
+    )
+    started = time.monotonic()
+    try:
+        report = run_in_process(
+            RunOptions(
+                source="dcs",
+                models=model_file,
+                record=tmp_path / "run",
+                mode="ON",
+                use_sim_time=True,
+                namespace="unit2",
+                wall_limit_s=25.0,
+            )
+        )
+    finally:
+        dcs.kill()
+        dcs.wait()
+    assert report.ticks == 0
+    err = capfd.readouterr().err
+    warned = [line for line in err.splitlines() if "WARN" in line and "/unit2" in line and "dcs/in/" in line]
+    assert warned, err[-3000:]
+    held = [m for m in modes(tmp_path / "run") if m.name == "HOLD" and m.reason_code == ReasonCode.NO_FRAMES]
+    assert held and "/unit2" in held[0].reason, [(m.name, m.reason) for m in modes(tmp_path / "run")]
+    # every age the diagnostics give is measured from the start, never from time 0
+    elapsed_s = time.monotonic() - started
+    for _, d in recorded(tmp_path / "run", topics.DIAGNOSTICS):
+        for status in d.status:
+            ages = [float(kv.value) for kv in status.values if kv.key.endswith("_s") and kv.key.startswith("silent")]
+            assert all(age <= elapsed_s for age in ages), (status.message, ages)
+            assert "1767" not in status.message, status.message
+
+
+def test_the_dcs_takes_each_command_atomically_and_verifies_its_signature(model_file, tmp_path):
+    from boiler_ctrl.commands.cli import main as cli
+
+    keys = tmp_path / "keys"
+    assert cli(["keygen", "--commands", "--out", str(keys)]) == 0
+    report = tmp_path / "dcs.json"
+    checked = ("--atomic", "--command-key", str(keys / "command_key.pub.pem"))
+    dcs = subprocess.Popen(
+        [*DCS_SIM, "--ticks", "40", "--report", str(report), "--wait-for-controller", *checked, *TRICKLE]
+    )
+    try:
+        run_in_process(
+            RunOptions(
+                source="dcs",
+                models=model_file,
+                record=tmp_path / "run",
+                mode="ON",
+                use_sim_time=True,
+                ticks=38,
+                wall_limit_s=120.0,
+                command_key=keys / "command_key.pem",
+            )
+        )
+    finally:
+        assert dcs.wait(timeout=120) == 0
+    side = json.loads(report.read_text())
+    taken = [s for s in side["scans"] if s.get("command_answers_scan")]
+    assert len(taken) >= 25, len(taken)
+    assert side["atomic"]["verified"] >= len(taken) and side["atomic"]["refused"] == 0, side["atomic"]
+    assert applied_moves(side, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
+    assert np.isfinite(applied_moves(side, CATALOG.max_move_per_tick)).all()
