@@ -129,7 +129,7 @@ class DcsBridgeNode(Node):
         self.stopped = False
         self.findings: tuple[Finding, ...] = ()
         self.last_command: tuple[int, int, Check] | None = None  # (answers ns, heartbeat, what became of it)
-        self.no_frames_said = ""
+        self.no_frames_said = False
         if self.verifier is None:
             self.get_logger().error(
                 "no command verify key (parameter command_verify_key): every command is refused as unverifiable"
@@ -204,9 +204,9 @@ class DcsBridgeNode(Node):
     def _on_watch_timer(self) -> None:
         self._watch(self.check.latest_frame_ns)
         silent = self.frames.no_frames(now_ns(self), time.monotonic_ns())
-        if silent and silent != self.no_frames_said:
+        if silent and not self.no_frames_said:  # once each time frames stop
             self._say_no_frames(silent)
-        self.no_frames_said = silent
+        self.no_frames_said = bool(silent)
 
     def _say_no_frames(self, silent: str) -> None:
         """Which of the DCS's tags have a publisher, and where else tags of those names are."""
