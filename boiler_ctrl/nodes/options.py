@@ -25,6 +25,7 @@ from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.core.tagmap import load_historian_columns, load_tag_map
 from boiler_ctrl.core.topics import clean_namespace
+from boiler_ctrl.io.command_keys import HOW_TO_MAKE, CommandKeys, ephemeral_keys, load_command_keys
 from boiler_ctrl.io.historian_csv import CsvFormat
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.io.signing import load_private_key
@@ -35,6 +36,7 @@ SOURCES = ("sim", "bag", "csv", "dcs")
 EXECUTORS = ("events", "single")
 SOURCE_NODES = ("plant_sim", "sensor_replay", "dcs_bridge")
 CONTROLLER_NODES = ("optimizer", "predictor", "setpoint")  # started in this order, before the source
+COMMANDING_MODES = ("ON", "IDENTIFY")
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class RunOptions:
     wall_limit_s: float = 0.0  # stop after this long (0: when the source is done; dcs: until Ctrl-C)
     ticks: int = 0  # stop once this many ticks were served (decided), 0: no limit
     sign_key: Path | None = None  # the recorder signs the chain of messages with this ed25519 key
+    command_key: Path | None = None  # the setpoint node signs every command with this ed25519 key (keygen --commands)
     namespace: str = ""  # every topic and service of the graph under this ROS namespace ('': none)
     # csv: how the file is written (its columns: the tag map's historian section)
     csv_format: CsvFormat = field(default_factory=CsvFormat)
@@ -73,7 +76,8 @@ class RunOptions:
         naming the option or file."""
         self._check_values()
         entries = load_params_file(self.params_file)
-        parameters = node_parameters(self, entries)
+        keys = self.command_keys()
+        parameters = node_parameters(self, entries, keys)
         setup = load_setup(self.models, *_controller_files(parameters))
         catalog = setup.catalog
         tag_map = next((parameters[n].get("tag_map", "") for n in SOURCE_NODES if n in parameters), "")
@@ -94,7 +98,22 @@ class RunOptions:
                 f"boiler-ctrl run: warning: {self.params_file or 'config/graph.params.yaml'}: {warning}",
                 file=sys.stderr,
             )
-        return PreparedRun(self, setup, history, parameters)
+        return PreparedRun(self, setup, history, parameters, keys)
+
+    def command_keys(self) -> CommandKeys | None:
+        """The keys every command is signed and checked with: from ``command_key``, else made for
+        this run in one process. A graph of several processes commands only with keys from files
+        (its nodes cannot share one made here). Raises ConfigError saying how to make them."""
+        if self.command_key is not None:
+            return load_command_keys(self.command_key)
+        if not self.processes:
+            return ephemeral_keys()
+        if self.mode.upper() in COMMANDING_MODES:
+            raise ConfigError(
+                f"--mode {self.mode.upper()} with --processes needs command keys: the setpoint node signs every "
+                f"command and the {'DCS bridge' if self.source == 'dcs' else 'twin'} checks it; {HOW_TO_MAKE}"
+            )
+        return None
 
     def _check_values(self) -> None:
         if self.executor not in EXECUTORS:
@@ -122,6 +141,7 @@ class PreparedRun:
     setup: ControllerSetup
     history: PlantHistory | None
     parameters: dict[str, dict[str, Any]]
+    command_keys: CommandKeys | None = None  # None: nothing can command (--processes without keys)
 
     @property
     def source_node(self) -> str:
@@ -147,6 +167,9 @@ class RunReport:
     restarts: dict[str, int] = field(default_factory=dict)
     tick_wall_s: float = 0.0  # a paced source's wall seconds between frames (0: lockstep or DCS)
     speed: float = 0.0
+    bridge: dict[str, int] = field(default_factory=dict)  # the DCS bridge's forwarded, refused, late
+    sign_s: list[float] = field(default_factory=list)  # per command, wall seconds to sign it (in process)
+    verify_s: list[float] = field(default_factory=list)  # per command, wall seconds to verify it (in process)
 
 
 NAME_TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -285,11 +308,13 @@ def unmatched_keys(entries: tuple[ParamsEntry, ...], namespace: str, nodes: list
     return warnings
 
 
-def node_parameters(options: RunOptions, entries: tuple[ParamsEntry, ...] | None = None) -> dict[str, dict[str, Any]]:
+def node_parameters(
+    options: RunOptions, entries: tuple[ParamsEntry, ...] | None = None, keys: CommandKeys | None = None
+) -> dict[str, dict[str, Any]]:
     """Parameters of every node of the graph, by node name: the params file (``entries``, else
     the one the options name) resolved for each node's fully qualified name as rclpy resolves
     it, then the options."""
-    nodes = _option_parameters(options)
+    nodes = _option_parameters(options, keys)
     if entries is None:
         entries = load_params_file(options.params_file)
     merged = {
@@ -297,6 +322,9 @@ def node_parameters(options: RunOptions, entries: tuple[ParamsEntry, ...] | None
     }
     if "state_file" not in merged["predictor"] or not merged["predictor"]["state_file"]:
         merged["predictor"]["state_file"] = default_state_file(options)
+    hold = merged["setpoint"].get("command_hold_ticks")
+    if "dcs_bridge" in merged and hold is not None:  # the bridge checks against the last command as long
+        merged["dcs_bridge"].setdefault("command_hold_ticks", hold)
     return merged
 
 
@@ -305,16 +333,26 @@ def _given(**values: Any) -> dict[str, str]:
     return {name: str(value) for name, value in values.items() if value not in (None, "")}
 
 
-def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
+def _option_parameters(options: RunOptions, keys: CommandKeys | None) -> dict[str, dict[str, Any]]:
     """What the command line sets, by node. Its numbers and the mode always (their defaults too:
     ``--mode ADVISORY``, ``--speed 0``, ``--days 14``); files and texts only when given."""
     files: dict[str, Any] = {"model": str(options.models), **_given(catalog=options.catalog)}  # every node's
+    # key files go to the nodes as paths; in one process the nodes get the key objects instead
+    key_files = keys is not None and not keys.ephemeral
+    private = _given(command_key=keys.private_path if key_files and keys is not None else None)
+    public = _given(command_verify_key=keys.public_path if key_files and keys is not None else None)
     sim_time = options.source in ("sim", "bag", "csv") or options.use_sim_time
     controller = {**files, **_given(config=options.config), "use_sim_time": sim_time}
     nodes: dict[str, dict[str, Any]] = {
         "predictor": {**controller, **_given(state_file=options.state_file), "source": options.source},
         "optimizer": {**controller, **_given(solver_fault=options.solver_fault)},
-        "setpoint": {**controller, "mode": options.mode},
+        "setpoint": {
+            **controller,
+            "mode": options.mode,
+            **private,
+            "expect_recorder": options.record is not None,
+            "expect_bridge": options.source == "dcs",
+        },
     }
     if options.record is not None:
         nodes["recorder"] = {**controller, "record_dir": str(options.record), **_given(sign_key=options.sign_key)}
@@ -330,6 +368,7 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
             "days": float(options.days),
             "seed": int(options.seed),
             "start_day": float(options.start_day),
+            **public,
         }
     elif options.source in ("bag", "csv"):
         nodes["sensor_replay"] = {
@@ -342,6 +381,7 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
             **files,
             **_given(tag_map=options.tag_map),
             "use_sim_time": sim_time,
+            **public,
         }
     return nodes
 

@@ -131,7 +131,9 @@ class FrameSource(Node):
         self.decided_ns: int | None = None  # the pending frame's decision came
         self.recorded_ns = -1  # the newest frame the recorder has on disk; -1: the recorder is not ready
         if self.wait_for_recorder:
-            self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, TICK_QOS)
+            # transient local, as the recorder publishes it: its "ready" reaches a source that
+            # matched after it was said (one process per node), instead of the start waiting forever
+            self.create_subscription(RecorderState, topics.RECORDED, self._on_recorded, STATE_QOS)
         # the setpoint node announces its mode once active: a launch file or lifecycle manager
         # configures before it activates, and a frame sent between the two goes undecided
         self.setpoint_active = False
