@@ -2,20 +2,27 @@
 
 Messages are stored as received (CDR bytes). The model file and the configuration go in as MCAP
 attachments when the recording opens, so a recording alone can be audited even if the run is
-killed. :meth:`Recorder.flush` closes the chunk in progress; called once per tick, an abrupt kill
-loses at most the tick in flight. ``metadata.yaml`` is written on close. With a signing key, every
-flush also writes a signed link of the hash chain over the messages (``io.signing``).
+killed. Nothing reaches the file between flushes: :meth:`Recorder.flush` closes the chunk in
+progress and, with a signing key, adds the signed link of the hash chain over the messages
+(``io.signing``) after it, then writes both with one ``write`` call. Called once per tick, a
+crash of the process loses at most the tick in flight and leaves no message unsigned (see the
+README's "Signed recordings" for what a power loss can leave). A file is created only with its
+first bytes in it (written aside, then linked into place), so the recorder never leaves an empty
+file. ``metadata.yaml`` is written on close, with each topic's offered QoS as rosbag2 writes it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import shutil
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, Any, cast
 
 import yaml
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
@@ -23,12 +30,105 @@ from mcap.writer import CompressionType, Writer
 
 from boiler_ctrl.core.errors import RecordingError
 from boiler_ctrl.core.topics import PLANT_FRAME, relative
-from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.mcap_scan import McapFile, ScannedMessage
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.io.signing import SIGNATURE_RECORD, ChainSigner
 
 ATTACHMENT_MODEL = "model.json"
 ATTACHMENT_CONFIG = "config.json"
+COMPENSATOR_STATE = "compensator_state.json"  # the predictor's state, kept with the run it belongs to
+RUN_FILES = ("metadata.yaml", COMPENSATOR_STATE)  # in a recording's folder beside its MCAP files
+# the most the recorder holds between flushes: past it, it flushes (and signs) without waiting for
+# the tick's decision, so a crash can leave no more unsigned than this and one message
+STAGED_MAX_BYTES = 4 * 2**20
+CHUNK_BYTES = 64 * 1024  # the writer's chunk: messages it holds before they reach the staged bytes
+PARTIAL_SUFFIX = ".partial"  # a file being created: its first bytes, before it is linked into place
+HASH_BLOCK = 2**20
+# rosbag2's "infinite" duration in metadata.yaml (deadline, lifespan, liveliness lease)
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+@dataclass(frozen=True)
+class OfferedQos:
+    """The QoS a topic's publishers offer, as rosbag2 records it (``ros2 bag play`` offers it again:
+    a transient-local topic is latched for late joiners)."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+    def document(self) -> dict[str, Any]:
+        """One entry of ``offered_qos_profiles`` in rosbag2's metadata version 9."""
+        return {
+            "history": "keep_last",
+            "depth": self.depth,
+            "reliability": "reliable" if self.reliable else "best_effort",
+            "durability": "transient_local" if self.transient_local else "volatile",
+            "deadline": dict(INFINITE),
+            "lifespan": dict(INFINITE),
+            "liveliness": "automatic",
+            "liveliness_lease_duration": dict(INFINITE),
+            "avoid_ros_namespace_conventions": False,
+        }
+
+
+class _Staged:
+    """The file the MCAP writer writes into: bytes are held until :meth:`commit` writes them with
+    one ``write`` call (a flush's chunk and its signature reach the file together, or neither)."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd: int | None = fd
+        self.committed = 0
+        self.buffer = bytearray()
+
+    def write(self, data: bytes | bytearray | memoryview) -> int:
+        self.buffer += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.committed + len(self.buffer)
+
+    def flush(self) -> None:
+        """The writer's flush: nothing; the recorder commits."""
+
+    def commit(self) -> None:
+        """Write what is held. Raises OSError (disk full, ...); what was not written stays held,
+        so the file remains a prefix of the recording."""
+        assert self.fd is not None
+        view = memoryview(self.buffer)
+        written = 0
+        try:
+            while written < len(view):
+                written += os.write(self.fd, view[written:])
+        finally:
+            view.release()
+            del self.buffer[:written]
+            self.committed += written
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def _create(path: Path, first: bytes) -> int:
+    """Create ``path`` holding ``first`` (never an empty file, never an existing one): written
+    aside, then linked into place. Returns its descriptor, open for writing at its end."""
+    aside = path.with_name(f".{path.name}{PARTIAL_SUFFIX}")
+    aside.unlink(missing_ok=True)  # one a kill left between writing and linking
+    fd = os.open(aside, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    try:
+        view = memoryview(first)
+        written = 0
+        while written < len(view):
+            written += os.write(fd, view[written:])
+        os.link(aside, path)  # FileExistsError: never overwritten
+    except BaseException:
+        os.close(fd)
+        raise
+    finally:
+        aside.unlink(missing_ok=True)
+    return fd
 
 
 class Recorder:
@@ -42,40 +142,48 @@ class Recorder:
         *,
         append: bool = False,
         signing_key: Ed25519PrivateKey | None = None,
+        offered_qos: Mapping[str, OfferedQos] | None = None,
     ) -> None:
         """``append``: a recorder restarted after a crash continues the run in the next file
         (``NAME_1.mcap``, ...); without it an existing non-empty folder is refused.
-        ``signing_key``: sign the chain of messages at every flush."""
+        ``signing_key``: sign the chain of messages at every flush. ``offered_qos``: by topic
+        (relative name), what its publishers offer, for ``metadata.yaml``."""
         self.run_dir = Path(run_dir)
         existing = recording_files(self.run_dir) if self.run_dir.is_dir() else []
         if existing and not append:
             raise RecordingError(f"{self.run_dir}: exists and is not empty; recordings are never overwritten")
         if append and (self.run_dir / "metadata.yaml").exists():
             raise RecordingError(f"{self.run_dir}: the recording was closed; start a new one")
-        # what the files before this one hold (a crash cut them): metadata.yaml counts the whole run
-        self._previous = [_summary(p) for p in existing]
+        self._previous = existing  # what the files before this one hold is counted on close
+        self._offered_qos = dict(offered_qos or {})
         name = self.run_dir.name if not existing else f"{self.run_dir.name}_{len(existing)}"
-        try:
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-            self.path = self.run_dir / f"{name}.mcap"
-            self._stream: IO[bytes] | None = self.path.open("xb")
-        except OSError as err:
-            raise RecordingError(f"{self.run_dir}: cannot record here: {err.strerror or err}") from err
+        self.path = self.run_dir / f"{name}.mcap"
+        self._staged = _Staged(-1)
         # the data-section CRC covers every byte up to the data end, index records included
         self._writer = Writer(
-            self._stream, chunk_size=64 * 1024, compression=CompressionType.NONE, enable_data_crcs=True
+            cast(IO[bytes], self._staged),
+            chunk_size=CHUNK_BYTES,
+            compression=CompressionType.NONE,
+            enable_data_crcs=True,
         )
         self._writer.start(profile="ros2", library="boiler_ctrl")
+        for attachment, data in (attachments or {}).items():
+            self._writer.add_attachment(log_time_ns, log_time_ns, attachment, "application/json", data)
+        self._signer = None if signing_key is None else ChainSigner(signing_key, attachments or {})
+        self._writer.flush()
+        try:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+            self._staged.fd = _create(self.path, bytes(self._staged.buffer))
+        except OSError as err:
+            raise RecordingError(f"{self.run_dir}: cannot record here: {err.strerror or err}") from err
+        self._staged.committed, self._staged.buffer = len(self._staged.buffer), bytearray()
+        self._open = True
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, str]] = {}
         self._counts: Counter[str] = Counter()
         self._sequence = 0
         self._start_ns: int | None = None
         self._end_ns = 0
-        for name, data in (attachments or {}).items():
-            self._writer.add_attachment(log_time_ns, log_time_ns, name, "application/json", data)
-        self._signer = None if signing_key is None else ChainSigner(signing_key, attachments or {})
-        self._writer.flush()
 
     def _channel(self, topic: str, msgtype: str) -> int:
         if topic in self._channels:
@@ -86,12 +194,18 @@ class Recorder:
         if msgtype not in self._schemas:
             msgdef, _ = typestore().generate_msgdef(msgtype, ros_version=2)
             self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", msgdef.encode())
-        channel = self._writer.register_channel(topic, "cdr", self._schemas[msgtype], {})
+        qos = self._qos_of(topic)
+        metadata = {"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False).strip()} if qos else {}
+        channel = self._writer.register_channel(topic, "cdr", self._schemas[msgtype], metadata)
         self._channels[topic] = (channel, msgtype)
         return channel
 
+    def _qos_of(self, topic: str) -> list[dict[str, Any]]:
+        qos = self._offered_qos.get(relative(topic))
+        return [qos.document()] if qos is not None else []
+
     def write(self, topic: str, msgtype: str, log_time_ns: int, data: bytes) -> None:
-        if self._stream is None:
+        if not self._open:
             raise RecordingError(f"{self.run_dir}: recorder is closed")
         channel = self._channel(topic, msgtype)
         self._writer.add_message(channel, log_time_ns, bytes(data), log_time_ns, self._sequence)
@@ -101,28 +215,34 @@ class Recorder:
         self._counts[topic] += 1
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
+        if self._staged.tell() - self._staged.committed > STAGED_MAX_BYTES:
+            self.flush()
 
     def flush(self) -> None:
-        """Write the chunk in progress to disk (once per tick), then its signature if signing."""
-        if self._stream is None:
+        """Write the chunk in progress and, if signing, its signature after it, in one write
+        (once per tick). Raises OSError when the disk refuses (what was not written is kept)."""
+        if not self._open:
             return
         self._writer.flush()
         record = self._signer.record() if self._signer is not None else None
         if record is not None:
             self._writer.add_metadata(SIGNATURE_RECORD, record)  # after the chunk it signs
-            self._writer.flush()
+        self._staged.commit()
 
     @property
     def message_count(self) -> int:
         return sum(self._counts.values())
 
     def close(self) -> None:
-        if self._stream is None:
+        if not self._open:
             return
-        self.flush()
-        self._writer.finish()
-        self._stream.close()
-        self._stream = None
+        try:
+            self.flush()
+            self._writer.finish()
+            self._staged.commit()
+        finally:
+            self._open = False
+            self._staged.close()
         self._write_metadata()
 
     def _write_metadata(self) -> None:
@@ -133,7 +253,7 @@ class Recorder:
             self._start_ns or 0,
             self._end_ns,
         )
-        files = [*self._previous, own]
+        files = [*(_summary(p) for p in self._previous), own]
         counts = sum((f.counts for f in files), Counter[str]())
         types = {topic: msgtype for f in files for topic, msgtype in f.types.items()}
         start = min((f.start_ns for f in files if f.counts), default=0)
@@ -143,7 +263,7 @@ class Recorder:
                 "message_count": counts[topic],
                 "topic_metadata": {
                     "name": topic,
-                    "offered_qos_profiles": [],
+                    "offered_qos_profiles": self._qos_of(topic),
                     "serialization_format": "cdr",
                     "type": msgtype,
                     "type_description_hash": typestore().hash_rihs01(msgtype),
@@ -196,15 +316,17 @@ class _FileSummary:
 
 
 def _summary(path: Path) -> _FileSummary:
-    messages = scan_mcap(path).messages
-    times = [m.log_time_ns for m in messages]
-    return _FileSummary(
-        path.name,
-        Counter(m.topic for m in messages),
-        {m.topic: m.schema for m in messages},
-        min(times, default=0),
-        max(times, default=0),
-    )
+    """What a file of the run holds (read through once, in bounded memory)."""
+    counts: Counter[str] = Counter()
+    types: dict[str, str] = {}
+    start, end = None, 0
+    for item in McapFile(path):
+        if isinstance(item, ScannedMessage):
+            counts[item.topic] += 1
+            types[item.topic] = item.schema
+            start = item.log_time_ns if start is None else min(start, item.log_time_ns)
+            end = max(end, item.log_time_ns)
+    return _FileSummary(path.name, counts, types, start or 0, end)
 
 
 def recording_files(run_dir: Path) -> list[Path]:
@@ -236,10 +358,28 @@ def discard_unused_recording(run_dir: Path) -> bool:
     if not run_dir.is_dir():
         return False
     files = recording_files(run_dir)
-    if any(relative(m.topic) == PLANT_FRAME for path in files for m in scan_mcap(path).messages):
+    if any(
+        isinstance(m, ScannedMessage) and relative(m.topic) == PLANT_FRAME for path in files for m in McapFile(path)
+    ):
         return False
-    others = [p for p in run_dir.iterdir() if p not in files and p.name != "metadata.yaml"]
+    others = [p for p in run_dir.iterdir() if p not in files and p.name not in RUN_FILES]
     if others:
         return False
     shutil.rmtree(run_dir)
     return True
+
+
+def file_hashes(path: Path) -> dict[str, str]:
+    """By file name, the SHA-256 of a recording's (or a bag's) MCAP files, or of one file:
+    how a model names the data it learned from."""
+    path = Path(path)
+    files = recording_files(path) if path.is_dir() else [path]
+    return {f.name: sha256_of(f) for f in files}
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        while block := handle.read(HASH_BLOCK):
+            digest.update(block)
+    return digest.hexdigest()

@@ -7,7 +7,7 @@ recorder writes an MCAP metadata record ``boiler_ctrl.signature`` holding the me
 chain and the signature of both. The audit recomputes the chain from what is stored and checks
 every signature with the public key: anything altered, removed, inserted or reordered breaks the
 chain at its first message, whatever was re-hashed; messages after the last signature (a crash)
-are unsigned, a gap. Keys are PEM files (``boiler-ctrl keygen``); the private one stays with the
+are unsigned: a gap when no more than a crash can leave (``audit.signatures``). Keys are PEM files (``boiler-ctrl keygen``); the private one stays with the
 controller, the public one goes to whoever audits.
 """
 
@@ -83,40 +83,57 @@ class Verification:
     problem: str  # the first thing wrong; empty when every signature holds
 
 
+class ChainVerifier:
+    """The auditor's half, one message at a time: recompute a file's chain and check each
+    signature record against it as it comes (in bounded memory)."""
+
+    def __init__(self, attachments: Mapping[str, bytes], public: Ed25519PublicKey) -> None:
+        self.public, self.chain, self.messages, self.signed = public, chain_start(attachments), 0, 0
+
+    def add(self, topic: str, msgtype: str, log_time_ns: int, data: bytes) -> None:
+        self.chain = chain_next(self.chain, topic, msgtype, log_time_ns, data)
+        self.messages += 1
+
+    def check(self, record: ScannedMetadata) -> str:
+        """What is wrong with this signature record ("" when it signs every message so far)."""
+        try:
+            count, stated = int(record.values["messages"]), bytes.fromhex(record.values["chain"])
+            signature = bytes.fromhex(record.values["signature"])
+        except (KeyError, ValueError) as err:
+            return f"a signature record is malformed ({err})"
+        if count != self.messages or record.after_messages != count:
+            return f"a signature record for {count} messages stands after {record.after_messages}"
+        try:
+            self.public.verify(signature, _signed_bytes(stated, count))
+        except InvalidSignature:
+            return f"the signature over the first {count} messages is not the key's"
+        if stated != self.chain:
+            return f"the messages before number {count} are not the ones signed"
+        self.signed = count
+        return ""
+
+
 def verify(
     messages: Sequence[ScannedMessage],
     records: Sequence[ScannedMetadata],
     attachments: Mapping[str, bytes],
     public: Ed25519PublicKey,
 ) -> Verification:
-    """Recompute a file's chain and check each signature record against it."""
+    """Recompute a file's chain and check each signature record against it (the file in lists:
+    the audit uses :class:`ChainVerifier` as it reads)."""
     signatures = [r for r in records if r.name == SIGNATURE_RECORD]
     if not signatures:
         return Verification(0, len(messages), "not signed")
-    chain, done, signed = chain_start(attachments), 0, 0
+    verifier = ChainVerifier(attachments, public)
+    done = 0
     for record in signatures:
-        try:
-            count, stated = int(record.values["messages"]), bytes.fromhex(record.values["chain"])
-            signature = bytes.fromhex(record.values["signature"])
-        except (KeyError, ValueError) as err:
-            return Verification(signed, len(messages), f"a signature record is malformed ({err})")
-        if count < done or count > len(messages) or record.after_messages != count:
-            return Verification(
-                signed, len(messages), f"a signature record for {count} messages stands after {record.after_messages}"
-            )
-        for m in messages[done:count]:
-            chain = chain_next(chain, m.topic, m.schema, m.log_time_ns, m.data)
-        done = count
-        try:
-            public.verify(signature, _signed_bytes(stated, count))
-        except InvalidSignature:
-            return Verification(
-                signed, len(messages), f"the signature over the first {count} messages is not the key's"
-            )
-        if stated != chain:
-            return Verification(signed, len(messages), f"the messages before number {count} are not the ones signed")
-        signed = count
-    return Verification(signed, len(messages), "")
+        for m in messages[done : record.after_messages]:
+            verifier.add(m.topic, m.schema, m.log_time_ns, m.data)
+        done = max(done, record.after_messages)
+        problem = verifier.check(record)
+        if problem:
+            return Verification(verifier.signed, len(messages), problem)
+    return Verification(verifier.signed, len(messages), "")
 
 
 def load_private_key(path: str | Path) -> Ed25519PrivateKey:

@@ -20,12 +20,13 @@ from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, RecorderStat
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.setup import ControllerSetup
-from boiler_ctrl.io.recording import Recorder, run_attachments
+from boiler_ctrl.io.recording import OfferedQos, Recorder, run_attachments
 from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.common import STATE_QOS, TICK_QOS, declare_parameters, now_ns, run, setup_of_params
 from boiler_ctrl.nodes.convert import stamp_ns, time_msg
@@ -73,7 +74,12 @@ class RecorderNode(LifecycleNode):
             key = load_private_key(params["sign_key"]) if params["sign_key"] else None
             attachments = run_attachments(setup.model_text, setup.config.document, dict(setup.catalog.document))
             self.recorder = Recorder(
-                Path(params["record_dir"]), attachments, now_ns(self), append=params["record_append"], signing_key=key
+                Path(params["record_dir"]),
+                attachments,
+                now_ns(self),
+                append=params["record_append"],
+                signing_key=key,
+                offered_qos={topic: _offered(_qos_of(topic)) for topic, _, _ in RECORDED},
             )
         except (BoilerCtrlError, OSError) as err:
             self.get_logger().error(f"configure failed: {err}")
@@ -81,7 +87,7 @@ class RecorderNode(LifecycleNode):
         self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, TICK_QOS)
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:
-            qos = STATE_QOS if topic in STATE_TOPICS else TICK_QOS
+            qos = _qos_of(topic)
             # recorded under the full name (namespace included): a recording says which unit it is of
             full_name = self.resolve_topic_name(topic)
             sub = self.create_subscription(
@@ -175,6 +181,19 @@ class RecorderNode(LifecycleNode):
             for topic, type_name, data in self.before_clock:
                 self.recorder.write(topic, type_name, log_time_ns, data)
         self.before_clock = []
+
+
+def _qos_of(topic: str) -> QoSProfile:
+    """What the graph's publishers of ``topic`` offer, and so what the recorder subscribes with."""
+    return STATE_QOS if topic in STATE_TOPICS else TICK_QOS
+
+
+def _offered(qos: QoSProfile) -> OfferedQos:
+    return OfferedQos(
+        int(qos.depth),
+        reliable=qos.reliability == ReliabilityPolicy.RELIABLE,
+        transient_local=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+    )
 
 
 def main(args: list[str] | None = None) -> int:
