@@ -2,13 +2,18 @@
 
 The errors are ``actual - model prediction`` (the uncompensated model, evaluated at the controllables
 that were really applied), so the compensation estimates the model's local bias. The state is a
-small hashed JSON file so that a restarted predictor resumes where it left off.
+small hashed JSON file so that a restarted predictor resumes where it left off; it belongs to its
+run: it names the model it compensates, the unit and the run it came from, and the plant time of
+its last error. A state of another model or another unit, or one that ends later than the first
+frame the predictor sees (another run's future), is refused (:func:`check_state`,
+:func:`check_restore_time`); the predictor announces what it restored so an audit starts there.
 """
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +21,9 @@ import numpy as np
 
 from boiler_ctrl.core.errors import ModelError
 from boiler_ctrl.core.hashing import sha256_json
+from boiler_ctrl.core.history import iso_from_ns
 
-STATE_SCHEMA = "boiler_ctrl.compensator/1"
+STATE_SCHEMA = "boiler_ctrl.compensator/2"
 DEFAULT_WINDOW = 50
 
 
@@ -75,8 +81,9 @@ class ErrorCompensator:
         self.resets += 1
         self.last_reset_reason = reason
 
-    def state(self, model_sha256: str, last_stamp_ns: int) -> dict[str, Any]:
-        """The state as a JSON-ready document, hashed, tied to the model it compensates."""
+    def state(self, model_sha256: str, last_stamp_ns: int, unit: str, run: str) -> dict[str, Any]:
+        """The state as a JSON-ready document, hashed, tied to the model it compensates, the unit
+        and the run it came from, and the plant time of its last error."""
         ordered = (
             np.roll(self._errors, -self._next, axis=0)[self.window - self._count :]
             if self._count
@@ -85,6 +92,8 @@ class ErrorCompensator:
         body = {
             "schema": STATE_SCHEMA,
             "model_sha256": model_sha256,
+            "unit": unit,
+            "run": run,
             "window": self.window,
             "last_stamp_ns": int(last_stamp_ns),
             "errors": [[float(v) for v in row] for row in ordered],
@@ -93,37 +102,80 @@ class ErrorCompensator:
         return body
 
     @classmethod
-    def from_state(
-        cls, document: dict[str, Any], model_sha256: str, n_targets: int, source: str
-    ) -> tuple[ErrorCompensator, int]:
-        """Rebuild from :meth:`state`; returns ``(compensator, last_stamp_ns)``. Raises ModelError."""
-        document = dict(document)
-        if document.get("schema") != STATE_SCHEMA:
-            raise ModelError(f"{source}: not a compensator state file (schema {document.get('schema')!r})")
-        stated = document.pop("sha256", None)
-        if stated != sha256_json(document):
-            raise ModelError(f"{source}: compensator state hash mismatch: altered or corrupt")
-        if document.get("model_sha256") != model_sha256:
-            raise ModelError(
-                f"{source}: compensator state belongs to model {document.get('model_sha256')}, not {model_sha256}"
-            )
-        try:
-            errors = np.array(document["errors"], dtype=float).reshape(-1, n_targets)
-            compensator = cls(n_targets, int(document["window"]))
-            last_stamp_ns = int(document["last_stamp_ns"])
-        except (KeyError, TypeError, ValueError) as err:
-            raise ModelError(f"{source}: malformed compensator state ({err})") from err
-        for row in errors[-compensator.window :]:
+    def from_errors(cls, errors: np.ndarray, window: int) -> ErrorCompensator:
+        """A compensator holding ``errors`` (oldest first; the last ``window`` of them)."""
+        compensator = cls(int(errors.shape[1]), window)
+        for row in errors[-window:]:
             compensator.update(row)
-        return compensator, last_stamp_ns
+        return compensator
+
+
+@dataclass(frozen=True)
+class StateRestore:
+    """A compensator state that may be restored: the compensator, and what the state says of itself."""
+
+    compensator: ErrorCompensator
+    run: str
+    last_stamp_ns: int
+    document: dict[str, Any]
+
+
+def check_state(document: dict[str, Any], *, model_sha256: str, unit: str, n_targets: int, source: str) -> StateRestore:
+    """The state, if it belongs here: hashed as written, of this model and this unit. Raises
+    ModelError naming ``source`` and what does not fit."""
+    compensator = restored_compensator(document, model_sha256, n_targets, source)
+    if document.get("unit") != unit:
+        raise ModelError(f"{source}: compensator state of unit {document.get('unit')!r}, this is {unit!r}")
+    return StateRestore(compensator, str(document.get("run", "")), int(document["last_stamp_ns"]), dict(document))
+
+
+def check_restore_time(restore: StateRestore, first_stamp_ns: int, source: str) -> None:
+    """A state is restored before the first frame it has not seen: one that ends at or after it
+    is another run's (or the future's). Raises ModelError."""
+    if restore.last_stamp_ns >= first_stamp_ns:
+        raise ModelError(
+            f"{source}: compensator state of run {restore.run!r} ends at {iso_from_ns(restore.last_stamp_ns)}, "
+            f"not before the first frame here ({iso_from_ns(first_stamp_ns)})"
+        )
+
+
+def restored_compensator(
+    document: dict[str, Any], model_sha256: str, n_targets: int, source: str = "compensator state"
+) -> ErrorCompensator:
+    """The compensator a state document holds (hash, schema and model checked). Raises ModelError."""
+    document = dict(document)
+    if document.get("schema") != STATE_SCHEMA:
+        raise ModelError(f"{source}: not a compensator state of {STATE_SCHEMA} (schema {document.get('schema')!r})")
+    stated = document.pop("sha256", None)
+    if stated != sha256_json(document):
+        raise ModelError(f"{source}: compensator state hash mismatch: altered or corrupt")
+    if document.get("model_sha256") != model_sha256:
+        raise ModelError(
+            f"{source}: compensator state belongs to model {document.get('model_sha256')}, not {model_sha256}"
+        )
+    try:
+        window = int(document["window"])
+        int(document["last_stamp_ns"])
+        errors = np.array(document["errors"], dtype=float).reshape(-1, n_targets)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelError(f"{source}: malformed compensator state ({err})") from err
+    if window < 1:
+        raise ModelError(f"{source}: compensator state window {window} is not at least 1")
+    return ErrorCompensator.from_errors(errors, window)
 
 
 def save_state(document: dict[str, Any], path: Path) -> None:
     """Write atomically (a crash mid-write leaves the previous state)."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)  # the recording's folder, before the recorder made it
     tmp = path.with_name(f".{path.name}.partial")
     tmp.write_text(json.dumps(document, separators=(",", ":")) + "\n", encoding="utf-8")
     os.replace(tmp, path)
+
+
+def unit_of(plant: str, namespace: str) -> str:
+    """The unit a predictor serves: the catalog's plant, in its ROS namespace."""
+    return f"{plant}@{namespace or '/'}"
 
 
 def load_state(path: Path) -> dict[str, Any]:

@@ -11,6 +11,7 @@ one process per node.
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -18,13 +19,13 @@ from typing import Any
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.documents import load_yaml
 from boiler_ctrl.core.errors import ConfigError, RecordingError
-from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.history import PlantHistory, iso_from_ns
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.core.tagmap import load_historian_columns, load_tag_map
 from boiler_ctrl.core.topics import clean_namespace
 from boiler_ctrl.io.historian_csv import CsvFormat
-from boiler_ctrl.io.recording import recording_files
+from boiler_ctrl.io.recording import COMPENSATOR_STATE, recording_files
 from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.io.source import load_history
 from boiler_ctrl.nodes.parameters import check_parameters, csv_parameters
@@ -172,6 +173,7 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
         "predictor": {
             **controller,
             "state_file": str(options.state_file or default_state_file(options)),
+            "run": run_name(options),
             "source": options.source,
         },
         "optimizer": {**controller, "solver_fault": options.solver_fault},
@@ -215,10 +217,18 @@ def _option_parameters(options: RunOptions) -> dict[str, dict[str, Any]]:
 
 
 def default_state_file(options: RunOptions) -> str:
-    """Beside the recording, so a restarted predictor resumes its compensation; none without one."""
+    """In the recording's own folder, so a restarted predictor resumes its compensation and a
+    state never outlives its run (a folder deleted takes it along; a new run under the same name
+    cannot find it); none without a recording."""
     if options.record is None:
         return ""
-    return str(Path(options.record).parent / f".{Path(options.record).name}.compensator.json")
+    return str(Path(options.record) / COMPENSATOR_STATE)
+
+
+def run_name(options: RunOptions) -> str:
+    """What the compensator state names as its run: the recording and when the run was started
+    (a name used again is another run)."""
+    return f"{Path(options.record).name if options.record else 'unrecorded'} started {iso_from_ns(time.time_ns())}"
 
 
 def namespace_args(namespace: str) -> list[str]:

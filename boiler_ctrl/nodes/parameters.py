@@ -64,6 +64,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("model", "", "model file from 'boiler-ctrl train' (required)"),
         Param("source", "", "what feeds the graph (sim, bag, csv, dcs), for the record"),
         Param("state_file", "", "compensator state file, restored at start (empty: none)"),
+        Param("run", "", "the run this predictor serves, named in its compensator state"),
         Param("state_every_ticks", 5, "save the compensator state every this many ticks", 1, 10_000),
     ),
     "optimizer": (

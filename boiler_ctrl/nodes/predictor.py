@@ -5,6 +5,11 @@ received frame, the stage validates it and predicts, and the observation goes ou
 Prediction per frame (``valid=False`` with the reason code when it cannot predict), so every tick
 flows through the graph. The model's identity and the configuration go out on
 /controller/run_info (transient local) for late joiners and for the recording.
+
+A restarted predictor resumes its compensation from its state file, if the state is this model's
+and this unit's and ends before the first frame it sees (``core.compensator``); what it restored
+(or that it started empty) goes out on /controller/run_info before its first prediction, so the
+recording says where its compensation began.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ from rclpy.node import Node
 
 from boiler_ctrl import __version__
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.compensator import ErrorCompensator, load_state, save_state
+from boiler_ctrl.core.compensator import StateRestore, check_restore_time, check_state, load_state, save_state, unit_of
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.hashing import canonical_json
 from boiler_ctrl.core.setup import ControllerSetup
@@ -37,7 +42,7 @@ from boiler_ctrl.nodes.common import (
     run,
     setup_of_params,
 )
-from boiler_ctrl.nodes.convert import msg_to_received, observation_to_msg, time_msg
+from boiler_ctrl.nodes.convert import msg_to_received, observation_to_msg, stamp_ns, time_msg
 
 
 class PredictorNode(Node):
@@ -48,9 +53,13 @@ class PredictorNode(Node):
         params = declare_parameters(self, "predictor")
         self.source = params["source"]
         self.state_file, self.state_every = params["state_file"], params["state_every_ticks"]
+        self.run_name = params["run"]
         self.setup = setup or setup_of_params(self, params)
+        self.unit = unit_of(self.setup.catalog.plant, self.get_namespace().rstrip("/"))
         self.instance = f"predictor pid {os.getpid()} started {time.time_ns()}"
-        self.observer = Observer(self.setup, self._restore_compensator())
+        self.observer = Observer(self.setup)
+        self.restore = self._load_state()  # decided at the first frame (is it earlier than that frame?)
+        self.restored_json = ""  # the state restored, as announced
         self.ticks = 0
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
@@ -59,19 +68,37 @@ class PredictorNode(Node):
         self.announced = False
         self._publish_run_info()
 
-    def _restore_compensator(self) -> ErrorCompensator | None:
+    def _load_state(self) -> StateRestore | None:
         if not self.state_file or not Path(self.state_file).exists():
             return None
         setup = self.setup
         try:
-            compensator, _ = ErrorCompensator.from_state(
-                load_state(Path(self.state_file)), setup.model_sha256, len(setup.catalog.targets), self.state_file
+            return check_state(
+                load_state(Path(self.state_file)),
+                model_sha256=setup.model_sha256,
+                unit=self.unit,
+                n_targets=len(setup.catalog.targets),
+                source=self.state_file,
             )
         except BoilerCtrlError as err:
             self.get_logger().warning(f"compensator state not restored, starting empty: {err}")
             return None
-        self.get_logger().info(f"compensator restored from {self.state_file} ({compensator.filled} errors)")
-        return compensator
+
+    def _restore_before(self, first_stamp_ns: int) -> None:
+        """At the first frame: the state goes in if it ends before that frame."""
+        restore, self.restore = self.restore, None
+        if restore is None:
+            return
+        try:
+            check_restore_time(restore, first_stamp_ns, self.state_file)
+        except BoilerCtrlError as err:
+            self.get_logger().warning(f"compensator state not restored, starting empty: {err}")
+            return
+        self.observer = Observer(self.setup, restore.compensator)
+        self.restored_json = canonical_json(restore.document)
+        self.get_logger().info(
+            f"compensator restored from {self.state_file} (run {restore.run!r}, {restore.compensator.filled} errors)"
+        )
 
     def _publish_run_info(self) -> None:
         setup = self.setup
@@ -86,12 +113,14 @@ class PredictorNode(Node):
         msg.config_json = canonical_json(setup.documents)
         msg.software_version = __version__
         msg.source = self.source
+        msg.compensator_state = self.restored_json
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
         if not self.announced:
-            # once more before the first prediction: a restarted predictor must show in the
-            # recording before anything it predicts, even if the start-up announcement was missed
+            self._restore_before(stamp_ns(msg.header.stamp))
+            # once more before the first prediction, with the state restored: a restarted
+            # predictor must show in the recording before anything it predicts
             self._publish_run_info()
             self.announced = True
         observation = self.observer.observe(msg_to_received(msg, now_ns(self)))
@@ -122,7 +151,8 @@ class PredictorNode(Node):
         if self.state_file and self.ticks % self.state_every == 0:
             # a restart loses at most state_every_ticks - 1 of the S errors averaged
             compensator = self.observer.compensator
-            save_state(compensator.state(self.setup.model_sha256, observation.stamp_ns), Path(self.state_file))
+            document = compensator.state(self.setup.model_sha256, observation.stamp_ns, self.unit, self.run_name)
+            save_state(document, Path(self.state_file))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -7,3 +7,4 @@ string config_json                     # catalog and configuration, as loaded
 string catalog_sha256                  # the catalog's own hash (config_sha256 covers the controller part)
 string software_version
 string source                          # what feeds the graph: sim, bag, csv or dcs (closed loop: sim, dcs)
+string compensator_state               # the compensator state restored at start (JSON, core.compensator), '' when it started empty
