@@ -21,6 +21,7 @@ from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.kpis import compare, kpi_definitions, plant_kpis
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.io.bag import read_history_bag
+from boiler_ctrl.io.recording import file_hashes
 from boiler_ctrl.io.run_reader import RunRecord, read_run
 from boiler_ctrl.twin.closed_loop import run_loop
 
@@ -146,7 +147,8 @@ def run_demo(
         write_simulated_history(catalog, history_days, seed, history)
     if not model.exists():
         print("== train the linear epsilon-SVR models")
-        train_and_save(read_history_bag(history, catalog), catalog, model, source=str(history))
+        history_read = read_history_bag(history, catalog)
+        train_and_save(history_read, catalog, model, source=str(history), history_files=file_hashes(history))
     if record.exists():
         import shutil
 

@@ -3,16 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from boiler_ctrl.commands.common import add_history_source, history_of
 from boiler_ctrl.commands.progress import progress_bar
@@ -21,7 +18,7 @@ from boiler_ctrl.core.errors import ConfigError, DataError
 from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
-from boiler_ctrl.core.reidentification import GrowthPolicy, Verdict, grown_region, recorded_evidence
+from boiler_ctrl.core.reidentification import DATA_RULE, GrowthPolicy, region_decision
 from boiler_ctrl.core.training import (
     DEFAULT_LAGS,
     check_interval,
@@ -32,8 +29,8 @@ from boiler_ctrl.core.training import (
     split_rows,
     split_rows_by_source,
 )
-from boiler_ctrl.io.recording import recording_files
-from boiler_ctrl.io.run_reader import RunRecord, prediction_pairs, read_run
+from boiler_ctrl.io.recording import file_hashes
+from boiler_ctrl.io.run_reader import RunRecord, merged_history, read_run, recordings_evidence
 from boiler_ctrl.io.staging import complete_or_nothing
 
 VALIDATION_FRACTION = 0.15
@@ -110,6 +107,7 @@ def handle(args: argparse.Namespace) -> int:
         require_beat_persistence=args.require_beat_persistence,
         allow_resample=args.resample,
         update=update,
+        history_files=file_hashes(Path(args.bag or args.csv)),
     )
     return 0
 
@@ -131,43 +129,27 @@ class RegionUpdate:
         """The history with every recording's frames (a stamp in both: the history's row), the
         records, and what each recording was (files and their SHA-256, frames)."""
         records = [read_run(run, catalog) for run in self.recordings]
-        stamps = [history.stamps_ns, *(r.frame_stamps() for r in records)]
-        values = [history.values, *(np.array([r.frames[int(t)] for t in r.frame_stamps()]) for r in records)]
-        merged = PlantHistory.from_unsorted(
-            catalog.names,
-            np.concatenate(stamps),
-            np.vstack([v.reshape(-1, len(catalog.names)) for v in values]),
-            source=f"{history.provenance.source if history.provenance else 'history'} + {len(records)} recordings",
-        )
         described = [
             {
                 "run": str(run),
                 "frames": len(record.frames),
                 "starts_ns": int(record.frame_stamps()[0]) if record.frames else 0,
-                "files": {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in recording_files(run)},
+                "files": file_hashes(run),
                 "models_in_force": sorted({info.model_sha256 for info in record.run_info}),
             }
             for run, record in zip(self.recordings, records, strict=True)
         ]
-        return merged, records, described
+        return merged_history(history, records, catalog), records, described
 
     def region(
         self, model: LinearModelSet, records: list[RunRecord], catalog: Catalog
     ) -> tuple[ValidityRegion, dict[str, Any]]:
-        """The region the retrained model may use, and the decisions for its provenance."""
+        """The region the retrained model may use, and the decisions for its provenance (what an
+        audit of the lineage decides again)."""
         if self.previous is None:
-            return model.validity, {"rule": "the data's region (no --previous)"}
-        parts = [prediction_pairs(r, catalog) for r in records]
-        gain, offset, u_next, y_next = (np.concatenate([p[k] for p in parts]) for k in range(4))
-        evidence = recorded_evidence(self.previous, gain, offset, u_next, y_next)
-        grown, decisions = grown_region(self.previous.validity, model.validity, evidence, catalog, self.policy)
-        return grown, {
-            "rule": "bounded growth from the previous model's region",
-            "previous_model_sha256": self.previous.sha256,
-            "policy": asdict(self.policy),
-            "evidence_ticks": int(evidence.error.size),
-            "sides": [d.document() for d in decisions if d.verdict is not Verdict.SAME],
-        }
+            return model.validity, {"rule": DATA_RULE}
+        evidence = recordings_evidence(self.previous, records, catalog)
+        return region_decision(self.previous, model.validity, evidence, catalog, self.policy)
 
 
 def train_and_save(
@@ -182,11 +164,14 @@ def train_and_save(
     require_beat_persistence: bool = False,
     allow_resample: bool = False,
     update: RegionUpdate | None = None,
+    history_files: dict[str, str] | None = None,
 ) -> LinearModelSet:
     """Check the data's interval against the tick (or resample), search on a chronological split,
     refit on all the history, print the fit table and the row accounting, write ``report`` and
     ``out``. Raises DataError (after writing the report) when ``require_beat_persistence`` and a
-    target does not beat persistence; nothing is written to ``out`` then."""
+    target does not beat persistence; nothing is written to ``out`` then. ``history_files``: the
+    SHA-256 of each file the history was read from, named in the model (``training.history``) so
+    an audit given that history can re-derive the model's region."""
     started = time.perf_counter()
     resampled_from: dict[str, Any] | None = None
     if allow_resample and abs(history.interval_s() - catalog.tick_s) > 0.1 * catalog.tick_s:
@@ -226,6 +211,8 @@ def train_and_save(
         search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
     all_rows = split_rows(history, [1.0])[0]
     model = fit_models(history, catalog, search, data_type, all_rows, source=source, resampled_from=resampled_from)
+    if history_files is not None:
+        model = replace(model, training={**model.training, "history": {"source": source, "files": history_files}})
     if update is not None:
         region, decided = update.region(model, records, catalog)
         model = replace(

@@ -13,7 +13,7 @@ kept with its reason, for the model's provenance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from enum import Enum
 from typing import Any
 
@@ -22,6 +22,9 @@ import numpy as np
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion
+
+REGION_RULE = "bounded growth from the previous model's region"
+DATA_RULE = "the data's region (no --previous)"
 
 
 @dataclass(frozen=True)
@@ -211,3 +214,55 @@ def _kept(decision: SideDecision) -> SideDecision:
     return replace(
         decision, granted=decision.previous, verdict=Verdict.HELD, reason="the data moved past the whole previous range"
     )
+
+
+def region_decision(
+    previous: LinearModelSet, proposed: ValidityRegion, evidence: Evidence, catalog: Catalog, policy: GrowthPolicy
+) -> tuple[ValidityRegion, dict[str, Any]]:
+    """The region a model re-identified from ``previous`` may use, and the record of the decision
+    its model file keeps (``training.region``). Raises DataError without any recorded tick."""
+    grown, decisions = grown_region(previous.validity, proposed, evidence, catalog, policy)
+    return grown, {
+        "rule": REGION_RULE,
+        "previous_model_sha256": previous.sha256,
+        "policy": asdict(policy),
+        "evidence_ticks": int(evidence.error.size),
+        "sides": [d.document() for d in decisions if d.verdict is not Verdict.SAME],
+    }
+
+
+def policy_of(document: Any) -> GrowthPolicy:
+    """The growth policy a region record states. Raises DataError when it is not one."""
+    if not isinstance(document, dict) or set(document) != set(asdict(GrowthPolicy())):
+        raise DataError(f"the region record's policy {document!r} is not a growth policy")
+    try:
+        return GrowthPolicy(
+            float(document["max_step_fraction"]), float(document["max_error_ratio"]), int(document["min_ticks"])
+        )
+    except (TypeError, ValueError) as err:
+        raise DataError(f"the region record's policy {document!r} is not a growth policy ({err})") from err
+
+
+def proposed_region(previous: ValidityRegion, sides: Any, catalog: Catalog) -> ValidityRegion:
+    """The data's region as a region record states it: each side it lists at its ``proposed``
+    value, every other side where the previous region had it (a side the record leaves out did
+    not move). Raises DataError for a record that names no range of the catalog."""
+    lower, upper = previous.lower.astype(float).copy(), previous.upper.astype(float).copy()
+    sums = {name: list(limits) for name, limits in previous.group_sums.items()}
+    if not isinstance(sides, list):
+        raise DataError("the region record's sides are not a list")
+    for side in sides:
+        try:
+            name, which, value = str(side["name"]), str(side["side"]), float(side["proposed"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise DataError(f"the region record's side {side!r} is malformed ({err})") from err
+        k = 0 if which == "low" else 1 if which == "high" else None
+        if k is None:
+            raise DataError(f"the region record's side {side!r} is neither low nor high")
+        if name.startswith("sum of ") and name[7:] in sums:
+            sums[name[7:]][k] = value
+        elif name in catalog.controllables:
+            (lower if k == 0 else upper)[catalog.controllables.index(name)] = value
+        else:
+            raise DataError(f"the region record names {name!r}, no range of the catalog")
+    return ValidityRegion(lower, upper, {name: (low, high) for name, (low, high) in sums.items()})

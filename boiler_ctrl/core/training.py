@@ -314,6 +314,12 @@ def fit_models(
     )
 
 
+def data_region(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> ValidityRegion:
+    """The validity region a model fitted on all of ``history`` gets (what :func:`fit_models`
+    gives for every row): how an audit re-derives a model's region from the history it names."""
+    return _validity(history, catalog, _rows(training_set(history, catalog, layout), split_rows(history, [1.0])[0]))
+
+
 def _validity(history: PlantHistory, catalog: Catalog, ts: TrainingSet) -> ValidityRegion:
     u = history.values[ts.rows][:, catalog.columns(catalog.controllables)]
     q = VALIDITY_QUANTILE

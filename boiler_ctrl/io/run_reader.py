@@ -1,7 +1,10 @@
-"""Read a controller recording back into core records (frames, predictions, solutions, decisions)."""
+"""Read a controller recording back into core records (frames, predictions, solutions, decisions),
+and what re-identification takes from recordings: their frames joined to the history, and the
+evidence of their recorded predictions (the same for ``train`` and for the audit's lineage)."""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -14,7 +17,9 @@ from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import RecordingError
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.history import NS_PER_S, PlantHistory
+from boiler_ctrl.core.model import LinearModelSet
+from boiler_ctrl.core.reidentification import Evidence, recorded_evidence
 from boiler_ctrl.io.msgtypes import typestore
 
 
@@ -92,3 +97,23 @@ def prediction_pairs(record: RunRecord, catalog: Catalog) -> tuple[np.ndarray, n
         return np.zeros((0, *shape)), np.zeros((0, shape[0])), np.zeros((0, shape[1])), np.zeros((0, shape[0]))
     gains, offsets, u_next, y_next = (np.array(part) for part in zip(*rows, strict=True))
     return gains, offsets, u_next, y_next
+
+
+def merged_history(history: PlantHistory, records: Sequence[RunRecord], catalog: Catalog) -> PlantHistory:
+    """The history with every recording's frames (a stamp in both: the history's row)."""
+    stamps = [history.stamps_ns, *(r.frame_stamps() for r in records)]
+    values = [history.values, *(np.array([r.frames[int(t)] for t in r.frame_stamps()]) for r in records)]
+    return PlantHistory.from_unsorted(
+        catalog.names,
+        np.concatenate(stamps),
+        np.vstack([v.reshape(-1, len(catalog.names)) for v in values]),
+        source=f"{history.provenance.source if history.provenance else 'history'} + {len(records)} recordings",
+    )
+
+
+def recordings_evidence(previous: LinearModelSet, records: Sequence[RunRecord], catalog: Catalog) -> Evidence:
+    """The evidence of the recordings' predictions, in the order given, each target's error in
+    units of ``previous``'s validation RMS."""
+    parts = [prediction_pairs(r, catalog) for r in records]
+    gain, offset, u_next, y_next = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    return recorded_evidence(previous, gain, offset, u_next, y_next)
