@@ -117,6 +117,7 @@ class Reidentified:
     identify_run: Path
     next_run: Path
     step: float
+    history: Path  # the bag both models learned from
 
 
 @pytest.fixture(scope="session")
@@ -138,4 +139,4 @@ def reidentified(model_file: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     assert cli([*args, "--lags", "2", "--max-region-step", str(step)]) == 0
     after = root / "after"
     run_in_process(replace(options, models=out, days=0.3, mode="ON", record=after, start_day=14.0))
-    return Reidentified(catalog, load_model(model_file), load_model(out), out, identify, after, step)
+    return Reidentified(catalog, load_model(model_file), load_model(out), out, identify, after, step, bag)

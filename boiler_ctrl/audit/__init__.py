@@ -1,6 +1,8 @@
 """``boiler-ctrl audit RUN_DIR``: prove every setpoint of a recording from the recording alone.
 
-A pipeline of named steps, each in its own module:
+One pass over the recording's files, record by record, in bounded memory: each message goes to
+the steps that look at messages as it is read, and each tick, once its messages are together
+(``ticks``), to the steps that look at ticks. The steps, each in its own module:
 
 1. ``scan``: every file of the run, every message decoded with the recording's own definitions
    (a crash-cut MCAP is read up to its last complete message, damage anywhere is a failure);
@@ -25,47 +27,115 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from boiler_ctrl.audit.commands import CommandCheck
-from boiler_ctrl.audit.completeness import check_completeness, frame_gaps
+from boiler_ctrl.audit.completeness import Completeness, FrameGaps
 from boiler_ctrl.audit.html import write_html
-from boiler_ctrl.audit.identity import announced_source, check_announcements, load_identity
-from boiler_ctrl.audit.lineage import run_model_of
-from boiler_ctrl.audit.plant_side import check_plant_side
-from boiler_ctrl.audit.replay import Replay
+from boiler_ctrl.audit.identity import Announcements, check_continuation, load_identity
+from boiler_ctrl.audit.lineage import DecisionSpan
+from boiler_ctrl.audit.plant_side import PlantSide
+from boiler_ctrl.audit.replay import PredictorStates, Replay
 from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
-from boiler_ctrl.audit.scan import scan_recording
-from boiler_ctrl.audit.signatures import check_signatures
-from boiler_ctrl.audit.ticks import group_ticks
-from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.kpis import kpi_definitions, plant_kpis
+from boiler_ctrl.audit.scan import (
+    Attachment,
+    FileEnd,
+    FileStart,
+    RecordedMessage,
+    RecordingScan,
+    Signature,
+    Undecodable,
+)
+from boiler_ctrl.audit.series import KpiFrames
+from boiler_ctrl.audit.signatures import SignatureCheck
+from boiler_ctrl.audit.ticks import Tick, TickWindow
+from boiler_ctrl.core.kpis import kpi_definitions
+from boiler_ctrl.core.setup import ControllerSetup
 
 __all__ = ["EXIT_FAILED", "EXIT_GAPS", "EXIT_VERIFIED", "AuditReport", "audit_run", "write_html"]
 
 
+class _Steps:
+    """The steps that follow the identity, fed one tick at a time."""
+
+    def __init__(self, report: AuditReport, setup: ControllerSetup) -> None:
+        self.report, self.setup = report, setup
+        self.predictors = PredictorStates()
+        self.announcements = Announcements(report, setup, self.predictors)
+        self.gaps = FrameGaps(setup.catalog.tick_s)
+        self.replay = Replay(report, setup, self.predictors)
+        self.commands = CommandCheck(report, setup, self.replay.builder, self.replay.identify_builder)
+        self.plant = PlantSide(setup)
+        self.completeness = Completeness(report)
+        self.span = DecisionSpan()
+        self.kpis = KpiFrames(kpi_definitions(setup.catalog, setup.config))
+        self.window = TickWindow()
+
+    def message(self, m: RecordedMessage, file_name: str) -> None:
+        self.announcements.message(m)
+        self.completeness.message(m, file_name)
+        for tick in self.window.add(m):
+            self.tick(tick)
+
+    def tick(self, tick: Tick) -> None:
+        gap = self.gaps.before(tick)
+        values, running = self.replay.tick(tick, gap)
+        self.commands.tick(tick, values)
+        self.plant.tick(tick)
+        self.completeness.tick(tick, gap)
+        self.span.tick(tick)
+        if values is not None and running:
+            self.kpis.add(values)
+
+    def finish(self, scan: RecordingScan, run_dir: Path) -> None:
+        for tick in self.window.drain():
+            self.tick(tick)
+        report = self.report
+        self.announcements.finish()
+        self.plant.finish(report, self.announcements.source)
+        self.completeness.finish(scan.undecoded, run_dir)
+        report.run_model = self.span.run_model(run_dir, self.setup, scan.file_hashes)
+        report.kpis = self.kpis.values()
+        report.series = {"catalog": self.setup.catalog, **self.replay.series, **self.commands.series}
+
+
 def audit_run(run_dir: Path, verify_key: Ed25519PublicKey | None = None) -> AuditReport:
-    """Audit one recording (with ``verify_key``, its signatures too). Raises RecordingError only
-    when there is no MCAP to read at all."""
+    """Audit one recording (with ``verify_key``, its signatures too), in one pass over its files
+    and in bounded memory. Raises RecordingError only when there is no MCAP to read at all."""
     run_dir = Path(run_dir)
     report = AuditReport(run_dir=str(run_dir))
-    recording = scan_recording(report, run_dir)
-    check_signatures(report, recording, verify_key)
-    setup = load_identity(report, recording.attachments)
-    if setup is None:
-        return report
-    check_announcements(report, recording.messages, setup)
-    ticks = group_ticks(recording.messages)
-    report.run_model = run_model_of(run_dir, setup, ticks)
-    gaps = frame_gaps(ticks, setup.catalog.tick_s)
-    replay = Replay(report, setup, gaps)
-    replay.run(ticks)
-    commands = CommandCheck(report, setup, replay.builder, replay.frame_values, replay.identify_builder)
-    commands.run(ticks)
-    check_plant_side(report, ticks, setup, announced_source(recording.messages))
-    check_completeness(report, recording, ticks, gaps, run_dir)
-    running = [v for v in replay.frame_values.values() if usable_mask(v, setup.catalog)[0]]
-    report.kpis = plant_kpis(kpi_definitions(setup.catalog, setup.config), np.array(running)) if running else {}
-    report.series = {"catalog": setup.catalog, **replay.series, **commands.series}
+    scan = RecordingScan(report, run_dir)
+    signatures = SignatureCheck(report, verify_key)
+    steps: _Steps | None = None
+    identified = False  # the identity was looked at (at the first message, or the end)
+    file_name = ""
+    file_attachments: dict[str, bytes] = {}
+    for event in scan:
+        if isinstance(event, FileStart):
+            signatures.start()
+            file_name, file_attachments = event.name, {}
+        elif isinstance(event, Attachment):
+            signatures.attachment(event.name, event.data)
+            file_attachments[event.name] = event.data
+        elif isinstance(event, Signature):
+            signatures.metadata(event.record)
+        elif isinstance(event, Undecodable):
+            signatures.message(event.raw)
+        elif isinstance(event, RecordedMessage):
+            signatures.message(event.raw)
+            if not identified:
+                identified = True
+                setup = load_identity(report, scan.attachments)
+                steps = _Steps(report, setup) if setup is not None else None
+            if steps is not None:
+                steps.message(event, file_name)
+        elif isinstance(event, FileEnd):
+            signatures.end(event.file)
+            if event.index > 0 and file_attachments:
+                check_continuation(report, file_name, file_attachments, scan.attachments)
+    if not identified:
+        load_identity(report, scan.attachments)  # a recording without a message: its identity still counts
+    if steps is not None:
+        steps.finish(scan, run_dir)
+    report.settle()
     return report

@@ -1,17 +1,20 @@
-"""Step 5, check commands: every tick's decision follows from its recorded solution and mode (its
-reason code too, where the recording has codes), and every published command lies inside
-bounds, move limits and sums of the frame it answers, was published in a commanding mode (ON,
-IDENTIFY) and equals the solution it came from. A tick that published nothing must say why."""
+"""Step 5, check commands: every tick's decision follows from its recorded solution and mode: its
+reason code where the recording has codes, and its reason word for word where the gate's prose
+can be re-derived (the code's prose with the solution's or the hold's detail; a refusal for
+timing, or a hold whose cause came before a restart, at least begins with its code's prose).
+Every published command lies inside bounds, move limits and sums of the frame it answers, was
+published in a commanding mode (ON, IDENTIFY) and equals the solution it came from. A tick that
+published nothing must say why."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.audit.report import AuditReport
-from boiler_ctrl.audit.ticks import Key, Tick
+from boiler_ctrl.audit.series import Decimated
+from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, SetpointGate
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
@@ -24,28 +27,24 @@ class CommandCheck:
     """Goes through the ticks in order (mode changes are read off the decisions as they come)."""
 
     def __init__(
-        self,
-        report: AuditReport,
-        setup: ControllerSetup,
-        builder: QPBuilder,
-        frame_values: Mapping[Key, np.ndarray],
-        identify_builder: QPBuilder | None = None,
+        self, report: AuditReport, setup: ControllerSetup, builder: QPBuilder, identify_builder: QPBuilder | None = None
     ) -> None:
-        self.report, self.setup, self.builder, self.frame_values = report, setup, builder, frame_values
+        self.report, self.setup, self.builder = report, setup, builder
         # mode IDENTIFY commands within the widened region: checked against that one
         self.identify_builder = identify_builder or builder
         self.gate = SetpointGate(setup.limits, setup.catalog.tick_s, Mode.ON)
         self.last_mode: int | None = None
-        self.series: dict[str, list[Any]] = {"command_stamps": [], "commands": []}
+        self.hold_known = False  # the audit's gate saw the shed tick of the HOLD in force (its detail)
+        self.series: dict[str, Decimated] = {"command_stamps": Decimated(), "commands": Decimated()}
 
-    def run(self, ticks: Iterable[Tick]) -> None:
-        for tick in ticks:
-            if tick.decision is not None:
-                self._decision(tick)
-            if tick.command is not None:
-                self._command(tick)
+    def tick(self, tick: Tick, answered: np.ndarray | None) -> None:
+        """``answered``: the frame's values as the controller used them (None: not recorded)."""
+        if tick.decision is not None:
+            self._decision(tick, answered)
+        if tick.command is not None:
+            self._command(tick, answered)
 
-    def _decision(self, tick: Tick) -> None:
+    def _decision(self, tick: Tick, answered: np.ndarray | None) -> None:
         msg, report, where = tick.decision, self.report, iso_from_ns(tick.stamp_ns)
         if self.last_mode is not None and msg.mode != self.last_mode:
             report.mode_changes.append(f"{where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
@@ -56,12 +55,10 @@ class CommandCheck:
         report.status_counts[label] = report.status_counts.get(label, 0) + 1
         if not published and not msg.reason:
             report.failures.append(f"tick {where}: nothing published and no reason recorded")
-        solution, answered = tick.solution, self.frame_values.get(tick.key)
+        solution = tick.solution
         if solution is None or answered is None:
             if published:
-                (report.gaps if report.interrupted else report.failures).append(
-                    f"tick {where}: a command whose solution or frame is not in the recording"
-                )
+                report.unexplained(f"tick {where}: a command whose solution or frame is not in the recording")
             return
         self.gate.mode = Mode(msg.mode)
         sent_before = self.gate.last_command
@@ -79,6 +76,11 @@ class CommandCheck:
         )
         # the gate's last command is the one the recording says went out
         self.gate.last_command = (tick.stamp_ns, np.asarray(msg.values, dtype=float)) if published else sent_before
+        # a HOLD's detail is the reason of the tick that shed: known once the audit has seen it
+        if int(solution.input_state) == InputState.SHED:
+            self.hold_known = True
+        elif msg.mode != Mode.HOLD:
+            self.hold_known = False
         late = recorded_code in LATE or (recorded_code is ReasonCode.UNSPECIFIED and msg.reason.startswith("late: "))
         if late and not published:
             return  # held because a message came late: when messages came cannot be re-derived, holding is safe
@@ -87,8 +89,10 @@ class CommandCheck:
                 f"decision published={published} ({msg.reason}), the gate on the recorded solution says "
                 f"{expected.publish} ({expected.reason})"
             )
-            if not published and report.interrupted:
-                report.gaps.append(f"tick {where}: {what}; a restarted node refuses until it has seen a frame")
+            if not published:
+                report.unexplained(
+                    what, f"tick {where}: {what}; a restarted node refuses until it has seen a frame", tick.stamp_ns
+                )
             else:
                 report.differ(tick.stamp_ns, what)
         elif recorded_code is not ReasonCode.UNSPECIFIED and recorded_code is not expected.code:
@@ -97,10 +101,30 @@ class CommandCheck:
                 f"decision reason recorded {recorded_code.name} ({msg.reason}), the gate on the recorded solution "
                 f"says {expected.code.name} ({expected.reason})",
             )
+        elif recorded_code is not ReasonCode.UNSPECIFIED:
+            self._reason_text(tick, expected.code, expected.reason)
 
-    def _command(self, tick: Tick) -> None:
+    def _reason_text(self, tick: Tick, code: ReasonCode, derived: str) -> None:
+        """The recorded prose against the gate's: word for word where the gate's detail comes from
+        the recorded inputs. The detail of a HOLD is the reason of the tick that shed: one the
+        recording lost (a restart, a cut) explains a difference; without that tick, the prose must
+        at least be the HOLD's."""
+        recorded, report = str(tick.decision.reason), self.report
+        if recorded == derived:
+            return
+        what = f"decision reason recorded {recorded!r}, the gate on the recorded solution says {derived!r}"
+        if code is not ReasonCode.HOLD:
+            report.differ(tick.stamp_ns, what)
+        elif not recorded.startswith(code.text):
+            report.differ(tick.stamp_ns, f"decision reason {recorded!r} is not the prose of {code.name}")
+        elif self.hold_known:
+            report.unexplained(
+                what, f"tick {iso_from_ns(tick.stamp_ns)}: {what}; the tick that shed may be lost", tick.stamp_ns
+            )
+
+    def _command(self, tick: Tick, answered: np.ndarray | None) -> None:
         self.report.commands += 1
-        check_command(self.report, tick.command, tick.stamp_ns, self.frame_values.get(tick.key), tick.solution, self)
+        check_command(self.report, tick.command, tick.stamp_ns, answered, tick.solution, self)
         self.series["command_stamps"].append(tick.stamp_ns)
         self.series["commands"].append(np.asarray(tick.command.values, dtype=float))
 
@@ -130,7 +154,7 @@ def check_command(
         report.failures.append(f"{where}: outside limits: {bounds}")
         report.commands_outside_limits += 1
     if frame is None:
-        (report.gaps if report.interrupted else report.failures).append(f"{where}: answers no recorded frame")
+        report.unexplained(f"{where}: answers no recorded frame")
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording

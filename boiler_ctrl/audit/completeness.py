@@ -3,76 +3,142 @@
 * frames: each source numbers its frames; a number skipped, repeated or going back is a frame
   missing, duplicated or reordered (a source that restarts begins again at 0);
 * every frame the predictor saw has its prediction, solution and decision;
+* one setpoint instance per recording segment: the instance that decided (each decision's
+  ``header.frame_id``) changes only where a restart is recorded (the new instance's activation on
+  /controller/mode, or a recorder that continued in a new file), and each command is exactly its
+  decision (the same message, instance and reason included);
 * the heartbeat counts the commands: each decision that published carries the next count and has
   exactly one command with it, each that did not carries the count unchanged (a restarted
-  setpoint node, with a new instance id, begins again);
+  setpoint node begins again);
 * every mode the decisions are in was announced on /controller/mode;
 * within each file the writer's sequence numbers increase and each topic's log times never go
   back (the order the messages came in); when ``metadata.yaml`` exists its
   message counts, in all and per topic, are what the files hold.
 
 Where the frames skip ticks is listed. A finding is a gap when nodes restarted or the recording
-was cut (messages are lost there by nature), and a failure otherwise.
+was cut (messages are lost there by nature), and a failure otherwise. Everything is checked as
+the recording is read: a few numbers per topic and per file are kept, never the messages.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from boiler_ctrl.audit.report import AuditReport
-from boiler_ctrl.audit.scan import Recording
-from boiler_ctrl.audit.ticks import Key, Tick
+from boiler_ctrl.audit.scan import RecordedMessage
+from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.documents import load_yaml
 from boiler_ctrl.core.errors import RecordingError
 from boiler_ctrl.core.gate import Mode
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
+from boiler_ctrl.core.reasons import ReasonCode, code_of
 
 GAP_TICKS = 1.5  # a step of more than this many ticks between frames is a gap
 
 
-def frame_gaps(ticks: Sequence[Tick], tick_s: float) -> dict[Key, int]:
-    """``{tick after a gap: stamp of the latest frame before it}``, over the frames the predictor saw."""
-    gaps: dict[Key, int] = {}
-    latest: int | None = None
-    for tick in ticks:
+class FrameGaps:
+    """Where the frames the predictor saw skip ticks: :meth:`before` each tick in order."""
+
+    def __init__(self, tick_s: float) -> None:
+        self.gap_ns = GAP_TICKS * tick_s * NS_PER_S
+        self.latest: int | None = None
+        self.latest_file = 0
+
+    def before(self, tick: Tick) -> tuple[int, bool] | None:
+        """``(stamp of the latest frame before it, whether the recorder restarted between)`` when
+        ``tick`` follows a gap; None otherwise (and for a frame the predictor did not see)."""
         if not tick.seen_by_predictor:
-            continue
-        if latest is not None and tick.stamp_ns - latest > GAP_TICKS * tick_s * NS_PER_S:
-            gaps[tick.key] = latest
-        latest = tick.stamp_ns if latest is None else max(tick.stamp_ns, latest)
-    return gaps
+            return None
+        gap = None
+        if self.latest is not None and tick.stamp_ns - self.latest > self.gap_ns:
+            gap = (self.latest, tick.frame_file != self.latest_file)
+        self.latest = tick.stamp_ns if self.latest is None else max(tick.stamp_ns, self.latest)
+        self.latest_file = tick.frame_file
+        return gap
 
 
-def check_completeness(
-    report: AuditReport, recording: Recording, ticks: Sequence[Tick], gaps: dict[Key, int], run_dir: Path
-) -> None:
-    for (stamp, _), before in gaps.items():
-        report.gaps.append(
-            f"{(stamp - before) / NS_PER_S:.0f} s between frames at {iso_from_ns(before)} and {iso_from_ns(stamp)}"
-        )
-    _frame_sequence(report, ticks)
-    _setpoint_restarts(report, ticks)
-    _answers(report, ticks)
-    _heartbeats(report, ticks)
-    _modes(report, recording, ticks)
-    _order(report, recording)
-    _metadata_counts(report, recording, run_dir)
+class Completeness:
+    """Fed every message (:meth:`message`) and every tick (:meth:`tick`) in order; :meth:`finish`
+    adds what only the end can tell."""
 
+    def __init__(self, report: AuditReport) -> None:
+        self.report = report
+        self.previous_frame: int | None = None
+        # the setpoint instance deciding, and where its last decision was
+        self.instance: str | None = None
+        self.instance_position, self.instance_file = -1, 0
+        self.activations: list[tuple[int, str]] = []  # (position, instance) of each activation announced
+        self.expected_heartbeat: int | None = None
+        self.heartbeat_file = 0
+        self.announced: set[int | None] = set()
+        self.in_force: set[int] = set()
+        self.counts: Counter[str] = Counter()
+        self.file_sequence: dict[int, int] = {}  # file -> the writer's last sequence number
+        self.file_messages: dict[int, int] = {}
+        self.out_of_order: set[int] = set()  # files whose log times went back (named once)
+        self.latest_log: dict[tuple[int, str], int] = {}
+        self.reordered_files: set[int] = set()
 
-def _finding(report: AuditReport, what: str) -> None:
-    (report.gaps if report.interrupted else report.failures).append(f"completeness: {what}")
+    # --- every message ----------------------------------------------------------------------
+    def message(self, m: RecordedMessage, file_name: str) -> None:
+        self.counts[m.topic] += 1
+        if m.topic == topics.MODE:
+            self.announced.add(_announced_mode(m.msg))
+            if _activation(m.msg):
+                self.activations.append((m.position, str(getattr(getattr(m.msg, "header", None), "frame_id", ""))))
+        self._order(m, file_name)
 
+    def _order(self, m: RecordedMessage, file_name: str) -> None:
+        """Within a file the writer numbers its messages upwards, and the messages of one topic
+        come in the order they arrived (their log times never go back)."""
+        report, f = self.report, m.file_index
+        index = self.file_messages.get(f, 0)
+        self.file_messages[f] = index + 1
+        previous = self.file_sequence.get(f)
+        if previous is not None and m.raw.sequence <= previous and f not in self.reordered_files:
+            self.reordered_files.add(f)
+            report.failures.append(
+                f"completeness: {file_name}: message {index} is numbered {m.raw.sequence} after {previous}: "
+                "reordered or duplicated"
+            )
+        self.file_sequence[f] = m.raw.sequence
+        latest = self.latest_log.get((f, m.topic))
+        if latest is not None and m.log_time_ns < latest and f not in self.out_of_order:
+            self.out_of_order.add(f)
+            report.failures.append(
+                f"completeness: {file_name}: message {index} on {m.topic} was logged before the one ahead of it: reordered"
+            )
+        self.latest_log[(f, m.topic)] = m.log_time_ns
 
-def _frame_sequence(report: AuditReport, ticks: Sequence[Tick]) -> None:
-    previous: int | None = None
-    for tick in ticks:
+    # --- every tick -------------------------------------------------------------------------
+    def tick(self, tick: Tick, gap: tuple[int, bool] | None) -> None:
+        if gap is not None:
+            before = gap[0]
+            self.report.gaps.append(
+                f"{(tick.stamp_ns - before) / NS_PER_S:.0f} s between frames at {iso_from_ns(before)} and "
+                f"{iso_from_ns(tick.stamp_ns)}"
+            )
+        self._frame_sequence(tick)
+        self._answers(tick)
+        new_segment = self._setpoint_instance(tick)
+        self._heartbeat(tick, new_segment)
+        if tick.decision is not None:
+            self.in_force.add(int(tick.decision.mode))
+
+    def _finding(self, what: str) -> None:
+        self.report.unexplained(f"completeness: {what}")
+
+    def _frame_sequence(self, tick: Tick) -> None:
         if tick.frame is None:
-            continue
-        number, where = int(tick.frame.sequence), iso_from_ns(tick.stamp_ns)
+            return
+        report = self.report
+        number, where, previous = int(tick.frame.sequence), iso_from_ns(tick.stamp_ns), self.previous_frame
         if previous is not None and number != previous + 1:
             if number == previous:
                 report.failures.append(f"completeness: frame {number} ({where}) recorded twice")
@@ -83,67 +149,116 @@ def _frame_sequence(report: AuditReport, ticks: Sequence[Tick]) -> None:
                     f"completeness: frame {number} ({where}) comes after frame {previous}: reordered"
                 )
             else:
-                _finding(report, f"frames {previous + 1} to {number - 1} missing before the frame of {where}")
-        previous = number
+                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {where}")
+        self.previous_frame = number
 
-
-def _setpoint_restarts(report: AuditReport, ticks: Sequence[Tick]) -> None:
-    """A new setpoint instance on the decisions is a restart of that node (the tick it died in
-    has no decision)."""
-    instance: str | None = None
-    for tick in ticks:
-        if tick.decision is None:
-            continue
-        if instance is not None and tick.decision.header.frame_id != instance:
-            report.restarts.append(f"setpoint restarted ({tick.decision.header.frame_id})")
-        instance = tick.decision.header.frame_id
-
-
-def _answers(report: AuditReport, ticks: Sequence[Tick]) -> None:
-    """Every frame the predictor saw has its prediction, solution and decision."""
-    for tick in ticks:
+    def _answers(self, tick: Tick) -> None:
+        """Every frame the predictor saw has its prediction, solution and decision."""
         if not tick.seen_by_predictor:
-            continue
+            return
         missing = [
             what
             for what, msg in (("prediction", tick.prediction), ("solution", tick.solution), ("decision", tick.decision))
             if msg is None
         ]
         if missing:
-            _finding(report, f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(missing)}")
+            self._finding(f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(missing)}")
 
+    def _setpoint_instance(self, tick: Tick) -> bool:
+        """Whether this decision begins a new setpoint segment (a recorded restart). An instance
+        that changes where no restart is recorded is a failure, and counts on as one segment."""
+        decision = tick.decision
+        if decision is None:
+            return False
+        instance = str(decision.header.frame_id)
+        previous, since, file = self.instance, self.instance_position, self.instance_file
+        self.instance, self.instance_position, self.instance_file = instance, tick.decision_position, tick.decision_file
+        self.activations = [(p, i) for p, i in self.activations if p > since]
+        if previous is None or instance == previous:
+            return False
+        announced = any(name in ("", instance) for _, name in self.activations)
+        if announced or tick.decision_file != file:
+            self.report.restarts.append(f"setpoint restarted ({instance})")
+            return True
+        self.report.failures.append(
+            f"completeness: the decision of {iso_from_ns(tick.stamp_ns)} is setpoint instance {instance!r}, the one "
+            f"before it {previous!r}, and no restart is recorded between them (no activation on {topics.MODE}, no "
+            "new recording file): one segment of a recording has one setpoint instance"
+        )
+        return False
 
-def _heartbeats(report: AuditReport, ticks: Sequence[Tick]) -> None:
-    expected: int | None = None
-    instance: str | None = None
-    file_index = 0
-    for tick in ticks:
+    def _heartbeat(self, tick: Tick, new_segment: bool) -> None:
+        report = self.report
         decision, where = tick.decision, iso_from_ns(tick.stamp_ns)
         if decision is None:
             if tick.command is not None:
-                _finding(report, f"a command for {where} whose decision is not in the recording")
-            continue
+                self._finding(f"a command for {where} whose decision is not in the recording")
+            return
         published = len(decision.values) > 0
-        if instance is not None and decision.header.frame_id != instance:
-            expected = None  # a restarted setpoint node counts again from 0
-        instance = decision.header.frame_id
+        if new_segment:
+            self.expected_heartbeat = None  # a restarted setpoint node counts again from 0
         count = int(decision.heartbeat)
+        expected = self.expected_heartbeat
         want = None if expected is None else expected + (1 if published else 0)
         if want is not None and count != want:
             what = f"heartbeat {count} at {where}, {want} expected: a command is missing, extra or out of order"
-            if tick.decision_file != file_index and count > want:
+            if tick.decision_file != self.heartbeat_file and count > want:
                 report.gaps.append(f"completeness: {what} (lost while the recorder restarted)")
             else:
                 report.failures.append(f"completeness: {what}")
-        expected, file_index = count, tick.decision_file
+        self.expected_heartbeat, self.heartbeat_file = count, tick.decision_file
         if published and tick.command is None:
-            _finding(
-                report, f"the decision of {where} published a command (heartbeat {count}) that is not in the recording"
+            self._finding(
+                f"the decision of {where} published a command (heartbeat {count}) that is not in the recording"
             )
         elif tick.command is not None and (not published or int(tick.command.heartbeat) != count):
             report.failures.append(
                 f"completeness: the command for {where} carries heartbeat {tick.command.heartbeat}, its decision {count}"
             )
+        elif tick.command is not None:
+            fields = _differing_fields(tick.command, decision)
+            if fields:
+                report.failures.append(
+                    f"completeness: the command for {where} is not its decision (the same message on both topics): "
+                    f"its {', '.join(fields)} differ"
+                )
+
+    # --- the end ----------------------------------------------------------------------------
+    def finish(self, undecoded: Counter[str], run_dir: Path) -> None:
+        unannounced = sorted(Mode(m).name for m in self.in_force - self.announced if m in Mode._value2member_map_)
+        if unannounced:
+            self.report.failures.append(
+                f"completeness: mode {', '.join(unannounced)} in force but never announced on {topics.MODE}"
+            )
+        self._metadata_counts(undecoded, run_dir)
+
+    def _metadata_counts(self, undecoded: Counter[str], run_dir: Path) -> None:
+        report = self.report
+        path = run_dir / "metadata.yaml"
+        if not path.is_file():
+            return
+        try:
+            info: Any = load_yaml(path, "recording metadata", RecordingError)["rosbag2_bagfile_information"]
+            stated = Counter(
+                {
+                    topics.relative(t["topic_metadata"]["name"]): int(t["message_count"])
+                    for t in info["topics_with_message_count"]
+                }
+            )
+            total = int(info["message_count"])
+        except (RecordingError, KeyError, TypeError, ValueError) as err:
+            report.failures.append(f"completeness: metadata.yaml cannot be read: {err}")
+            return
+        held = self.counts + undecoded
+        if total != sum(held.values()):
+            report.failures.append(
+                f"completeness: metadata.yaml counts {total} messages, the recording holds {sum(held.values())}"
+            )
+        for topic in sorted(set(stated) | set(held)):
+            if stated.get(topic, 0) != held.get(topic, 0):
+                report.failures.append(
+                    f"completeness: metadata.yaml counts {stated.get(topic, 0)} messages on {topic}, the recording holds {held.get(topic, 0)}"
+                )
 
 
 def _announced_mode(msg: Any) -> int | None:
@@ -155,60 +270,29 @@ def _announced_mode(msg: Any) -> int | None:
     return int(Mode[name]) if name in Mode.__members__ else None
 
 
-def _modes(report: AuditReport, recording: Recording, ticks: Sequence[Tick]) -> None:
-    announced = {_announced_mode(m.msg) for m in recording.messages if m.topic == topics.MODE}
-    in_force = {int(t.decision.mode) for t in ticks if t.decision is not None}
-    unannounced = sorted(Mode(m).name for m in in_force - announced)
-    if unannounced:
-        report.failures.append(
-            f"completeness: mode {', '.join(unannounced)} in force but never announced on {topics.MODE}"
-        )
+def _activation(msg: Any) -> bool:
+    """A setpoint node announcing its activation (a String mode of the first format says no more
+    than a mode, so any of them may be one)."""
+    if not hasattr(msg, "mode"):
+        return True
+    return code_of(getattr(msg, "reason_code", 0)) in (ReasonCode.ACTIVATED, ReasonCode.UNSPECIFIED)
 
 
-def _order(report: AuditReport, recording: Recording) -> None:
-    """Within a file the writer numbers its messages upwards, and the messages of one topic come
-    in the order they arrived (their log times never go back)."""
-    for file in recording.files:
-        numbers = [m.sequence for m in file.messages]
-        back = next((i for i in range(1, len(numbers)) if numbers[i] <= numbers[i - 1]), None)
-        if back is not None:
-            report.failures.append(
-                f"completeness: {file.name}: message {back} is numbered {numbers[back]} after {numbers[back - 1]}: "
-                "reordered or duplicated"
-            )
-        latest: dict[str, int] = {}
-        for i, m in enumerate(file.messages):
-            if m.log_time_ns < latest.get(m.topic, m.log_time_ns):
-                report.failures.append(
-                    f"completeness: {file.name}: message {i} on {m.topic} was logged before the one ahead of it: reordered"
-                )
-                break
-            latest[m.topic] = m.log_time_ns
+def _differing_fields(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """The fields (dotted) in which two decoded messages differ."""
+    if not (dataclasses.is_dataclass(a) and dataclasses.is_dataclass(b)) or type(a) is not type(b):
+        return [] if _equal(a, b) else [prefix.rstrip(".") or "message"]
+    differ = []
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if dataclasses.is_dataclass(x):
+            differ += _differing_fields(x, y, f"{prefix}{f.name}.")
+        elif not _equal(x, y):
+            differ.append(f"{prefix}{f.name}")
+    return differ
 
 
-def _metadata_counts(report: AuditReport, recording: Recording, run_dir: Path) -> None:
-    path = run_dir / "metadata.yaml"
-    if not path.is_file():
-        return
-    try:
-        info: Any = load_yaml(path, "recording metadata", RecordingError)["rosbag2_bagfile_information"]
-        stated = Counter(
-            {
-                topics.relative(t["topic_metadata"]["name"]): int(t["message_count"])
-                for t in info["topics_with_message_count"]
-            }
-        )
-        total = int(info["message_count"])
-    except (RecordingError, KeyError, TypeError, ValueError) as err:
-        report.failures.append(f"completeness: metadata.yaml cannot be read: {err}")
-        return
-    held = Counter(m.topic for m in recording.messages) + Counter(recording.undecoded)
-    if total != sum(held.values()):
-        report.failures.append(
-            f"completeness: metadata.yaml counts {total} messages, the recording holds {sum(held.values())}"
-        )
-    for topic in sorted(set(stated) | set(held)):
-        if stated.get(topic, 0) != held.get(topic, 0):
-            report.failures.append(
-                f"completeness: metadata.yaml counts {stated.get(topic, 0)} messages on {topic}, the recording holds {held.get(topic, 0)}"
-            )
+def _equal(x: Any, y: Any) -> bool:
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return bool(np.array_equal(np.asarray(x), np.asarray(y)))
+    return bool(x == y)

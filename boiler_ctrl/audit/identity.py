@@ -10,8 +10,9 @@ unseen, which is what signed recordings are for.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from typing import Any
 
+from boiler_ctrl.audit.replay import PredictorStates
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.scan import RecordedMessage
 from boiler_ctrl.core import topics
@@ -39,18 +40,39 @@ def load_identity(report: AuditReport, attachments: dict[str, bytes]) -> Control
         return None
 
 
-def announced_source(messages: Sequence[RecordedMessage]) -> str:
-    """What fed the graph (sim, bag, csv, dcs) as the controller announced it; empty when not said."""
-    return next((str(getattr(m.msg, "source", "")) for m in messages if m.topic == topics.RUN_INFO), "")
+class Announcements:
+    """Every /controller/run_info as it is read: each must announce exactly the attached model,
+    configuration and catalog; what each predictor instance restored is kept for the replay."""
 
+    def __init__(self, report: AuditReport, setup: ControllerSetup, predictors: PredictorStates) -> None:
+        self.report, self.setup, self.predictors = report, setup, predictors
+        self.count = 0
+        self.source = ""  # what fed the graph (sim, bag, csv, dcs) as the controller announced it
 
-def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage], setup: ControllerSetup) -> None:
-    """Every run_info must announce exactly the attached model, configuration and catalog."""
-    infos = [m.msg for m in messages if m.topic == topics.RUN_INFO]
-    if not infos:
-        report.failures.append("integrity: no /controller/run_info in the recording; the model in force is unknown")
-    attached = {"model": setup.model_sha256, "configuration": setup.config_sha256, "catalog": setup.catalog_sha256}
-    for i, info in enumerate(infos):
+    def message(self, m: RecordedMessage) -> None:
+        if m.topic != topics.RUN_INFO:
+            return
+        info, i = m.msg, self.count
+        self.count += 1
+        self.source = self.source or str(getattr(info, "source", ""))
+        self._check(info, i)
+        state_text = str(getattr(info, "compensator_state", ""))
+        try:
+            state = parse_json(state_text, f"run_info {i} compensator state", RecordingError) if state_text else None
+        except BoilerCtrlError as err:
+            self.report.failures.append(f"integrity: {err}")
+            state = None
+        self.predictors.announce(str(info.header.frame_id), state)
+
+    def finish(self) -> None:
+        if not self.count:
+            self.report.failures.append(
+                "integrity: no /controller/run_info in the recording; the model in force is unknown"
+            )
+
+    def _check(self, info: Any, i: int) -> None:
+        report, setup = self.report, self.setup
+        attached = {"model": setup.model_sha256, "configuration": setup.config_sha256, "catalog": setup.catalog_sha256}
         announced = {
             "model": info.model_sha256,
             "configuration": info.config_sha256,
@@ -61,7 +83,7 @@ def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage]
             announced_model = model_from_json_text(info.model_json, f"run_info {i} model").sha256
         except BoilerCtrlError as err:
             report.failures.append(f"integrity: {err}")
-            continue
+            return
         if texts != setup.documents:
             which = [k for k in ("controller", "catalog") if texts.get(k) != setup.documents.get(k)]
             report.failures.append(f"integrity: run_info {i} holds another {' and '.join(which)} than the attachment")
@@ -72,3 +94,12 @@ def check_announcements(report: AuditReport, messages: Sequence[RecordedMessage]
                 report.failures.append(
                     f"integrity: run_info {i} announces {what} {sha[:12]}, the attachment is {attached[what][:12]}"
                 )
+
+
+def check_continuation(report: AuditReport, name: str, attachments: dict[str, bytes], first: dict[str, bytes]) -> None:
+    """A restarted recorder attaches what it loaded: the same files as the first."""
+    differ = sorted(k for k in set(attachments) | set(first) if attachments.get(k) != first.get(k))
+    if differ:
+        report.failures.append(
+            f"integrity: {name} carries another {' and '.join(differ)} than the first file of the recording"
+        )

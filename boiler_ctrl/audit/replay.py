@@ -1,76 +1,170 @@
 """Steps 3 and 4: re-derive every prediction and re-solve every tick, each stage from the recorded
-input of that stage.
+input of that stage, one tick at a time as the recording is read.
 
 The recorded frames go, in recorded order, through a fresh input validator, predictor and
 compensator built from the recorded model and configuration (the recorder's clock standing for
-"now"); each recorded prediction must match to ``PREDICTION_TOL`` (relative). Each recorded
-solution is re-solved by a fresh OSQP controller from the recorded prediction and frame, with the
-recorded solver settings and no wall-clock limit (an iteration limit only), so the verdict is the
-same on an idle and a loaded machine: its values must match to ``SOLUTION_TOL_MOVES`` of a move
-limit, or be feasible and as good to ``OBJECTIVE_ABS_TOL`` in objective units (flat optima exist).
-The controller solves every tick from the same start, so ticks lost in a restart or a cut do not
-change how the ticks after them re-solve.
+"now"); each recorded prediction must match to ``PREDICTION_TOL`` (relative), and its reason:
+the code, and for a tick without a prediction the prose the validation gives. A predictor that
+started from a restored compensator state announced that state on /controller/run_info, so the
+replay starts that predictor's ticks from the same state. Each recorded solution is re-solved by
+a fresh OSQP controller from the recorded prediction and frame, with the recorded solver settings
+and no wall-clock limit (an iteration limit only), so the verdict is the same on an idle and a
+loaded machine: its values must match to ``SOLUTION_TOL_MOVES`` of a move limit, or be feasible
+and as good to ``OBJECTIVE_ABS_TOL`` in objective units (flat optima exist); its reason must be
+the one the re-solve gives (the limits' notes word for word; how far an output limit was
+softened is the solver's number, so only which limit). The controller solves every tick from the
+same start, so ticks lost in a restart or a cut do not change how the ticks after them re-solve.
 
-After a predictor restart the compensation came from a state file the recording does not hold,
-so from there on only the model part of each prediction is re-derived.
+Where a predictor restart or the recorder's cannot be followed exactly (frames the restarted
+predictor saw but the recording lost), only the model part of each prediction is re-derived from
+there on, until the next restart that can be.
 """
 
 from __future__ import annotations
 
-from collections.abc import Collection, Iterable
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
-from boiler_ctrl.audit.ticks import Key, Tick
+from boiler_ctrl.audit.series import Decimated
+from boiler_ctrl.audit.ticks import Tick
+from boiler_ctrl.core.compensator import ErrorCompensator, restored_compensator
+from boiler_ctrl.core.errors import BoilerCtrlError
+from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPBuilder, TickProblem, objective_value
 from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
-from boiler_ctrl.core.tick import NO_TIME_LIMIT_S, Observer, ReceivedFrame, TickInput, TickSolver
+from boiler_ctrl.core.tick import NO_TIME_LIMIT_S, Observation, Observer, ReceivedFrame, TickInput, TickSolver
 from boiler_ctrl.core.validation import InputState
 
 # solver statuses of a recorded fallback that a replay may well solve (recordings without codes)
 SOLVER_GAVE_UP_STATUS = ("max_iter", "time_limit", "solver_error")
 ROUNDING = 1e-9  # relative: the same objective computed two ways
+SOFTENED = "output limit on "  # a solution's note whose number is the solver's, not the limits'
+# fallbacks whose prose comes from the tick's inputs alone (the others name solver numbers)
+INPUT_DERIVED = frozenset({ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME, ReasonCode.INVALID_INPUT, ReasonCode.NO_ROOM})
+
+
+class PredictorStates:
+    """What each predictor instance announced on /controller/run_info: the compensator state it
+    restored (its document; None: it started empty)."""
+
+    def __init__(self) -> None:
+        self.states: dict[str, dict[str, Any] | None] = {}
+
+    def announce(self, instance: str, state: dict[str, Any] | None) -> None:
+        self.states[instance] = state  # the latest announcement of an instance is its decision
+
+    def announced(self, instance: str) -> bool:
+        return instance in self.states or "" in self.states  # recordings before instances were named
 
 
 class Replay:
-    """Feeds the ticks through the controller's core once; :attr:`frame_values` and the series are
-    what the later steps read.
+    """Feeds the ticks through the controller's core; :meth:`tick` returns the values the
+    controller used (what the later steps check the commands against)."""
 
-    Args:
-        gaps_before: ticks whose frame follows a gap in the frames the predictor saw.
-    """
-
-    def __init__(self, report: AuditReport, setup: ControllerSetup, gaps_before: Collection[Key]) -> None:
-        self.report, self.setup, self.gaps_before = report, setup, gaps_before
-        self.observer = Observer(setup)
+    def __init__(self, report: AuditReport, setup: ControllerSetup, predictors: PredictorStates) -> None:
+        self.report, self.setup, self.predictors = report, setup, predictors
+        self.observer: Observer | None = None
         self.solver = TickSolver(setup, time_limit_s=NO_TIME_LIMIT_S)
         self.builder = self.solver.controller.builder
         self.identify_builder = self.solver.identification.controller.builder
         self.u_cols, self.y_cols = setup.u_cols, setup.y_cols
-        self.frame_values: dict[Key, np.ndarray] = {}  # validated values as the controller used them
-        self.series: dict[str, list[Any]] = {"stamps": [], "predicted": [], "actual": [], "objective": []}
-        self._recomputed: dict[Key, AffinePrediction | None] = {}
-        self._inputs: dict[Key, TickInput] = {}
+        self.series: dict[str, Decimated] = {
+            "stamps": Decimated(),
+            "predicted": Decimated(),
+            "actual": Decimated(),
+            "objective": Decimated(),
+        }
         self._pending_offset: np.ndarray | None = None
-        self._instances: dict[str, str | None] = {"predictor": None, "optimizer": None}
+        self._instance: str | None = None  # the predictor instance of the last recorded prediction
+        self._optimizer: str | None = None
+        self._unannounced: set[str] = set()  # predictor instances named without an announcement
+        self._last_seen_predicted = True  # the last tick the predictor saw has its prediction recorded
         self._after_restart = False
-        self._codes: dict[Key, ReasonCode] = {}  # the replay's reason code of each prediction
+        # this tick's: the replay's observation, and the input of stage 2 from the recorded prediction
+        self._observation: Observation | None = None
+        self._input: TickInput | None = None
 
-    def run(self, ticks: Iterable[Tick]) -> None:
-        for tick in ticks:
-            if tick.frame is not None:
-                self._frame(tick) if tick.seen_by_predictor else self._unseen_frame(tick)
-            if tick.prediction is not None:
-                self._prediction(tick)
-            if tick.solution is not None:
-                self._solution(tick)
+    def tick(self, tick: Tick, gap: tuple[int, bool] | None) -> tuple[np.ndarray | None, bool]:
+        """``(values, running)``: the frame's values as the controller used them (None: no frame)
+        and whether the unit ran (what the KPIs are computed over)."""
+        self._observation, self._input, values, running = None, None, None, False
+        if tick.frame is not None:
+            if tick.seen_by_predictor:
+                values = self._frame(tick, gap)
+                observation = self._observation
+                assert observation is not None
+                # the validation tells a good frame of a running unit; only a bad frame is looked at again
+                running = observation.input_state is InputState.GOOD or (
+                    observation.code is not ReasonCode.UNIT_NOT_RUNNING
+                    and bool(usable_mask(values, self.setup.catalog)[0])
+                )
+            else:
+                values = np.asarray(tick.frame.values, dtype=float)
+                running = bool(usable_mask(values, self.setup.catalog)[0])
+            self.report.ticks += 1
+        if tick.prediction is not None:
+            self._prediction(tick)
+        if tick.solution is not None:
+            self._solution(tick)
+        return values, running
 
-    def _frame(self, tick: Tick) -> None:
+    # --- stage 1 ------------------------------------------------------------------------------
+    def _follow_predictor(self, tick: Tick) -> None:
+        """Before the frame goes in: the predictor instance that answered it. An instance that
+        announced itself on /controller/run_info starts from what it announced (an empty
+        compensator, or the state it restored); one that never did is no restart."""
+        instance = str(tick.prediction.header.frame_id) if tick.prediction is not None else None
+        if self.observer is not None and (instance is None or instance == self._instance):
+            return
+        if self.observer is not None and self._instance is None:
+            # the first prediction recorded after ticks whose predictions were not: the replay
+            # began without knowing what this instance restored
+            self._instance = instance
+            self._after_restart = self.predictors.states.get(instance or "") is not None
+            return
+        if instance is not None and not self.predictors.announced(instance):
+            if instance not in self._unannounced:
+                self._unannounced.add(instance)
+                self.report.failures.append(
+                    f"predictor instance {instance!r} predicted at {iso_from_ns(tick.stamp_ns)} but never announced "
+                    f"itself on /controller/run_info (one segment of a recording has one predictor instance)"
+                )
+            if self.observer is not None:
+                return  # no restart: the replay goes on as the instance before
+        state = self.predictors.states.get(instance) if instance is not None else None
+        compensator = self._compensator(state, tick)
+        restarted = self.observer is not None
+        if restarted:
+            self.report.restarts.append(
+                f"predictor restarted ({instance})"
+                + (f", from the compensator state it announced ({compensator.filled} errors)" if compensator else "")
+            )
+        # exact again only when no tick the new instance may have seen lacks its prediction
+        self._after_restart = restarted and not self._last_seen_predicted
+        self.observer = Observer(self.setup, compensator)
+        self._pending_offset = None
+        self._instance = instance
+
+    def _compensator(self, state: dict[str, Any] | None, tick: Tick) -> ErrorCompensator | None:
+        if state is None:
+            return None
+        try:
+            return restored_compensator(state, self.setup.model_sha256, len(self.setup.catalog.targets))
+        except BoilerCtrlError as err:
+            self.report.failures.append(
+                f"a predictor announced a compensator state the model cannot take ({err}); ticks from "
+                f"{iso_from_ns(tick.stamp_ns)} cannot be re-derived"
+            )
+            return None
+
+    def _frame(self, tick: Tick, gap: tuple[int, bool] | None) -> np.ndarray:
+        self._follow_predictor(tick)
+        assert self.observer is not None
         msg = tick.frame
         # the same stage the predictor ran, with the recorder's clock as "now"
         observation = self.observer.observe(
@@ -83,48 +177,32 @@ class Replay:
                 tick.frame_log_ns,
             )
         )
-        values = observation.values
-        if tick.key in self.gaps_before and self.report.restarts:
+        if gap is not None and gap[1]:
             # frames lost while the recorder restarted: the predictor saw them, the replay cannot
             self._after_restart = True
-        self.frame_values[tick.key] = values
+        values = observation.values
         if self._pending_offset is not None and np.isfinite(values).all():
             self.series["stamps"].append(tick.stamp_ns)
             self.series["predicted"].append(self.setup.gain @ values[self.u_cols] + self._pending_offset)
             self.series["actual"].append(values[self.y_cols])
         prediction = observation.prediction
-        self._recomputed[tick.key] = prediction
-        self._codes[tick.key] = observation.code
+        self._observation = observation
         self._pending_offset = prediction.offset if prediction is not None else None
-        self.report.ticks += 1
-
-    def _unseen_frame(self, tick: Tick) -> None:
-        """A frame the predictor never saw: the replay must not see it either, exactly as the
-        predictor did not; its values still count for the command checks and the KPIs."""
-        self.frame_values[tick.key] = np.asarray(tick.frame.values, dtype=float)
-        self.report.ticks += 1
-
-    def _restarted(self, node: str, instance: str) -> bool:
-        """Whether a message from ``node`` comes from a new instance (a restarted node)."""
-        previous, self._instances[node] = self._instances[node], instance
-        return previous is not None and previous != instance
+        self._last_seen_predicted = tick.prediction is not None
+        return values
 
     def _prediction(self, tick: Tick) -> None:
         msg, report = tick.prediction, self.report
-        if self._restarted("predictor", msg.header.frame_id):
-            self._after_restart = True
-            report.restarts.append(
-                f"predictor restarted ({msg.header.frame_id}); compensation taken as recorded from there on"
-            )
-        if tick.key not in self._recomputed:
-            if report.interrupted:
-                report.gaps.append(f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut")
-            else:
-                report.differ(tick.stamp_ns, "prediction for a frame that is not in the recording")
-            return
-        ours = self._recomputed[tick.key]
-        recorded_offset = np.asarray(msg.offset, dtype=float)
+        ours = self._observation
         if ours is None:
+            report.unexplained(
+                "prediction for a frame that is not in the recording",
+                f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut",
+                tick.stamp_ns,
+            )
+            return
+        recorded_offset = np.asarray(msg.offset, dtype=float)
+        if ours.prediction is None:
             if msg.valid and not self._after_restart:
                 report.differ(
                     tick.stamp_ns, "recorded a prediction where the replay has none (window or unusable frame)"
@@ -133,21 +211,25 @@ class Replay:
             if not self._after_restart:
                 report.differ(tick.stamp_ns, f"recorded no prediction ({msg.reason}) where the replay has one")
         else:
-            self._compare_prediction(tick, ours, recorded_offset)
+            self._compare_prediction(tick, ours.prediction, recorded_offset)
         recorded_code = code_of(getattr(msg, "reason_code", 0))
-        replayed_code = self._codes[tick.key]
-        if recorded_code not in (ReasonCode.UNSPECIFIED, replayed_code) and not self._after_restart:
-            report.differ(
-                tick.stamp_ns, f"prediction reason recorded {recorded_code.name}, the replay gives {replayed_code.name}"
-            )
+        if not self._after_restart and recorded_code is not ReasonCode.UNSPECIFIED:
+            if recorded_code is not ours.code:
+                report.differ(
+                    tick.stamp_ns, f"prediction reason recorded {recorded_code.name}, the replay gives {ours.code.name}"
+                )
+            elif not msg.valid and msg.reason != ours.reason:
+                report.differ(
+                    tick.stamp_ns, f"prediction reason recorded {msg.reason!r}, the replay gives {ours.reason!r}"
+                )
         if msg.valid:
-            frame = self.frame_values[tick.key]
+            frame = ours.values
             # each stage is re-derived from the recorded input of that stage
             spread = spread_from(getattr(msg, "error_spread", None), len(self.setup.catalog.targets))
             compensation = np.asarray(msg.compensation, dtype=float)
             u_now = frame[self.u_cols]
             recorded = AffinePrediction(tick.stamp_ns, self.setup.gain, recorded_offset, compensation, spread, u_now)
-            self._inputs[tick.key] = TickInput(tick.stamp_ns, frame, recorded, InputState(int(msg.input_state)))
+            self._input = TickInput(tick.stamp_ns, frame, recorded, InputState(int(msg.input_state)))
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)
@@ -173,20 +255,25 @@ class Replay:
                 )
                 return
 
+    # --- stage 2 ------------------------------------------------------------------------------
     def _solution(self, tick: Tick) -> None:
         msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
-        if self._restarted("optimizer", msg.header.frame_id):
-            report.restarts.append(f"optimizer restarted ({msg.header.frame_id})")
-        tick_input = self._inputs.get(tick.key)
+        instance = str(msg.header.frame_id)
+        if self._optimizer is not None and instance != self._optimizer:
+            report.restarts.append(f"optimizer restarted ({instance})")
+        self._optimizer = instance
+        tick_input = self._input
         if tick_input is None:
             if msg.accepted and tick.prediction is None:
                 # the recorder missed the prediction (a node restarting and DDS matching anew):
                 # this tick cannot be re-derived, but its command is still checked
                 report.gaps.append(f"solution at {where} whose prediction is not in the recording")
-            elif msg.accepted and report.restarts:
-                report.gaps.append(f"solution at {where} whose prediction was lost in a restart")
             elif msg.accepted:
-                report.differ(tick.stamp_ns, "an accepted solution without a valid prediction")
+                report.unexplained(
+                    "an accepted solution without a valid prediction",
+                    f"solution at {where} whose prediction was lost in a restart",
+                    tick.stamp_ns,
+                )
             return
         test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
         # mode IDENTIFY: the same recorded test move on the re-solved tick
@@ -208,11 +295,22 @@ class Replay:
                 )
         elif ours.accepted:
             self._compare_solution(tick, problem, ours.values, ours.objective, builder)
+            if recorded_code is not ReasonCode.UNSPECIFIED and _notes(msg.reason) != _notes(ours.reason):
+                report.differ(
+                    tick.stamp_ns, f"solution reason recorded {msg.reason!r}, the re-solve gives {ours.reason!r}"
+                )
             self.series["objective"].append((tick.stamp_ns, float(msg.objective)))
-        elif recorded_code is not ReasonCode.UNSPECIFIED and recorded_code is not ours.code and not gave_up:
-            report.differ(
-                tick.stamp_ns, f"solution reason recorded {recorded_code.name}, the replay gives {ours.code.name}"
-            )
+        elif recorded_code is not ReasonCode.UNSPECIFIED and not gave_up:
+            if recorded_code is not ours.code:
+                report.differ(
+                    tick.stamp_ns, f"solution reason recorded {recorded_code.name}, the replay gives {ours.code.name}"
+                )
+            elif recorded_code in INPUT_DERIVED and msg.reason != ours.reason:
+                report.differ(
+                    tick.stamp_ns, f"solution reason recorded {msg.reason!r}, the replay gives {ours.reason!r}"
+                )
+            elif not str(msg.reason).startswith(recorded_code.text):
+                report.differ(tick.stamp_ns, f"solution reason {msg.reason!r} is not the prose of {recorded_code.name}")
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder
@@ -236,6 +334,15 @@ class Replay:
                 tick.stamp_ns,
                 f"objective recorded {msg.objective:.9g}, the recorded values give {recorded_objective:.9g}",
             )
+
+
+def _notes(reason: str) -> tuple[str, ...]:
+    """A solution's reason as the limits give it: each note word for word, except how far an
+    output limit was softened (the solver's number), of which only the limit is kept."""
+    return tuple(
+        note.split(" softened by ")[0] + " softened" if note.startswith(SOFTENED) and " softened by " in note else note
+        for note in str(reason).split("; ")
+    )
 
 
 def _close(a: np.ndarray, b: np.ndarray, rel: float) -> bool:

@@ -6,11 +6,32 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.model import LinearModelSet
 
 PREDICTION_TOL = 1e-9  # relative, per value
 SOLUTION_TOL_MOVES = 1e-6  # in units of each controllable's move limit
 OBJECTIVE_ABS_TOL = 1e-6  # objective units: another point is as good as the optimum only this close
 EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
+FINDINGS_KEPT = 2_000  # of each kind, in words; the rest are counted
+
+
+class Findings(list[str]):
+    """A report's list of findings: the first :data:`FINDINGS_KEPT` in words, the rest counted
+    (a recording altered on every tick must not need memory for every sentence)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.more = 0
+
+    def append(self, item: str) -> None:
+        if len(self) < FINDINGS_KEPT:
+            super().append(item)
+        else:
+            self.more += 1
+
+    @property
+    def total(self) -> int:
+        return len(self) + self.more
 
 
 def verdict_of(failed: bool, gaps: bool) -> str:
@@ -33,6 +54,7 @@ class RunModel:
     file_hashes: frozenset[str]
     parent_sha256: str  # "" when the model names none
     trained_from: tuple[dict[str, Any], ...]
+    model: LinearModelSet | None = None  # the model in force (the lineage re-derives its region from it)
 
 
 @dataclass
@@ -40,8 +62,8 @@ class AuditReport:
     run_dir: str
     ending: str = ""
     complete: bool = False
-    failures: list[str] = field(default_factory=list)
-    gaps: list[str] = field(default_factory=list)
+    failures: Findings = field(default_factory=Findings)
+    gaps: Findings = field(default_factory=Findings)
     mode_changes: list[str] = field(default_factory=list)
     restarts: list[str] = field(default_factory=list)
     first_difference: str = ""
@@ -61,11 +83,37 @@ class AuditReport:
         }
     )
     series: dict[str, Any] = field(default_factory=dict, repr=False)
+    # findings a restart or a cut explains (gaps then, failures otherwise): decided at the end,
+    # when the audit has read how the recording ends: (failure, gap, tick or None)
+    pending: list[tuple[str, str, int | None]] = field(default_factory=list, repr=False)
+    pending_more: int = 0  # pending findings beyond FINDINGS_KEPT: only counted
 
     @property
     def interrupted(self) -> bool:
         """A node restarted or the recording was cut: some ticks cannot be proven in full."""
         return bool(self.restarts) or not self.complete
+
+    def unexplained(self, failure: str, gap: str = "", stamp_ns: int | None = None) -> None:
+        """A finding that is a gap where nodes restarted or the recording was cut (``gap``, or
+        ``failure`` again), and a failure otherwise (with ``stamp_ns``, a re-decision that
+        differs). How the recording ends is known only once it is read: :meth:`settle`."""
+        if len(self.pending) < FINDINGS_KEPT:
+            self.pending.append((failure, gap or failure, stamp_ns))
+        else:
+            self.pending_more += 1
+
+    def settle(self) -> None:
+        """Decide every pending finding, now that the ending and the restarts are known."""
+        interrupted = self.interrupted
+        for failure, gap, stamp in self.pending:
+            if interrupted:
+                self.gaps.append(gap)
+            elif stamp is not None:
+                self.differ(stamp, failure)
+            else:
+                self.failures.append(failure)
+        (self.gaps if interrupted else self.failures).more += self.pending_more
+        self.pending, self.pending_more = [], 0
 
     def differ(self, stamp_ns: int, what: str) -> None:
         """The re-decision disagrees with the recording at this tick (the first one is kept apart)."""
@@ -89,6 +137,8 @@ class AuditReport:
             "recording_ending": self.ending,
             "recording_complete": self.complete,
             "failures": self.failures,
+            "failures_not_listed": self.failures.more,
+            "gaps_not_listed": self.gaps.more,
             "first_difference": self.first_difference,
             "gaps": self.gaps,
             "mode_changes": self.mode_changes,

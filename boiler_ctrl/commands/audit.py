@@ -9,10 +9,15 @@ from pathlib import Path
 from typing import Any
 
 from boiler_ctrl.audit import audit_run, write_html
-from boiler_ctrl.audit.lineage import check_lineage
+from boiler_ctrl.audit.lineage import History, check_lineage
 from boiler_ctrl.audit.report import RunModel
+from boiler_ctrl.commands.common import add_csv_format, csv_format_of
+from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.history import PlantHistory
+from boiler_ctrl.core.reidentification import GrowthPolicy
 from boiler_ctrl.io.signing import load_public_key
+from boiler_ctrl.io.source import load_history
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -22,7 +27,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         description="Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed. "
         "With several recordings of one unit, each is audited and the models they ran are checked as a lineage: "
         "when each took effect, that a re-identified model follows its parent, and that the recordings it learned "
-        "from are the ones given, byte for byte, and ended before it took effect. The worst status is returned.",
+        "from are the ones given, byte for byte, and ended before it took effect, and that its region is what the "
+        "re-identification decision on them gives (under a growth policy no looser than allowed). The worst "
+        "status is returned.",
     )
     audit.add_argument("run_dir", nargs="+", help="recording directory (rosbag2 with MCAP; metadata.yaml optional)")
     audit.add_argument("--json", help="write the report as JSON here")
@@ -30,6 +37,26 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     audit.add_argument(
         "--verify-key", help="public key (PEM) of a signed recording: every message must be the signed one"
     )
+    lineage = audit.add_argument_group(
+        "lineage", "what a model change may be: the models' regions are decided again from the recordings given"
+    )
+    lineage.add_argument(
+        "--history",
+        action="append",
+        default=[],
+        help="a plant history (bag directory or historian CSV) a model was trained from (matched by its hash): "
+        "the model's data region is derived again from it (also with one recording)",
+    )
+    lineage.add_argument(
+        "--max-region-step", type=float, default=GrowthPolicy.max_step_fraction, help="the largest step allowed"
+    )
+    lineage.add_argument(
+        "--max-error-ratio", type=float, default=GrowthPolicy.max_error_ratio, help="the largest error ratio allowed"
+    )
+    lineage.add_argument(
+        "--min-evidence-ticks", type=int, default=GrowthPolicy.min_ticks, help="the fewest evidence ticks allowed"
+    )
+    add_csv_format(audit)
     audit.set_defaults(handler=handle)
 
 
@@ -46,7 +73,7 @@ def handle(args: argparse.Namespace) -> int:
         print(f"  signature: {report.signature}")
         _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
         run = report.run_model
-        if run is not None and run.parent_sha256 and len(args.run_dir) == 1:
+        if run is not None and run.parent_sha256 and len(args.run_dir) == 1 and not args.history:
             print(
                 f"  model re-identified from {run.parent_sha256[:12]} on {len(run.trained_from)} named "
                 "recordings: audit it with them to check its lineage"
@@ -58,8 +85,10 @@ def handle(args: argparse.Namespace) -> int:
         if args.html:
             write_html(report, Path(args.html))
     out: dict[str, Any] = documents[0]
-    if len(args.run_dir) > 1:
-        lineage = check_lineage([Path(r) for r in args.run_dir], known)
+    if len(args.run_dir) > 1 or args.history:
+        allowed = GrowthPolicy(args.max_region_step, args.max_error_ratio, args.min_evidence_ticks)
+        histories = [_history(Path(h), args) for h in args.history]
+        lineage = check_lineage([Path(r) for r in args.run_dir], known, allowed=allowed, histories=histories)
         print(f"model lineage over {len(args.run_dir)} recordings: {lineage.verdict}")
         lineage_doc = lineage.document()
         _print_findings(lineage_doc, ("changes", "failures", "gaps"))
@@ -68,6 +97,19 @@ def handle(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
     return max(codes)
+
+
+def _history(path: Path, args: argparse.Namespace) -> History:
+    """A history as ``train --bag/--csv`` reads it (a CSV with the format options given)."""
+
+    def load(catalog: Catalog) -> PlantHistory:
+        if path.is_dir():
+            return load_history(catalog, bag=path)
+        return load_history(catalog, csv=path, csv_format=csv_format_of(args, catalog))
+
+    if not path.exists():
+        raise ConfigError(f"--history {path}: no such bag directory or CSV file")
+    return History(path, load)
 
 
 def _print_findings(doc: dict[str, Any], labels: tuple[str, ...]) -> None:

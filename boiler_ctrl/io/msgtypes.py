@@ -51,3 +51,26 @@ def typestore_for(definitions: Mapping[str, str]) -> Any:
             raise RecordingError(f"the recording's definition of {name} does not parse ({err})") from err
     store.register({name: fields for name, fields in project_types().items() if name not in store.fielddefs})
     return store
+
+
+class StreamTypes:
+    """A typestore filled as a recording is read: each definition the recording carries as it
+    comes (so a file written before a message changed decodes as it was written), this checkout's
+    types for a type the recording defines nowhere."""
+
+    def __init__(self) -> None:
+        self.store = get_typestore(Stores.ROS2_JAZZY)
+
+    def define(self, name: str, text: str) -> str:
+        """Register the recording's definition of ``name``; what is wrong, in words ("" when fine)."""
+        try:
+            self.store.register(get_types_from_msg(text, name))
+        except Exception as err:  # rosbags raises several kinds for a bad or conflicting definition
+            return f"the recording's definition of {name} cannot be used ({err})"
+        return ""
+
+    def decode(self, data: bytes, msgtype: str) -> Any:
+        """The message; raises what rosbags raises for bytes that do not decode."""
+        if msgtype not in self.store.fielddefs:
+            self.store.register({n: f for n, f in project_types().items() if n not in self.store.fielddefs})
+        return self.store.deserialize_cdr(data, msgtype)

@@ -208,6 +208,7 @@ class SetpointNode(LifecycleNode):
         self.published_mode = self.gate.mode
         msg = ModeState(mode=int(self.gate.mode), name=self.gate.mode.name, reason=reason, reason_code=int(code))
         msg.header.stamp = time_msg(now_ns(self))
+        msg.header.frame_id = self.instance  # an activation names the instance that decides from here on
         self.mode_pub.publish(msg)
         self.get_logger().info(f"mode {self.gate.mode.name}: {reason}")
 

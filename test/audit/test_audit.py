@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -89,3 +90,92 @@ def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:
             msg = store.deserialize_cdr(m.data, m.schema)
             stamps.append((msg.source_stamp.sec, msg.source_stamp.nanosec))
     return stamps
+
+
+# --- a crash is a gap wherever it happens (issue #23, row 4) ------------------------------------
+
+
+def test_a_cut_in_the_summary_section_is_a_gap_with_every_message(genuine, tmp_path):
+    """A crash while the recorder closed the file: the data section is whole, the summary after it
+    stops halfway."""
+    source = next(genuine.glob("*.mcap"))
+    data_end = scan_mcap(source).end_offset
+    size = source.stat().st_size
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.mcap").write_bytes(source.read_bytes()[: (data_end + size) // 2])
+    report = audit_run(run)
+    assert report.exit_code == EXIT_GAPS, report.failures[:3]
+    assert any("summary section" in g for g in report.gaps), report.gaps
+    assert report.ticks == 120
+
+
+def test_an_empty_continuation_file_is_a_gap(genuine, tmp_path):
+    """A recorder restarted under --processes that died before it wrote anything."""
+    run = tmp_path / "run"
+    run.mkdir()
+    data = next(genuine.glob("*.mcap")).read_bytes()
+    (run / "run.mcap").write_bytes(data[: int(len(data) * 0.6)])  # the crash that restarted it
+    (run / "run_1.mcap").write_bytes(b"")
+    report = audit_run(run)
+    assert report.exit_code == EXIT_GAPS, report.failures[:3]
+    assert any("run_1.mcap is empty" in g for g in report.gaps), report.gaps
+    assert any("recorder restarted" in r for r in report.restarts)
+
+
+# --- any size in bounded memory (issue #23, row 5) ----------------------------------------------
+
+RSS_LIMIT_BYTES = 300 * 2**20
+
+
+def test_a_huge_file_behind_a_valid_magic_is_refused_in_bounded_memory(genuine, tmp_path):
+    """1.5 GB behind a valid header: a record that claims it all (a sparse file: no disk used).
+    The audit refuses it as damage without reading it into memory (peak RSS of its own process)."""
+    import os
+    import subprocess
+    import sys
+
+    from mcap.writer import Writer
+
+    run = tmp_path / "huge"
+    run.mkdir()
+    path = run / "huge.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="forger")
+    size = int(1.5 * 2**30)
+    with path.open("r+b") as stream:
+        stream.seek(0, os.SEEK_END)
+        stream.write(struct.pack("<BQ", 0x09, size))  # an attachment record of 1.5 GB
+        stream.truncate(size + stream.tell())
+    proc = subprocess.Popen([sys.executable, "-m", "boiler_ctrl.commands.cli", "audit", str(run)])
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    assert proc.returncode == EXIT_FAILED
+    assert usage.ru_maxrss * 1024 < RSS_LIMIT_BYTES, f"peak RSS {usage.ru_maxrss / 1024:.0f} MB"
+
+
+# --- rosbag2 conventions (issue #23, row 8) -----------------------------------------------------
+
+
+def test_metadata_offers_each_topics_qos_as_rosbag2_writes_it(genuine):
+    """``ros2 bag play`` offers what metadata.yaml says: the mode and the run's identity are
+    transient local (a late joiner gets the last one), the tick topics volatile."""
+    import yaml
+    from rosbags.highlevel import AnyReader
+    from rosbags.interfaces import QosDurability
+
+    info = yaml.safe_load((genuine / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    profiles = {
+        topics.relative(t["topic_metadata"]["name"]): t["topic_metadata"]["offered_qos_profiles"]
+        for t in info["topics_with_message_count"]
+    }
+    assert all(len(p) == 1 for p in profiles.values()), profiles
+    assert profiles[topics.MODE][0]["durability"] == "transient_local"
+    assert profiles[topics.RUN_INFO][0]["depth"] == 1
+    assert profiles[topics.PLANT_FRAME][0]["durability"] == "volatile"
+    assert {p[0]["reliability"] for p in profiles.values()} == {"reliable"}
+    with AnyReader([genuine]) as reader:  # rosbags reads them as rosbag2 would
+        durability = {topics.relative(c.topic): c.ext.offered_qos_profiles[0].durability for c in reader.connections}
+    assert durability[topics.MODE] is QosDurability.TRANSIENT_LOCAL
+    assert durability[topics.SETPOINT] is QosDurability.VOLATILE

@@ -3,10 +3,12 @@ after its parent, trained on the recordings given, byte for byte, that ended bef
 
 from __future__ import annotations
 
+import json
 import shutil
 
 from boiler_ctrl.audit.lineage import check_lineage
 from boiler_ctrl.commands.cli import main as cli
+from boiler_ctrl.core.hashing import sha256_json
 from boiler_ctrl.core.history import iso_from_ns
 
 
@@ -79,3 +81,111 @@ def test_a_model_grown_from_recordings_that_names_none_fails(reidentified, tmp_p
     )
     lineage = check_lineage([reidentified.identify_run, run])
     assert any("names no recording it learned from" in f for f in lineage.failures), lineage.failures
+
+
+# --- the change decided again (issue #23, row 1) ------------------------------------------------
+
+
+def _forged(model_path, tmp_path, change, name="forged.json"):  # type: ignore[no-untyped-def]
+    """The model file edited as a forger would, outside the project: JSON, then re-hashed."""
+    document = json.loads(model_path.read_text())
+    change(document)
+    document.pop("sha256")
+    document["sha256"] = sha256_json(document)
+    path = tmp_path / name
+    path.write_text(json.dumps(document))
+    return path
+
+
+def _run_with(model_path, tmp_path, name="forged_run"):  # type: ignore[no-untyped-def]
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    run = tmp_path / name
+    run_in_process(
+        RunOptions(source="sim", models=model_path, days=0.2, seed=21, record=run, mode="ON", start_day=14.5)
+    )
+    return run
+
+
+def _raise_feeder_1(document):  # type: ignore[no-untyped-def]
+    """coal feeder 1's region raised by 8 t/h (the region record still says what it granted)."""
+    side = document["validity"]["controllables"]["coal_feed_01_tph"]
+    side[1] = min(side[1] + 8.0, 34.9)
+
+
+def test_a_region_grown_beyond_the_decision_fails_naming_the_side(reidentified, tmp_path):
+    forged = _forged(reidentified.model_path, tmp_path, _raise_feeder_1)
+    run = _run_with(forged, tmp_path)
+    lineage = check_lineage([reidentified.identify_run, run])
+    assert lineage.exit_code == 4, (lineage.failures, lineage.gaps)
+    granted = float(reidentified.model.validity.upper[0])
+    said = [f for f in lineage.failures if "coal_feed_01_tph high" in f]
+    assert said and f"{granted:.6g}" in said[0] and "policy allows one step" in said[0], lineage.failures
+    assert cli(["audit", str(reidentified.identify_run), str(run)]) == 4
+
+
+def test_a_policy_looser_than_allowed_fails_even_when_consistent(reidentified, tmp_path):
+    """A forger with the project's own code: the decision taken again under a step of the whole
+    span, region and record consistent. Only the policy allowed can refuse it."""
+    from dataclasses import replace
+
+    from boiler_ctrl.core.model import save_model
+    from boiler_ctrl.core.reidentification import GrowthPolicy, proposed_region, region_decision
+    from boiler_ctrl.io.run_reader import read_run, recordings_evidence
+
+    model, previous, catalog = reidentified.model, reidentified.previous, reidentified.catalog
+    evidence = recordings_evidence(previous, [read_run(reidentified.identify_run, catalog)], catalog)
+    proposed = proposed_region(previous.validity, model.training["region"]["sides"], catalog)
+    granted, record = region_decision(previous, proposed, evidence, catalog, GrowthPolicy(max_step_fraction=1.0))
+    save_model(replace(model, validity=granted, training={**model.training, "region": record}), tmp_path / "m.json")
+    run = _run_with(tmp_path / "m.json", tmp_path)
+    lineage = check_lineage([reidentified.identify_run, run])
+    assert any("looser policy than allowed" in f and "step of 1" in f for f in lineage.failures), lineage.failures
+    # the same model, audited under a policy that allows it: the decision holds
+    allowed = check_lineage([reidentified.identify_run, run], allowed=GrowthPolicy(max_step_fraction=1.0))
+    assert not allowed.failures, allowed.failures
+
+
+def test_evidence_the_recordings_do_not_hold_fails(reidentified, tmp_path):
+    def more_evidence(document):  # type: ignore[no-untyped-def]
+        side = document["training"]["region"]["sides"][0]
+        side["ticks_beyond"] += 40
+
+    run = _run_with(_forged(reidentified.model_path, tmp_path, more_evidence), tmp_path)
+    lineage = check_lineage([reidentified.identify_run, run])
+    assert any("ticks_beyond" in f and "the recordings give" in f for f in lineage.failures), lineage.failures
+
+
+def test_given_its_history_the_data_region_is_derived_again_and_holds(reidentified):
+    from boiler_ctrl.audit.lineage import History
+    from boiler_ctrl.io.bag import read_history_bag
+
+    history = History(reidentified.history, lambda catalog: read_history_bag(reidentified.history, catalog))
+    lineage = check_lineage([reidentified.identify_run, reidentified.next_run], histories=[history])
+    assert lineage.verdict == "VERIFIED", (lineage.failures, lineage.gaps)
+    assert any("the data region from its history" in c and c.endswith("the same") for c in lineage.changes), (
+        lineage.changes
+    )
+
+
+def test_a_first_model_given_its_history_is_its_data_region(model_file, tmp_path):
+    """A model trained from history only names the history's hash: given that history, its region
+    is derived again; raised and re-hashed, it fails."""
+    from boiler_ctrl.audit.lineage import History
+    from boiler_ctrl.core.paths import config_dir
+    from boiler_ctrl.io.bag import read_history_bag
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    bag = config_dir().parent / "bags" / "twin_3d"
+    trained = tmp_path / "first.json"
+    assert cli(["train", "--bag", str(bag), "--lags", "1", "--out", str(trained)]) == 0
+    history = History(bag, lambda catalog: read_history_bag(bag, catalog))
+    genuine = tmp_path / "genuine"
+    run_in_process(RunOptions(source="sim", models=trained, days=0.1, seed=3, record=genuine, mode="ON"))
+    lineage = check_lineage([genuine], histories=[history])
+    assert lineage.verdict == "VERIFIED", (lineage.failures, lineage.gaps)
+    assert any("derived again from the history" in c for c in lineage.changes), lineage.changes
+    forged = _run_with(_forged(trained, tmp_path, _raise_feeder_1, "raised.json"), tmp_path, "raised")
+    lineage = check_lineage([forged], histories=[history])
+    assert any("coal_feed_01_tph high" in f and "its history" in f for f in lineage.failures), lineage.failures
+    assert cli(["audit", str(forged), "--history", str(bag)]) == 4

@@ -77,6 +77,42 @@ TAMPERING = [
     Tamper("a command's mode", edit(topics.SETPOINT, 40, lambda m: setattr(m, "mode", 1)), says="mode"),
     Tamper("a decision's mode", edit(topics.DECISION, 40, lambda m: setattr(m, "mode", 0)), says="decision"),
     Tamper("a decision's reason emptied", edit(topics.DECISION, 1, lambda m: setattr(m, "reason", "")), says="reason"),
+    # what the replay cannot re-derive is still checked (issue #23, row 3)
+    Tamper(
+        "a command's setpoint instance changed",
+        edit(topics.SETPOINT, 40, lambda m: setattr(m.header, "frame_id", "setpoint pid 1 started 0")),
+        says="frame_id",
+    ),
+    Tamper(
+        "a command's reason text changed",
+        edit(topics.SETPOINT, 40, lambda m: setattr(m, "reason", "optimum; approved by the shift lead")),
+        says="reason",
+    ),
+    Tamper(
+        "a decision's setpoint instance changed",
+        edit(topics.DECISION, 40, lambda m: setattr(m.header, "frame_id", "setpoint pid 1 started 0")),
+        says="no restart is recorded",
+    ),
+    Tamper(
+        "a decision's reason text changed, its code kept",
+        edit(topics.DECISION, 40, lambda m: setattr(m, "reason", m.reason + "; approved by the shift lead")),
+        says="decision reason recorded",
+    ),
+    Tamper(
+        "a solution's reason text changed, its code kept",
+        edit(topics.SOLUTION, 40, lambda m: setattr(m, "reason", "approved by the shift lead")),
+        says="solution reason recorded",
+    ),
+    Tamper(
+        "a prediction's reason text changed, its code kept",
+        edit(topics.PREDICTION, 0, lambda m: setattr(m, "reason", "model checked by hand")),
+        says="prediction reason recorded",
+    ),
+    Tamper(
+        "a prediction's predictor instance changed",
+        edit(topics.PREDICTION, 40, lambda m: setattr(m.header, "frame_id", "predictor pid 1 started 0")),
+        says="never announced",
+    ),
     Tamper("a command forged 0.2 of a move limit away", forge_command(40), says="solution"),
     Tamper("one command deleted", drop(topics.SETPOINT, lambda n: n == 40), says="command"),
     Tamper("every command deleted", drop(topics.SETPOINT, lambda n: True), says="command"),

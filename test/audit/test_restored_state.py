@@ -1,0 +1,91 @@
+"""State that belongs to its run (issue #23, row 7): the predictor's compensator state lives in
+the recording's own folder, is refused when it is another model's, another unit's or later than
+the run, and when restored is announced on /controller/run_info so the audit's replay starts
+from it."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from boiler_ctrl.audit import audit_run
+from boiler_ctrl.core import topics
+from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.msgtypes import typestore_for
+from boiler_ctrl.io.recording import COMPENSATOR_STATE, recording_files
+
+
+@pytest.fixture(scope="module")
+def earlier(model_file, tmp_path_factory) -> Any:  # type: ignore[no-untyped-def]
+    """A run of half a plant day from day 2, and the compensator state it left."""
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    root = tmp_path_factory.mktemp("state")
+    options = RunOptions(source="sim", models=model_file, days=0.5, seed=2, record=root / "runs" / "r", mode="ON")
+    run_in_process(replace(options, start_day=2.0))
+    state = root / "state.json"
+    shutil.copy(root / "runs" / "r" / COMPENSATOR_STATE, state)
+    return root, options, state
+
+
+def _messages(run: Path, topic: str) -> list[Any]:
+    out = []
+    for path in recording_files(run):
+        scan = scan_mcap(path)
+        store = typestore_for(scan.definitions)
+        out += [store.deserialize_cdr(m.data, m.schema) for m in scan.messages if topics.relative(m.topic) == topic]
+    return out
+
+
+def _first_compensation(run: Path) -> float:
+    first = next(p for p in _messages(run, topics.PREDICTION) if p.valid)
+    return float(max(abs(v) for v in first.compensation))
+
+
+def test_a_run_under_a_name_used_before_does_not_inherit_its_state(earlier):
+    """The earlier run's folder deleted, a new run under its name: nothing of the earlier run is
+    restored (its state went with its folder), and nothing is hidden beside the recordings."""
+    from boiler_ctrl.nodes.launcher import run_in_process
+
+    root, options, _ = earlier
+    shutil.rmtree(root / "runs" / "r")
+    run_in_process(replace(options, start_day=0.0))
+    assert not [p.name for p in (root / "runs").iterdir() if p.name.startswith(".")]
+    report = audit_run(root / "runs" / "r")
+    assert report.verdict == "VERIFIED", (report.failures[:5], report.gaps[:3])
+    assert _first_compensation(root / "runs" / "r") == 0.0
+
+
+def test_a_restored_state_is_announced_and_the_replay_starts_from_it(earlier, tmp_path):
+    from boiler_ctrl.nodes.launcher import run_in_process
+
+    _, options, earlier_state = earlier
+    state = tmp_path / "state.json"  # the predictor goes on saving its own state to it
+    shutil.copy(earlier_state, state)
+    restored = json.loads(state.read_text())
+    run = tmp_path / "later"
+    run_in_process(replace(options, record=run, start_day=3.0, state_file=state))
+    announced = [json.loads(i.compensator_state) for i in _messages(run, topics.RUN_INFO) if i.compensator_state]
+    assert announced and announced[-1] == restored
+    assert _first_compensation(run) > 0.0  # the first prediction was compensated with the restored errors
+    report = audit_run(run)
+    assert report.verdict == "VERIFIED", (report.failures[:5], report.gaps[:3])
+
+
+def test_a_state_that_ends_later_than_the_run_is_refused(earlier, tmp_path):
+    """Another run's future: the predictor starts empty and says so (nothing announced)."""
+    from boiler_ctrl.nodes.launcher import run_in_process
+
+    _, options, earlier_state = earlier
+    state = tmp_path / "state.json"
+    shutil.copy(earlier_state, state)
+    run = tmp_path / "before"
+    run_in_process(replace(options, record=run, start_day=1.0, state_file=state))
+    assert not [i for i in _messages(run, topics.RUN_INFO) if i.compensator_state]
+    assert _first_compensation(run) == 0.0
+    assert audit_run(run).verdict == "VERIFIED"
