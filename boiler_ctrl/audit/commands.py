@@ -45,20 +45,20 @@ class CommandCheck:
             self._command(tick, answered)
 
     def _decision(self, tick: Tick, answered: np.ndarray | None) -> None:
-        msg, report, where = tick.decision, self.report, iso_from_ns(tick.stamp_ns)
+        msg, report = tick.decision, self.report
         if self.last_mode is not None and msg.mode != self.last_mode:
-            report.mode_changes.append(f"{where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
+            report.mode_changes.append(f"{tick.where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
         self.last_mode = int(msg.mode)
         published = len(msg.values) > 0
         recorded_code = code_of(getattr(msg, "reason_code", 0))
         label = recorded_code.name if recorded_code is not ReasonCode.UNSPECIFIED else _legacy_label(msg, published)
         report.status_counts[label] = report.status_counts.get(label, 0) + 1
         if not published and not msg.reason:
-            report.failures.append(f"tick {where}: nothing published and no reason recorded")
+            report.failures.append(f"tick {tick.where}: nothing published and no reason recorded")
         solution = tick.solution
         if solution is None or answered is None:
             if published:
-                report.unexplained(f"tick {where}: a command whose solution or frame is not in the recording")
+                report.unexplained(f"tick {tick.where}: a command whose solution or frame is not in the recording")
             return
         self.gate.mode = Mode(msg.mode)
         sent_before = self.gate.last_command
@@ -91,7 +91,9 @@ class CommandCheck:
             )
             if not published:
                 report.unexplained(
-                    what, f"tick {where}: {what}; a restarted node refuses until it has seen a frame", tick.stamp_ns
+                    what,
+                    f"tick {tick.where}: {what}; a restarted node refuses until it has seen a frame",
+                    tick.stamp_ns,
                 )
             else:
                 report.differ(tick.stamp_ns, what)
@@ -142,26 +144,29 @@ def check_command(
     be fully checked), anywhere else a failure."""
     setup = check.setup
     builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
-    where = f"command at {iso_from_ns(source)}"
     values = np.asarray(msg.values, dtype=float)
     if msg.mode not in COMMANDING:
-        report.failures.append(f"{where}: published in mode {Mode(msg.mode).name}, only ON or IDENTIFY may command")
+        report.failures.append(
+            f"command at {iso_from_ns(source)}: published in mode {Mode(msg.mode).name}, only ON or IDENTIFY may command"
+        )
     if tuple(msg.names) != setup.catalog.controllables or values.shape != (len(setup.catalog.controllables),):
-        report.failures.append(f"{where}: names or length differ from the catalog's controllables")
+        report.failures.append(
+            f"command at {iso_from_ns(source)}: names or length differ from the catalog's controllables"
+        )
         return
     bounds = setup.limits.violation(values)
     if bounds:
-        report.failures.append(f"{where}: outside limits: {bounds}")
+        report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {bounds}")
         report.commands_outside_limits += 1
     if frame is None:
-        report.unexplained(f"{where}: answers no recorded frame")
+        report.unexplained(f"command at {iso_from_ns(source)}: answers no recorded frame")
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording
     problem = TickProblem.limits_only(setup, frame)
     why = builder.verify(values, problem, builder.bounds(problem))
     if why and not bounds:
-        report.failures.append(f"{where}: outside limits: {why}")
+        report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {why}")
         report.commands_outside_limits += 1
     if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
-        report.failures.append(f"{where}: differs from the solution it answers")
+        report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")

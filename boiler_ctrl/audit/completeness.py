@@ -138,18 +138,18 @@ class Completeness:
         if tick.frame is None:
             return
         report = self.report
-        number, where, previous = int(tick.frame.sequence), iso_from_ns(tick.stamp_ns), self.previous_frame
+        number, previous = int(tick.frame.sequence), self.previous_frame
         if previous is not None and number != previous + 1:
             if number == previous:
-                report.failures.append(f"completeness: frame {number} ({where}) recorded twice")
+                report.failures.append(f"completeness: frame {number} ({tick.where}) recorded twice")
             elif number == 0:
-                report.restarts.append(f"the frame source restarted before the frame of {where}")
+                report.restarts.append(f"the frame source restarted before the frame of {tick.where}")
             elif number < previous:
                 report.failures.append(
-                    f"completeness: frame {number} ({where}) comes after frame {previous}: reordered"
+                    f"completeness: frame {number} ({tick.where}) comes after frame {previous}: reordered"
                 )
             else:
-                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {where}")
+                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {tick.where}")
         self.previous_frame = number
 
     def _answers(self, tick: Tick) -> None:
@@ -189,10 +189,10 @@ class Completeness:
 
     def _heartbeat(self, tick: Tick, new_segment: bool) -> None:
         report = self.report
-        decision, where = tick.decision, iso_from_ns(tick.stamp_ns)
+        decision = tick.decision
         if decision is None:
             if tick.command is not None:
-                self._finding(f"a command for {where} whose decision is not in the recording")
+                self._finding(f"a command for {tick.where} whose decision is not in the recording")
             return
         published = len(decision.values) > 0
         if new_segment:
@@ -201,7 +201,7 @@ class Completeness:
         expected = self.expected_heartbeat
         want = None if expected is None else expected + (1 if published else 0)
         if want is not None and count != want:
-            what = f"heartbeat {count} at {where}, {want} expected: a command is missing, extra or out of order"
+            what = f"heartbeat {count} at {tick.where}, {want} expected: a command is missing, extra or out of order"
             if tick.decision_file != self.heartbeat_file and count > want:
                 report.gaps.append(f"completeness: {what} (lost while the recorder restarted)")
             else:
@@ -209,17 +209,17 @@ class Completeness:
         self.expected_heartbeat, self.heartbeat_file = count, tick.decision_file
         if published and tick.command is None:
             self._finding(
-                f"the decision of {where} published a command (heartbeat {count}) that is not in the recording"
+                f"the decision of {tick.where} published a command (heartbeat {count}) that is not in the recording"
             )
         elif tick.command is not None and (not published or int(tick.command.heartbeat) != count):
             report.failures.append(
-                f"completeness: the command for {where} carries heartbeat {tick.command.heartbeat}, its decision {count}"
+                f"completeness: the command for {tick.where} carries heartbeat {tick.command.heartbeat}, its decision {count}"
             )
         elif tick.command is not None:
             fields = _differing_fields(tick.command, decision)
             if fields:
                 report.failures.append(
-                    f"completeness: the command for {where} is not its decision (the same message on both topics): "
+                    f"completeness: the command for {tick.where} is not its decision (the same message on both topics): "
                     f"its {', '.join(fields)} differ"
                 )
 

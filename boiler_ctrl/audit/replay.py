@@ -257,7 +257,7 @@ class Replay:
 
     # --- stage 2 ------------------------------------------------------------------------------
     def _solution(self, tick: Tick) -> None:
-        msg, report, where = tick.solution, self.report, iso_from_ns(tick.stamp_ns)
+        msg, report = tick.solution, self.report
         instance = str(msg.header.frame_id)
         if self._optimizer is not None and instance != self._optimizer:
             report.restarts.append(f"optimizer restarted ({instance})")
@@ -267,11 +267,11 @@ class Replay:
             if msg.accepted and tick.prediction is None:
                 # the recorder missed the prediction (a node restarting and DDS matching anew):
                 # this tick cannot be re-derived, but its command is still checked
-                report.gaps.append(f"solution at {where} whose prediction is not in the recording")
+                report.gaps.append(f"solution at {tick.where} whose prediction is not in the recording")
             elif msg.accepted:
                 report.unexplained(
                     "an accepted solution without a valid prediction",
-                    f"solution at {where} whose prediction was lost in a restart",
+                    f"solution at {tick.where} whose prediction was lost in a restart",
                     tick.stamp_ns,
                 )
             return
@@ -287,7 +287,7 @@ class Replay:
         )
         if bool(msg.accepted) != ours.accepted:
             if ours.accepted and gave_up:
-                report.gaps.append(f"solver fallback at {where} ({msg.reason}) where a replay solves")
+                report.gaps.append(f"solver fallback at {tick.where} ({msg.reason}) where a replay solves")
             else:
                 report.differ(
                     tick.stamp_ns,

@@ -14,11 +14,12 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 from boiler_ctrl.audit.scan import RecordedMessage
 from boiler_ctrl.core import topics
-from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 
 ANSWERS = (topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT)
 TICK_TOPICS = (topics.PLANT_FRAME, *ANSWERS)
@@ -42,6 +43,11 @@ class Tick:
     @property
     def stamp_ns(self) -> int:
         return self.key[0]
+
+    @cached_property
+    def where(self) -> str:
+        """The frame's time in words (made when a finding first names it)."""
+        return iso_from_ns(self.key[0])
 
     @property
     def seen_by_predictor(self) -> bool:
