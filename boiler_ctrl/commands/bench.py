@@ -89,11 +89,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     control.set_defaults(handler=_control)
     bench_audit = bench_sub.add_parser(
-        "audit", help="record D plant days closed loop, then time the audit (target < 30 s for 65 days)"
+        "audit",
+        help="record D plant days closed loop, then time the audit and its peak memory (targets: 65 days "
+        "< 30 s; any length, and a 1.5 GB junk file, < 300 MB RSS)",
     )
     bench_audit.add_argument("--models", required=True, help="model file from 'boiler-ctrl train'")
     bench_audit.add_argument("--out", required=True, help="folder for results.json and results.md")
-    bench_audit.add_argument("--days", type=float, default=65.0)
+    bench_audit.add_argument("--days", type=float, default=65.0, help="plant days recorded (a year: 365)")
+    bench_audit.add_argument(
+        "--synthesise",
+        action="store_true",
+        help="make the recording with the graph's core stages and message conversions, without running the "
+        "graph (a year on the graph takes most of an hour)",
+    )
     bench_audit.set_defaults(handler=_audit)
 
 
@@ -200,6 +208,6 @@ def _dcs(args: argparse.Namespace) -> int:
 def _audit(args: argparse.Namespace) -> int:
     from boiler_ctrl.bench import audit
 
-    audit.run(Path(args.models), Path(args.out), days=args.days)
+    audit.run(Path(args.models), Path(args.out), days=args.days, synthesise=args.synthesise)
     show_results(args.out)
     return 0
