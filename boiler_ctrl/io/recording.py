@@ -2,9 +2,12 @@
 
 Messages are stored as received (CDR bytes). The model file and the configuration go in as MCAP
 attachments when the recording opens, so a recording alone can be audited even if the run is
-killed. :meth:`Recorder.flush` closes the chunk in progress; called once per tick, an abrupt kill
-loses at most the tick in flight. ``metadata.yaml`` is written on close. With a signing key, every
-flush also writes a signed link of the hash chain over the messages (``io.signing``).
+killed. Nothing reaches the file between flushes: :meth:`Recorder.flush` closes the chunk in
+progress and, with a signing key, adds the signed link of the hash chain over the messages
+(``io.signing``) after it, then writes both with one ``write`` call. Called once per tick, a
+crash of the process loses at most the tick in flight and leaves no message unsigned (see the
+README's "Signed recordings" for what a power loss can leave). ``metadata.yaml`` is written on
+close, with each topic's offered QoS as rosbag2 writes it.
 
 A write that fails (the disk full) raises :class:`RecordingWriteError` and leaves the file as a
 crash would: it is cut back to the end of the last flush, nothing half-written in it; the messages
@@ -16,10 +19,12 @@ a recording never holds an empty or headless file.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import shutil
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -31,12 +36,46 @@ from mcap.writer import CompressionType, Writer
 
 from boiler_ctrl.core.errors import RecordingError
 from boiler_ctrl.core.topics import PLANT_FRAME, relative
-from boiler_ctrl.io.mcap_scan import scan_mcap
+from boiler_ctrl.io.mcap_scan import McapFile, ScannedMessage
 from boiler_ctrl.io.msgtypes import typestore
 from boiler_ctrl.io.signing import SIGNATURE_RECORD, ChainSigner
 
 ATTACHMENT_MODEL = "model.json"
 ATTACHMENT_CONFIG = "config.json"
+COMPENSATOR_STATE = "compensator_state.json"  # the predictor's state, kept with the run it belongs to
+RUN_FILES = ("metadata.yaml", COMPENSATOR_STATE)  # in a recording's folder beside its MCAP files
+# the most the recorder holds between flushes: past it, it flushes (and signs) without waiting for
+# the tick's decision, so a crash can leave no more unsigned than this and one message
+STAGED_MAX_BYTES = 4 * 2**20
+CHUNK_BYTES = 64 * 1024  # the writer's chunk: messages it holds before they reach the staged bytes
+PARTIAL_SUFFIX = ".partial"  # a file being created: its first bytes, before it is linked into place
+HASH_BLOCK = 2**20
+# rosbag2's "infinite" duration in metadata.yaml (deadline, lifespan, liveliness lease)
+INFINITE = {"sec": 9223372036, "nsec": 854775807}
+
+
+@dataclass(frozen=True)
+class OfferedQos:
+    """The QoS a topic's publishers offer, as rosbag2 records it (``ros2 bag play`` offers it again:
+    a transient-local topic is latched for late joiners)."""
+
+    depth: int
+    reliable: bool = True
+    transient_local: bool = False
+
+    def document(self) -> dict[str, Any]:
+        """One entry of ``offered_qos_profiles`` in rosbag2's metadata version 9."""
+        return {
+            "history": "keep_last",
+            "depth": self.depth,
+            "reliability": "reliable" if self.reliable else "best_effort",
+            "durability": "transient_local" if self.transient_local else "volatile",
+            "deadline": dict(INFINITE),
+            "lifespan": dict(INFINITE),
+            "liveliness": "automatic",
+            "liveliness_lease_duration": dict(INFINITE),
+            "avoid_ros_namespace_conventions": False,
+        }
 
 
 class RecordingWriteError(RecordingError):
@@ -49,8 +88,9 @@ def _write_error(err: OSError, run_dir: Path) -> RecordingWriteError:
 
 
 class _RecordingFile:
-    """A recording's file: bytes reach the disk only at :meth:`flush`, in whole; a flush that fails
-    is taken back to the end of the last one that worked (truncating frees what it took)."""
+    """A recording's file: bytes reach the disk only at :meth:`commit`, with one ``write`` call (a
+    flush's chunk and its signature together, or neither); a commit that fails is taken back to
+    the end of the last one that worked (truncating frees what it took)."""
 
     def __init__(self, path: Path) -> None:
         self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
@@ -65,6 +105,9 @@ class _RecordingFile:
         return self.durable + len(self.pending)
 
     def flush(self) -> None:
+        """The MCAP writer's flush: nothing; the recorder commits."""
+
+    def commit(self) -> None:
         data, written = bytes(self.pending), 0
         try:
             while written < len(data):
@@ -78,7 +121,7 @@ class _RecordingFile:
 
     def close(self) -> None:
         try:
-            self.flush()
+            self.commit()
         finally:
             self.abandon()
 
@@ -103,11 +146,13 @@ class Recorder:
         append: bool = False,
         signing_key: Ed25519PrivateKey | None = None,
         previous: list[FileSummary] | None = None,
+        offered_qos: Mapping[str, OfferedQos] | None = None,
     ) -> None:
         """``append``: a recorder restarted after a crash, or after a write error, continues the run
         in the next file (``NAME_1.mcap``, ...); without it an existing non-empty folder is refused.
         ``signing_key``: sign the chain of messages at every flush. ``previous``: what the files
-        already in the folder hold, when the caller knows (else they are read). Raises
+        already in the folder hold, when the caller knows (else they are read). ``offered_qos``:
+        by topic (relative name), what its publishers offer, for ``metadata.yaml``. Raises
         RecordingWriteError when the file cannot be written (no file is left behind)."""
         self.run_dir = Path(run_dir)
         existing = recording_files(self.run_dir) if self.run_dir.is_dir() else []
@@ -117,7 +162,7 @@ class Recorder:
             raise RecordingError(f"{self.run_dir}: the recording was closed; start a new one")
         name = self.run_dir.name if not existing else f"{self.run_dir.name}_{len(existing)}"
         self.path = self.run_dir / f"{name}.mcap"
-        hidden = self.run_dir / f".{name}.mcap.partial"
+        hidden = self.run_dir / f".{name}.mcap{PARTIAL_SUFFIX}"
         try:
             self.run_dir.mkdir(parents=True, exist_ok=True)
             hidden.unlink(missing_ok=True)  # a start that failed before this one
@@ -128,7 +173,7 @@ class Recorder:
             # the data-section CRC covers every byte up to the data end, index records included
             self._writer = Writer(
                 self._stream,  # type: ignore[arg-type]
-                chunk_size=64 * 1024,
+                chunk_size=CHUNK_BYTES,
                 compression=CompressionType.NONE,
                 enable_data_crcs=True,
             )
@@ -136,6 +181,7 @@ class Recorder:
             for attachment, data in (attachments or {}).items():
                 self._writer.add_attachment(log_time_ns, log_time_ns, attachment, "application/json", data)
             self._writer.flush()
+            self._stream.commit()
             os.link(hidden, self.path)  # its own name only now, and never over another file
             hidden.unlink()
         except OSError as err:
@@ -155,6 +201,7 @@ class Recorder:
         self._start_ns: int | None = None
         self._end_ns = 0
         self._signer = None if signing_key is None else ChainSigner(signing_key, attachments or {})
+        self._offered_qos = dict(offered_qos or {})
 
     def _channel(self, topic: str, msgtype: str) -> int:
         if topic in self._channels:
@@ -165,9 +212,15 @@ class Recorder:
         if msgtype not in self._schemas:
             msgdef, _ = typestore().generate_msgdef(msgtype, ros_version=2)
             self._schemas[msgtype] = self._writer.register_schema(msgtype, "ros2msg", msgdef.encode())
-        channel = self._writer.register_channel(topic, "cdr", self._schemas[msgtype], {})
+        qos = self._qos_of(topic)
+        metadata = {"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False).strip()} if qos else {}
+        channel = self._writer.register_channel(topic, "cdr", self._schemas[msgtype], metadata)
         self._channels[topic] = (channel, msgtype)
         return channel
+
+    def _qos_of(self, topic: str) -> list[dict[str, Any]]:
+        qos = self._offered_qos.get(relative(topic))
+        return [qos.document()] if qos is not None else []
 
     def write(self, topic: str, msgtype: str, log_time_ns: int, data: bytes) -> None:
         if self._stream is None:
@@ -181,6 +234,8 @@ class Recorder:
         self._start_ns = log_time_ns if self._start_ns is None else min(self._start_ns, log_time_ns)
         self._end_ns = max(self._end_ns, log_time_ns)
         self._unflushed.append((topic, msgtype, log_time_ns, bytes(data)))
+        if self._stream is not None and self._stream.tell() - self._stream.durable > STAGED_MAX_BYTES:
+            self.flush()
 
     @property
     def unflushed(self) -> list[tuple[str, str, int, bytes]]:
@@ -189,19 +244,20 @@ class Recorder:
         return list(self._unflushed)
 
     def flush(self) -> None:
-        """Write the chunk in progress to disk (once per tick), then its signature if signing.
-        Raises RecordingWriteError when the disk refuses: the file is cut back to the last flush
-        and takes nothing more (the recording goes on in a new Recorder, the next file)."""
+        """Write the chunk in progress and, if signing, its signature after it, in one write
+        (once per tick). Raises RecordingWriteError when the disk refuses: the file is cut back to
+        the last flush and takes nothing more (the recording goes on in a new Recorder, the next
+        file)."""
         if self._stream is None:
             return
         try:
             self._writer.flush()
-            self._durable = self._summary_now()
-            self._unflushed.clear()
             record = self._signer.record() if self._signer is not None else None
             if record is not None:
                 self._writer.add_metadata(SIGNATURE_RECORD, record)  # after the chunk it signs
-                self._writer.flush()
+            self._stream.commit()
+            self._durable = self._summary_now()
+            self._unflushed.clear()
         except OSError as err:
             self._stream.abandon()
             self._stream = None
@@ -259,7 +315,7 @@ class Recorder:
                 "message_count": counts[topic],
                 "topic_metadata": {
                     "name": topic,
-                    "offered_qos_profiles": [],
+                    "offered_qos_profiles": self._qos_of(topic),
                     "serialization_format": "cdr",
                     "type": msgtype,
                     "type_description_hash": typestore().hash_rihs01(msgtype),
@@ -312,15 +368,17 @@ class FileSummary:
 
 
 def _summary(path: Path) -> FileSummary:
-    messages = scan_mcap(path).messages
-    times = [m.log_time_ns for m in messages]
-    return FileSummary(
-        path.name,
-        Counter(m.topic for m in messages),
-        {m.topic: m.schema for m in messages},
-        min(times, default=0),
-        max(times, default=0),
-    )
+    """What a file of the run holds (read through once, in bounded memory)."""
+    counts: Counter[str] = Counter()
+    types: dict[str, str] = {}
+    start, end = None, 0
+    for item in McapFile(path):
+        if isinstance(item, ScannedMessage):
+            counts[item.topic] += 1
+            types[item.topic] = item.schema
+            start = item.log_time_ns if start is None else min(start, item.log_time_ns)
+            end = max(end, item.log_time_ns)
+    return FileSummary(path.name, counts, types, start or 0, end)
 
 
 def recording_files(run_dir: Path) -> list[Path]:
@@ -352,10 +410,28 @@ def discard_unused_recording(run_dir: Path) -> bool:
     if not run_dir.is_dir():
         return False
     files = recording_files(run_dir)
-    if any(relative(m.topic) == PLANT_FRAME for path in files for m in scan_mcap(path).messages):
+    if any(
+        isinstance(m, ScannedMessage) and relative(m.topic) == PLANT_FRAME for path in files for m in McapFile(path)
+    ):
         return False
-    others = [p for p in run_dir.iterdir() if p not in files and p.name != "metadata.yaml"]
+    others = [p for p in run_dir.iterdir() if p not in files and p.name not in RUN_FILES]
     if others:
         return False
     shutil.rmtree(run_dir)
     return True
+
+
+def file_hashes(path: Path) -> dict[str, str]:
+    """By file name, the SHA-256 of a recording's (or a bag's) MCAP files, or of one file:
+    how a model names the data it learned from."""
+    path = Path(path)
+    files = recording_files(path) if path.is_dir() else [path]
+    return {f.name: sha256_of(f) for f in files}
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with Path(path).open("rb") as handle:
+        while block := handle.read(HASH_BLOCK):
+            digest.update(block)
+    return digest.hexdigest()

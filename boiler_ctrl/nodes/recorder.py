@@ -39,6 +39,7 @@ from boiler_ctrl_msgs.msg import (
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
 from boiler_ctrl.core import topics
@@ -46,7 +47,7 @@ from boiler_ctrl.core.errors import BoilerCtrlError, RecordingError
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
-from boiler_ctrl.io.recording import FileSummary, Recorder, RecordingWriteError, run_attachments
+from boiler_ctrl.io.recording import FileSummary, OfferedQos, Recorder, RecordingWriteError, run_attachments
 from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.common import (
     ERROR,
@@ -116,6 +117,7 @@ class RecorderNode(LifecycleNode):
                 now_ns(self),
                 append=params["record_append"],
                 signing_key=self.signing_key,
+                offered_qos=OFFERED_QOS,
             )
         except RecordingWriteError as err:
             if not params["record_append"]:  # a new recording that cannot start: nothing ran yet
@@ -130,7 +132,7 @@ class RecorderNode(LifecycleNode):
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:
-            qos = STATE_QOS if topic in STATE_TOPICS else TICK_QOS
+            qos = _qos_of(topic)
             # recorded under the full name (namespace included): a recording says which unit it is of
             full_name = self.resolve_topic_name(topic)
             sub = self.create_subscription(
@@ -251,6 +253,7 @@ class RecorderNode(LifecycleNode):
                 append=True,
                 signing_key=self.signing_key,
                 previous=self.files,
+                offered_qos=OFFERED_QOS,
             )
         except RecordingWriteError:
             return False
@@ -293,6 +296,19 @@ class RecorderNode(LifecycleNode):
                 self.recorder.write(topic, type_name, log_time_ns, data)
 
 
+def _qos_of(topic: str) -> QoSProfile:
+    """What the graph's publishers of ``topic`` offer, and so what the recorder subscribes with."""
+    return STATE_QOS if topic in STATE_TOPICS else TICK_QOS
+
+
+def _offered(qos: QoSProfile) -> OfferedQos:
+    return OfferedQos(
+        int(qos.depth),
+        reliable=qos.reliability == ReliabilityPolicy.RELIABLE,
+        transient_local=qos.durability == DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
 def main(args: list[str] | None = None) -> int:
     return run(RecorderNode, args)
 
@@ -301,3 +317,6 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
+
+
+OFFERED_QOS = {topic: _offered(_qos_of(topic)) for topic, _, _ in RECORDED}  # for metadata.yaml
