@@ -309,6 +309,9 @@ def _offered(qos: QoSProfile) -> OfferedQos:
     )
 
 
+OFFERED_QOS = {topic: _offered(_qos_of(topic)) for topic, _, _ in RECORDED}  # for metadata.yaml
+
+
 def main(args: list[str] | None = None) -> int:
     return run(RecorderNode, args)
 
@@ -318,5 +321,3 @@ if __name__ == "__main__":
 
     sys.exit(main())
 
-
-OFFERED_QOS = {topic: _offered(_qos_of(topic)) for topic, _, _ in RECORDED}  # for metadata.yaml

@@ -124,9 +124,11 @@ def test_a_genuine_kill_of_the_signed_recorder_leaves_nothing_unsigned(model_fil
     """SIGKILL of the recorder under --processes: the restarted one continues in NAME_1.mcap. Each
     flush (the tick's messages and their signature) reaches the file in one write: the first file
     ends with a signature, nothing is unsigned, and the recording is verified with gaps."""
+    from boiler_ctrl.io.command_keys import make_command_keys
     from boiler_ctrl.nodes.launcher import RunOptions, run_processes
 
     _, public = signed
+    command_key, _ = make_command_keys(tmp_path / "keys")  # ON with --processes signs every command
     key = public.with_name("recording_key.pem")
     record = tmp_path / "run"
     options = RunOptions(
@@ -140,6 +142,7 @@ def test_a_genuine_kill_of_the_signed_recorder_leaves_nothing_unsigned(model_fil
         processes=True,
         kill=("recorder", 25),
         stats_file=tmp_path / "stats.json",
+        command_key=command_key,
     )
     run_processes(options)
     assert (record / f"{record.name}_1.mcap").exists()  # the recorder was killed and continued

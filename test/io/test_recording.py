@@ -36,7 +36,7 @@ def test_a_recorder_that_cannot_write_its_first_bytes_leaves_no_file(tmp_path, m
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(recording.os, "write", full)
-    with pytest.raises(RecordingError, match="No space left"):
+    with pytest.raises(RecordingError, match=r"(?i)no space left"):
         Recorder(tmp_path / "run", ATTACHMENTS)
     assert list((tmp_path / "run").iterdir()) == []
 
