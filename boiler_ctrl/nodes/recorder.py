@@ -320,4 +320,3 @@ if __name__ == "__main__":
     import sys
 
     sys.exit(main())
-
