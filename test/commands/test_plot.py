@@ -10,7 +10,7 @@ import yaml
 
 from boiler_ctrl.commands.cli import main as cli
 from boiler_ctrl.io.recording import ATTACHMENT_CONFIG
-from test import foreign_plant
+from boiler_ctrl.twin import foreign as foreign_plant
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
