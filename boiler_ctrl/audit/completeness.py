@@ -49,17 +49,25 @@ class FrameGaps:
         self.gap_ns = GAP_TICKS * tick_s * NS_PER_S
         self.latest: int | None = None
         self.latest_file = 0
+        self.frames_in_file = 0  # frames of the latest frame's file before this tick
 
     def before(self, tick: Tick) -> tuple[int, bool] | None:
         """``(stamp of the latest frame before it, whether the recorder restarted between)`` when
-        ``tick`` follows a gap; None otherwise (and for a frame the predictor did not see)."""
+        ``tick`` follows a gap; None otherwise (and for a frame the predictor did not see). The
+        recorder restarted between when the file changed, or when the frames before it in its file
+        are only the tick in flight that a recorder resuming after a write failure carries over
+        into its next file (a flush per tick: at most one frame)."""
         if not tick.seen_by_predictor:
             return None
+        if tick.frame_file != self.latest_file:
+            self.frames_in_file = 0
         gap = None
         if self.latest is not None and tick.stamp_ns - self.latest > self.gap_ns:
-            gap = (self.latest, tick.frame_file != self.latest_file)
+            carried_over = tick.frame_file > 0 and self.frames_in_file <= 1
+            gap = (self.latest, tick.frame_file != self.latest_file or carried_over)
         self.latest = tick.stamp_ns if self.latest is None else max(tick.stamp_ns, self.latest)
         self.latest_file = tick.frame_file
+        self.frames_in_file += 1
         return gap
 
 

@@ -46,6 +46,7 @@ READ_TOPICS = frozenset(
         topics.SETPOINT,
         topics.RUN_INFO,
         topics.MODE,
+        topics.COMMAND_PATH,  # the bridge's word on each command: not forwarded is not expected at the plant
     }
 )
 

@@ -160,10 +160,14 @@ class RecorderNode(LifecycleNode):
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._close()
+        # the connect poll first: it reads the subscriptions released below (cleaned up before
+        # anything published, it would still fire)
+        self.destroy_timer(self.connect_timer)
         for sub in self.raw_subs:
             self.destroy_subscription(sub)
-        self.raw_subs = []
+        self.raw_subs, self.tick_subs = [], []
         self.destroy_lifecycle_publisher(self.state_pub)
+        self.destroy_lifecycle_publisher(self.diag_pub)
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
