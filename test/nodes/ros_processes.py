@@ -62,8 +62,14 @@ class Caller:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
-    def call(self, srv_type: Any, name: str, request: Any, proc: NodeProcess | None = None) -> Any:
-        """``request`` to service ``name`` once it is offered; its response."""
+    def call(
+        self, srv_type: Any, name: str, request: Any, proc: NodeProcess | None = None, resend_after_s: float = 0.0
+    ) -> Any:
+        """``request`` to service ``name`` once it is offered; its response. ``resend_after_s``
+        (for a request that may be made twice, such as reading parameters): ask again when no
+        answer came in that long. The service is offered once the server's request reader is
+        matched, and its response writer may not yet have matched our reader: on a busy machine
+        the first answer can be lost, and rclpy does not resend."""
         client = self.node.create_client(srv_type, name)
         try:
             deadline = time.monotonic() + DEADLINE_S
@@ -71,10 +77,16 @@ class Caller:
                 if proc is not None:
                     proc.check_running(name)
                 assert time.monotonic() < deadline, f"{name}: not offered after {DEADLINE_S:.0f} s"
-            future = client.call_async(request)
-            self.executor.spin_until_future_complete(future, timeout_sec=DEADLINE_S)
-            assert future.done(), f"{name}: no answer after {DEADLINE_S:.0f} s"
-            return future.result()
+            futures = [client.call_async(request)]
+            resend_at = time.monotonic() + (resend_after_s or DEADLINE_S)
+            while not any(f.done() for f in futures) and time.monotonic() < deadline:
+                self.executor.spin_once(timeout_sec=0.1)
+                if resend_after_s and time.monotonic() > resend_at:
+                    futures.append(client.call_async(request))  # the earlier ones may still answer
+                    resend_at = time.monotonic() + resend_after_s
+            answered = [f for f in futures if f.done()]
+            assert answered, f"{name}: no answer after {DEADLINE_S:.0f} s"
+            return answered[0].result()
         finally:
             self.node.destroy_client(client)
 

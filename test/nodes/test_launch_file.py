@@ -127,7 +127,9 @@ def test_the_launch_file_refuses_a_start_without_a_model_naming_the_node(launch_
 
 
 def _read_back(caller: Caller, fqn: str, names: list[str], proc: NodeProcess) -> dict[str, Any]:
-    response = caller.call(GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=names), proc)
+    response = caller.call(
+        GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=names), proc, resend_after_s=5.0
+    )
     return {n: parameter_value_to_python(v) for n, v in zip(names, response.values, strict=True)}
 
 

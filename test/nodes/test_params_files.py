@@ -175,7 +175,9 @@ def _forms(model: Path) -> dict[str, tuple[dict[str, Any], dict[str, dict[str, A
 
 
 def _read_back(caller: Caller, fqn: str, names: tuple[str, ...], proc: NodeProcess) -> dict[str, Any]:
-    response = caller.call(GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=list(names)), proc)
+    response = caller.call(
+        GetParameters, f"{fqn}/get_parameters", GetParameters.Request(names=list(names)), proc, resend_after_s=5.0
+    )
     return {n: parameter_value_to_python(v) for n, v in zip(names, response.values, strict=True)}
 
 
