@@ -214,7 +214,9 @@ class PlantFollowWatch:
     than ``tolerance_moves`` move limits on ``scans`` scans in a row is a cause, which stays
     (latched) until :meth:`acknowledge`: with the controller holding nothing is commanded, so
     nothing could show the plant following again. A scan with nothing to compare (no command, a
-    skipped scan, a value not reported) breaks the row.
+    skipped scan, a value not reported) breaks the row, and so does a read-back that is the
+    command before (a command that reached the plant after its next scan: late, which the pace
+    warning and the audit's plant side name, not a plant that does something else).
     """
 
     def __init__(
@@ -232,6 +234,7 @@ class PlantFollowWatch:
         self.sent: dict[int, np.ndarray] = {}  # answered frame stamp -> command the plant should hold
         self.last_frame_ns: int | None = None
         self.row: list[str] = []  # the scans not followed in a row, in words
+        self.before: np.ndarray | None = None  # the command compared at the scan before
         self.cause: HoldCause | None = None
 
     @classmethod
@@ -263,11 +266,12 @@ class PlantFollowWatch:
         previous, self.last_frame_ns = self.last_frame_ns, stamp_ns
         command = self.sent.pop(previous, None) if previous is not None else None
         next_scan = previous is not None and abs(stamp_ns - previous - self.tick_ns) <= self.tick_ns // 2
+        before, self.before = self.before, command
         if command is None or not next_scan or not np.isfinite(read_back).any():
             self.row = []
             return self.cause
         result = self.check(command, read_back)
-        if result.followed:
+        if result.followed or (before is not None and self.check(before, read_back).followed):
             self.row = []
             return self.cause
         name = self.names[result.worst]

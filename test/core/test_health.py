@@ -87,6 +87,25 @@ def test_not_following_n_scans_in_a_row_holds_until_acknowledged():
     assert watch.cause is None
 
 
+def test_commands_applied_a_scan_late_are_not_a_plant_that_does_something_else():
+    """A paced run on a busy machine: each command reaches the plant after its next scan, so the
+    read-back is always the command before. Late (the pace warning and the audit name it), not a
+    second writer: no hold; a read-back that is neither still holds."""
+    watch = _watch(scans=2)
+    commands = [np.array([10.0, 11.0, 12.0, 50.0 + 2.0 * k]) for k in range(6)]
+    t = PLANT_T0
+    assert watch.frame(t, commands[0]) is None
+    watch.commanded(t, commands[0])
+    for k in range(1, 5):
+        assert watch.frame(t + k * 432 * S, commands[k - 2] if k >= 2 else commands[0]) is None, k
+        watch.commanded(t + k * 432 * S, commands[k])
+    elsewhere = commands[4] + np.array([0.0, 0.0, 0.0, 9.0])
+    assert watch.frame(t + 5 * 432 * S, elsewhere) is None
+    watch.commanded(t + 5 * 432 * S, commands[5])
+    cause = watch.frame(t + 6 * 432 * S, elsewhere)
+    assert cause is not None and cause.code is ReasonCode.PLANT_NOT_FOLLOWING
+
+
 def test_a_scan_with_nothing_to_compare_breaks_the_row():
     watch = _watch(scans=2)
     command, other = np.array([10.0, 11.0, 12.0, 50.0]), np.array([10.0, 11.0, 12.0, 55.0])
