@@ -47,7 +47,9 @@ class CommandCheck:
     def _decision(self, tick: Tick, answered: np.ndarray | None) -> None:
         msg, report = tick.decision, self.report
         if self.last_mode is not None and msg.mode != self.last_mode:
-            report.mode_changes.append(f"{tick.where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}")
+            # with the decision's reason: a HOLD for another participant names it
+            why = f" ({msg.reason})" if msg.reason else ""
+            report.mode_changes.append(f"{tick.where}: {Mode(self.last_mode).name} -> {Mode(msg.mode).name}{why}")
         self.last_mode = int(msg.mode)
         published = len(msg.values) > 0
         recorded_code = code_of(getattr(msg, "reason_code", 0))

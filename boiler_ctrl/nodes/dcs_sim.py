@@ -48,6 +48,7 @@ import rclpy
 from boiler_ctrl_msgs.msg import SetpointCommand
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
@@ -104,7 +105,8 @@ def serve(
 ) -> dict[str, Any]:
     """Serve ``ticks`` scans of ``step`` over the DCS tags; returns the report (see the module docstring)."""
     rng = random.Random(timing.seed)
-    rclpy.init(args=[])
+    # Ctrl-C as an exception here, not rclpy's handler shutting the context under the loop
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     node = Node("dcs_sim", namespace=timing.namespace or "/")
     publishers = {n: node.create_publisher(Float64, tags.inputs[n], TAG_QOS) for n in names}
     clock = node.create_publisher(Clock, topics.CLOCK, CLOCK_QOS)
@@ -162,67 +164,72 @@ def serve(
     while timing.wait_for_controller and not all(p.get_subscription_count() for p in publishers.values()):
         rclpy.spin_once(node, timeout_sec=0.05)
     command: np.ndarray | None = None
-    for scan in range(ticks):
-        pending.append(command)
-        taken = pending.popleft()
-        if taken is not None:
-            held, since_command = taken, 0
-        elif since_command >= timing.heartbeat_timeout_scans:
-            held = None
-        applied = held
-        before = None if not scans else scans[-1]["frame"]
-        stamp, frame = step(applied)
-        since_command += 1
-        scans.append(
-            {
-                "stamp_ns": int(stamp),
-                "readback_before": None if before is None else [before[i] for i in u_index],
-                "applied": None if applied is None else [float(v) for v in applied],
-                "frame": [float(v) for v in frame],
-            }
-        )
-        outputs.values.clear()
-        outputs.first_arrival, outputs.echo_stamp_ns = float("inf"), None
-        heartbeats += outputs.heartbeats
-        outputs.heartbeats = 0
-        scan_stamp[0] = int(stamp)
-        clock.publish(Clock(clock=time_msg(stamp)))
-        order = list(range(len(names)))
-        rng.shuffle(order)
-        if scan == 0 and timing.join_mid_scan:
-            order = order[rng.randrange(1, len(order)) :]
-        for i in order:
-            spin_until(node, time.monotonic() + rng.uniform(0.0, timing.trickle_ms) / 1e3)
-            if not timing.dropped(names[i], scan):
-                publishers[names[i]].publish(Float64(data=float(frame[i])))
-        scan_published = time.monotonic()
-        window = 0.0 if scan in timing.late else timing.command_window_s
-        deadline = time.monotonic() + window
-        # a bridge that says which scan each command answers (a whole command always does)
-        echoed = timing.atomic or node.count_publishers(tags.answers) > 0
-        while time.monotonic() < deadline and (
-            len(outputs.values) < len(controllables) or (echoed and outputs.echo_stamp_ns is None)
-        ):
-            rclpy.spin_once(node, timeout_sec=0.005)
-        command = None
-        if len(outputs.values) == len(controllables):
-            command = np.array([outputs.values[n] for n in controllables])
-            echo = outputs.echo_stamp_ns
-            # the echo is Float64 seconds: near 1.8e9 s a float64 holds microseconds, not nanoseconds
-            if echo is not None and abs(echo - stamp) >= 1_000_000:
-                # a command in flight when this scan began answers the scan before: a DCS that
-                # reads the echo refuses it (the bridge cannot, it had not seen this scan yet)
-                scans[-1]["command_refused_stale"] = int(echo)
-                command = None
-            else:
-                answers = outputs.first_arrival >= scan_published
-                scans[-1]["command_answers_scan"] = bool(answers)
-                scans[-1]["echo_stamp_ns"] = echo
+    interrupted = False
+    try:
+        for scan in range(ticks):
+            pending.append(command)
+            taken = pending.popleft()
+            if taken is not None:
+                held, since_command = taken, 0
+            elif since_command >= timing.heartbeat_timeout_scans:
+                held = None
+            applied = held
+            before = None if not scans else scans[-1]["frame"]
+            stamp, frame = step(applied)
+            since_command += 1
+            scans.append(
+                {
+                    "stamp_ns": int(stamp),
+                    "readback_before": None if before is None else [before[i] for i in u_index],
+                    "applied": None if applied is None else [float(v) for v in applied],
+                    "frame": [float(v) for v in frame],
+                }
+            )
+            outputs.values.clear()
+            outputs.first_arrival, outputs.echo_stamp_ns = float("inf"), None
+            heartbeats += outputs.heartbeats
+            outputs.heartbeats = 0
+            scan_stamp[0] = int(stamp)
+            clock.publish(Clock(clock=time_msg(stamp)))
+            order = list(range(len(names)))
+            rng.shuffle(order)
+            if scan == 0 and timing.join_mid_scan:
+                order = order[rng.randrange(1, len(order)) :]
+            for i in order:
+                spin_until(node, time.monotonic() + rng.uniform(0.0, timing.trickle_ms) / 1e3)
+                if not timing.dropped(names[i], scan):
+                    publishers[names[i]].publish(Float64(data=float(frame[i])))
+            scan_published = time.monotonic()
+            window = 0.0 if scan in timing.late else timing.command_window_s
+            deadline = time.monotonic() + window
+            # a bridge that says which scan each command answers (a whole command always does)
+            echoed = timing.atomic or node.count_publishers(tags.answers) > 0
+            while time.monotonic() < deadline and (
+                len(outputs.values) < len(controllables) or (echoed and outputs.echo_stamp_ns is None)
+            ):
+                rclpy.spin_once(node, timeout_sec=0.005)
+            command = None
+            if len(outputs.values) == len(controllables):
+                command = np.array([outputs.values[n] for n in controllables])
+                echo = outputs.echo_stamp_ns
+                # the echo is Float64 seconds: near 1.8e9 s a float64 holds microseconds, not nanoseconds
+                if echo is not None and abs(echo - stamp) >= 1_000_000:
+                    # a command in flight when this scan began answers the scan before: a DCS that
+                    # reads the echo refuses it (the bridge cannot, it had not seen this scan yet)
+                    scans[-1]["command_refused_stale"] = int(echo)
+                    command = None
+                else:
+                    answers = outputs.first_arrival >= scan_published
+                    scans[-1]["command_answers_scan"] = bool(answers)
+                    scans[-1]["echo_stamp_ns"] = echo
+    except KeyboardInterrupt:  # Ctrl-C: stop serving, report the scans served
+        interrupted = True
     heartbeats += outputs.heartbeats
     node.destroy_node()
     rclpy.try_shutdown()
     return {
-        "ticks": ticks,
+        "ticks": len(scans) if interrupted else ticks,
+        "interrupted": interrupted,
         "heartbeats": heartbeats,
         "names": list(names),
         "controllables": list(controllables),
