@@ -84,7 +84,10 @@ class CommandCheck:
         elif msg.mode != Mode.HOLD:
             self.hold_known = False
         late = recorded_code in LATE or (recorded_code is ReasonCode.UNSPECIFIED and msg.reason.startswith("late: "))
-        if (late or recorded_code in OBSERVED_HOLDS) and not published:
+        # the solution reached the setpoint node before the frame did (a restarted node, a busy
+        # machine): which of two topics came first is timing too
+        unseen = recorded_code is ReasonCode.NO_FRAME_SEEN
+        if (late or unseen or recorded_code in OBSERVED_HOLDS) and not published:
             # held because a message came late, or for what the node saw around it (another participant,
             # no frames, the recorder): neither can be re-derived from the ticks, and holding is safe
             return

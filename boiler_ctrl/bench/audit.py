@@ -198,6 +198,7 @@ def _synthesise(models: Path, run_dir: Path, days: float, seed: int) -> None:
     )
     mode.header.stamp, mode.header.frame_id = time_msg(start_ns), instances["setpoint"]
     write(topics.MODE, topics.MODE_TYPE, mode, start_ns)
+    announced: tuple[Any, ...] = (Mode.ON, ())
     command: Any = None
     since = timeout
     diag = "diagnostic_msgs/msg/DiagnosticArray"
@@ -220,6 +221,16 @@ def _synthesise(models: Path, run_dir: Path, days: float, seed: int) -> None:
         write(topics.SOLUTION, topics.SOLUTION_TYPE, solved, stamp)
         write(topics.DIAGNOSTICS, diag, diagnostics("optimizer", solution.reason or "solved", stamp), stamp)
         decision = gate.decide(msg_to_gate_input(catalog, solved, stamp, frame_values[setup.u_cols], None))
+        held = gate.mode is Mode.HOLD
+        state = (gate.mode, tuple(c.code for c in gate.causes) if held else ())
+        if state != announced:  # as the setpoint node: every change of mode or of HOLD's causes, before the decision
+            announced = state
+            code, why = (
+                (gate.hold_code, gate.hold_reason) if held else (ReasonCode.INPUTS_GOOD, ReasonCode.INPUTS_GOOD.text)
+            )
+            change = ModeState(mode=int(gate.mode), name=gate.mode.name, reason=why, reason_code=int(code))
+            change.header.stamp, change.header.frame_id = time_msg(stamp), instances["setpoint"]
+            write(topics.MODE, topics.MODE_TYPE, change, stamp)
         decided = decision_to_msg(catalog, decision, stamp, stamp)
         decided.header.frame_id = instances["setpoint"]
         if decision.publish:
