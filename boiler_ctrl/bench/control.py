@@ -31,7 +31,7 @@ from boiler_ctrl.core.kpis import LIMIT_RESOLUTION, Kpi, kpi_definitions, limit_
 from boiler_ctrl.core.model import LinearModelSet, save_model
 from boiler_ctrl.core.reidentification import Evidence, GrowthPolicy, Verdict, grown_region, recorded_evidence
 from boiler_ctrl.core.setup import limits_of, setup_of
-from boiler_ctrl.core.training import fit_models, grid_search, split_rows, split_rows_by_source
+from boiler_ctrl.core.training import train_models
 from boiler_ctrl.twin.closed_loop import LoopResult, ModelPolicy, run_loop
 from boiler_ctrl.twin.oracle import OraclePolicy
 from boiler_ctrl.twin.plants import PLANTS, Plant, PlantSpec
@@ -215,9 +215,9 @@ def identify(
         np.vstack([history.values, run.frames]),
         source="history + identification",
     )
-    train, val = split_rows_by_source(merged, [int(run.stamps_ns[0])], [0.85, 0.15])
-    search = grid_search(merged, catalog, DataType.C, train, val)
-    retrained = fit_models(merged, catalog, search, DataType.C, split_rows(merged, [1.0])[0], source="identified")
+    retrained, search = train_models(
+        merged, catalog, DataType.C, source="identified", source_starts_ns=[int(run.stamps_ns[0])]
+    )
     if growth is not None:
         region, decisions = grown_region(
             model.validity, retrained.validity, _evidence(catalog, model, run, policy), catalog, growth
@@ -246,9 +246,7 @@ def _evidence(catalog: Catalog, model: LinearModelSet, run: LoopResult, policy: 
 
 def train_model(catalog: Catalog, history: PlantHistory, source: str) -> LinearModelSet:
     """The models ``train`` would make from ``history`` (type C, the default search)."""
-    train, val = split_rows(history, [0.85, 0.15])
-    search = grid_search(history, catalog, DataType.C, train, val)
-    return fit_models(history, catalog, search, DataType.C, split_rows(history, [1.0])[0], source=source)
+    return train_models(history, catalog, DataType.C, source=source)[0]
 
 
 def run(

@@ -35,7 +35,7 @@ from boiler_ctrl.core.qp import (
     TickProblem,
     objective_value,
 )
-from boiler_ctrl.core.training import split_rows
+from boiler_ctrl.core.training import SPLIT, split_rows
 
 FEASIBLE_TOL = 1e-6
 
@@ -187,7 +187,7 @@ def run(
     heuristic_ticks: int = 1,
     heuristic_budget_s: float | None = None,
 ) -> dict[str, Any]:
-    _, _, test_rows = split_rows(history, [0.70, 0.15, 0.15])
+    _, _, test_rows = split_rows(history, SPLIT)
     budget_s = float(catalog.tick_s) if heuristic_budget_s is None else heuristic_budget_s  # the paper's
     predictor = OnlinePredictor(model, catalog, config.compensation_window)
     osqp_ctl = OsqpController(catalog, config, predictor.affine.gain, model.validity)
@@ -205,7 +205,8 @@ def run(
     osqp_iterations: list[int] = []
     osqp_certified: list[bool] = []
     optimised, recorded = [], []
-    start_row = max(int(test_rows[0]) - model.layout.window - config.compensation_window, 0)
+    warm_up = predictor.compensator.window  # ticks before the test block: the compensator full at its start
+    start_row = max(int(test_rows[0]) - model.layout.window - warm_up, 0)
     tick = 0
     for row in range(start_row, int(test_rows[-1])):
         prediction = predictor.observe(int(history.stamps_ns[row]), history.values[row])

@@ -22,7 +22,7 @@ from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.features import DataType, TrainingSet, training_set
 from boiler_ctrl.core.history import PlantHistory
 from boiler_ctrl.core.model import mape_pct
-from boiler_ctrl.core.training import RIDGE_ALPHAS, Standardiser, fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import RIDGE_ALPHAS, SPLIT, Standardiser, fit_models, grid_search, split_rows
 
 WINDOW_SIZES = (1, 2, 3, 5, 10, 20, 30, 50, 75, 100, 150, 200, 300, 500)
 RBF_TRAIN_ROWS = 3000  # exact kernel SVR is O(n^2) in memory and time: the most recent rows only
@@ -250,7 +250,8 @@ def run(
     source: str = "the twin's history",
 ) -> dict[str, Any]:
     groups = _groups(catalog)
-    train_rows, val_rows, test_rows = split_rows(history, [0.70, 0.15, 0.15])
+    # the split ``train`` gives its verdict on: the same test rows, so the two agree on the same data
+    train_rows, val_rows, test_rows = split_rows(history, SPLIT)
     rows: list[dict[str, Any]] = []
     linear_c: tuple[Any, TrainingSet] | None = None
 
@@ -260,7 +261,7 @@ def run(
 
     for data_type in DataType:
         start = time.perf_counter()
-        search = grid_search(history, catalog, data_type, train_rows, val_rows)
+        search = grid_search(history, catalog, data_type, train_rows, val_rows, test_rows=test_rows)
         model = fit_models(history, catalog, search, data_type, train_rows, source="bench")
         ts = training_set(history, catalog, model.layout)
         test = _split(ts, test_rows)

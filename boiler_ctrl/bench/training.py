@@ -30,7 +30,7 @@ from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory, iso_from_ns
 from boiler_ctrl.core.predictor import OnlinePredictor
 from boiler_ctrl.core.tagmap import load_historian_columns
-from boiler_ctrl.core.training import fit_models, grid_search, split_rows
+from boiler_ctrl.core.training import train_models
 from boiler_ctrl.io.historian_csv import TIMESTAMP_COLUMN, CsvFormat
 from boiler_ctrl.io.source import load_history
 
@@ -43,9 +43,7 @@ READ_ROUTES = ("train", "run_source_csv")
 
 def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
     start = time.perf_counter()
-    train, val = split_rows(history, [0.85, 0.15])
-    search = grid_search(history, catalog, DataType.C, train, val)
-    model = fit_models(history, catalog, search, DataType.C, split_rows(history, [1.0])[0], source="bench")
+    model, search = train_models(history, catalog, DataType.C, source="bench")
     train_s = time.perf_counter() - start
     predictor = OnlinePredictor(model, catalog)
     timings = []
@@ -61,6 +59,9 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
         "fits": {
             name: {
                 "validation_mse": fit.validation_mse,
+                "test_mse": fit.verdict_mse,
+                "compensation_window": fit.compensation_window,
+                "interior": fit.interior,
                 "persistence_mse": fit.persistence_mse,
                 "ridge_mse": fit.ridge_mse,
                 "beats_persistence": fit.beats_persistence,
@@ -81,10 +82,12 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
         "| measure | value | target |\n|---|---|---|\n"
         f"| training, search included | {train_s:.1f} s | < 60 s |\n"
         f"| one prediction + compensator update, median / p99 | {predict['median_s'] * 1e6:.0f} / {predict['p99_s'] * 1e6:.0f} us | < 1 ms |\n"
-        "\n| target | validation MSE | persistence MSE | ridge MSE | certified duality gap |\n|---|---|---|---|---|\n"
+        f"\nVerdict on {search.verdict_rows} test rows ({search.verdict_on}); persistence and ridge on the same rows.\n"
+        "\n| target | S | validation MSE | test MSE (as run) | persistence MSE | ridge MSE | certified duality gap |\n"
+        "|---|---|---|---|---|---|---|\n"
         + "".join(
-            f"| {name} | {f['validation_mse']:.4g} | {f['persistence_mse']:.4g} | {f['ridge_mse']:.4g} | "
-            f"{f['duality_gap']:.1e} |\n"
+            f"| {name} | {f['compensation_window']} | {f['validation_mse']:.4g} | {f['test_mse']:.4g} | "
+            f"{f['persistence_mse']:.4g} | {f['ridge_mse']:.4g} | {f['duality_gap']:.1e} |\n"
             for name, f in results["fits"].items()
         )
     )

@@ -17,8 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.commands.common import show_results
 from boiler_ctrl.core import topics
@@ -207,14 +205,12 @@ def _quick_model(work: Path) -> Path:
     from boiler_ctrl.core.features import DataType
     from boiler_ctrl.core.model import save_model
     from boiler_ctrl.core.paths import config_dir
-    from boiler_ctrl.core.training import fit_models, grid_search, split_rows
+    from boiler_ctrl.core.training import train_models
     from boiler_ctrl.io.bag import read_history_bag
 
     catalog = load_catalog()
     history = read_history_bag(config_dir().parent / "bags" / "twin_3d", catalog)
-    train, val = split_rows(history, [0.8, 0.2])
-    search = grid_search(history, catalog, DataType.C, train, val, lags_grid=(2,))
-    model = fit_models(history, catalog, search, DataType.C, np.arange(len(history)), source="bags/twin_3d")
+    model, _ = train_models(history, catalog, DataType.C, source="bags/twin_3d", lags_grid=(2,))
     path = work / "model.json"
     save_model(model, path)
     return path

@@ -19,21 +19,11 @@ from boiler_ctrl.core.features import DataType
 from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
 from boiler_ctrl.core.reidentification import DATA_RULE, GrowthPolicy, region_decision
-from boiler_ctrl.core.training import (
-    DEFAULT_LAGS,
-    check_interval,
-    fit_models,
-    grid_search,
-    resample,
-    search_steps,
-    split_rows,
-    split_rows_by_source,
-)
+from boiler_ctrl.core.training import DEFAULT_LAGS, SPLIT, check_interval, resample, search_steps, train_models
 from boiler_ctrl.io.recording import file_hashes
 from boiler_ctrl.io.run_reader import RunRecord, merged_history, read_run, recordings_evidence
 from boiler_ctrl.io.staging import complete_or_nothing
 
-VALIDATION_FRACTION = 0.15
 COVERAGE_WARNING = 0.5  # rows x interval below this share of the span: mostly gaps
 
 
@@ -41,9 +31,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train = sub.add_parser(
         "train",
         help="fit one linear epsilon-SVR per target from a bag or historian CSV; write MODEL.json",
-        description="Chronological split (last 15% for validation), grid search over lags, C and epsilon with "
-        "every candidate scored on the same validation rows, then a refit on all the history. Prints per target "
-        "the model's validation MSE beside persistence and ridge on the same rows, and every dropped row by reason.",
+        description="Each source cut in time into training, validation and test blocks (70/15/15): fits on the "
+        "first, lags, C, epsilon (the grid grows where the best sits on its edge) and the compensation window S "
+        "per target chosen on the second, the verdict on the third (rows neither touched) beside persistence and "
+        "ridge on the same rows; then a refit on all the history. Prints every dropped row by reason.",
     )
     add_history_source(train)
     train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
@@ -56,7 +47,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     train.add_argument(
         "--require-beat-persistence",
         action="store_true",
-        help="fail (exit 2, no model written) when a target's model does not beat persistence",
+        help="fail (exit 2, no model written) when a target's model does not beat persistence on the test block",
     )
     retrain = train.add_argument_group(
         "re-identification",
@@ -202,15 +193,18 @@ def train_and_save(
             "A day and month read the wrong way round (--time-format) looks like this.",
             file=sys.stderr,
         )
-    fractions = [1.0 - VALIDATION_FRACTION, VALIDATION_FRACTION]
-    if update is not None:  # each source validated on its own last rows
-        train_rows, val_rows = split_rows_by_source(history, [int(r["starts_ns"]) for r in recordings], fractions)
-    else:
-        train_rows, val_rows = split_rows(history, fractions)
+    starts = [int(r["starts_ns"]) for r in recordings]  # each source split on its own
     with progress_bar(search_steps(data_type, catalog, lags), "grid search") as advance:
-        search = grid_search(history, catalog, data_type, train_rows, val_rows, lags_grid=lags, progress=advance)
-    all_rows = split_rows(history, [1.0])[0]
-    model = fit_models(history, catalog, search, data_type, all_rows, source=source, resampled_from=resampled_from)
+        model, search = train_models(
+            history,
+            catalog,
+            data_type,
+            source=source,
+            lags_grid=lags,
+            source_starts_ns=starts,
+            progress=advance,
+            resampled_from=resampled_from,
+        )
     if history_files is not None:
         model = replace(model, training={**model.training, "history": {"source": source, "files": history_files}})
     if update is not None:
@@ -225,7 +219,7 @@ def train_and_save(
     losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
     if losers:
         print(
-            f"WARNING: not better than persistence (next value = current value) on the validation rows: "
+            f"WARNING: not better than persistence (next value = current value) on the test rows: "
             f"{', '.join(losers)} ({len(losers)} of {len(model.targets)} targets). Their predictions are worse than no model; "
             "check the data's interval, the lags and the signals before controlling on them.",
             file=sys.stderr,
@@ -254,17 +248,25 @@ def report_document(
     document: dict[str, Any] = {
         "targets": {
             name: {
+                "C": fit.c,
+                "epsilon": fit.epsilon,
+                "C_searched": list(fit.c_searched),
+                "epsilon_searched": list(fit.epsilon_searched),
+                "interior": fit.interior,
+                "compensation_window": fit.compensation_window,
                 "validation_mse": fit.validation_mse,
                 "validation_mape_pct": fit.validation_mape_pct,
+                "test_mse": fit.verdict_mse,
+                "test_uncompensated_mse": fit.verdict_uncompensated_mse,
                 "persistence_mse": fit.persistence_mse,
                 "ridge_mse": fit.ridge_mse,
                 "beats_persistence": fit.beats_persistence,
-                "C": fit.c,
-                "epsilon": fit.epsilon,
                 "duality_gap": fit.duality_gap,
             }
             for name, fit in zip(model.targets, model.fits, strict=True)
         },
+        "verdict": training["verdict"],
+        "split": {"training": SPLIT[0], "validation": SPLIT[1], "test": SPLIT[2], "per": "source"},
         "rows": training["rows"],
         "data_interval_s": training["data_interval_s"],
         "tick_s": training["tick_s"],
@@ -288,13 +290,22 @@ def write_report(
 
 
 def format_fit_table(model: LinearModelSet) -> str:
+    verdict = model.training.get("verdict", {})
     lines = [
-        "| target | C | epsilon (std) | validation MSE | MAPE (%) | persistence MSE | ridge MSE | beats persistence |",
-        "|---|---|---|---|---|---|---|---|",
+        f"verdict on {verdict.get('rows', '?')} rows: {verdict.get('what', 'unknown')}; persistence and ridge on the same rows",
+        "| target | C | epsilon (std) | grid | S | validation MSE | test MSE (as run) | uncompensated | "
+        "persistence MSE | ridge MSE | beats persistence |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, fit in zip(model.targets, model.fits, strict=True):
+        window = (
+            "?"
+            if fit.compensation_window is None
+            else ("off" if fit.compensation_window == 0 else fit.compensation_window)
+        )
         lines.append(
-            f"| {name} | {fit.c:g} | {fit.epsilon:g} | {fit.validation_mse:.4g} | {fit.validation_mape_pct:.3f} | "
+            f"| {name} | {fit.c:g} | {fit.epsilon:g} | {'interior' if fit.interior else 'EDGE'} | {window} | "
+            f"{fit.validation_mse:.4g} | {fit.verdict_mse:.4g} | {fit.verdict_uncompensated_mse:.4g} | "
             f"{fit.persistence_mse:.4g} | {fit.ridge_mse:.4g} | {'yes' if fit.beats_persistence else 'NO'} |"
         )
     return "\n".join(lines)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,21 +25,33 @@ from boiler_ctrl.core.hashing import sha256_json
 from boiler_ctrl.core.history import iso_from_ns
 
 STATE_SCHEMA = "boiler_ctrl.compensator/2"
-DEFAULT_WINDOW = 50
+DEFAULT_WINDOW = 50  # S where neither the model nor the configuration chose one (the paper's)
+MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
+
+
+OFF = 0  # a target's S when it runs uncompensated (training found compensation made it worse)
 
 
 class ErrorCompensator:
-    """Per target, the running mean of the last ``window`` errors (zero before the first one).
+    """Per target, the running mean of its last S errors (zero before the first one, always zero
+    for a target whose S is 0: uncompensated).
 
     Args:
         n_targets: number of targets.
-        window: S, how many recent errors are averaged (S = 1 adds the last error).
+        window: how many recent errors are kept (the largest S).
+        target_windows: S per target (default: ``window`` for every target); 0 turns a target off.
     """
 
-    def __init__(self, n_targets: int, window: int = DEFAULT_WINDOW) -> None:
+    def __init__(
+        self, n_targets: int, window: int = DEFAULT_WINDOW, target_windows: Sequence[int] | None = None
+    ) -> None:
         if window < 1:
             raise ModelError(f"compensator window S must be at least 1, got {window}")
+        windows = np.full(n_targets, window, dtype=int) if target_windows is None else np.array(target_windows, int)
+        if windows.shape != (n_targets,) or (windows < 0).any() or (windows > window).any():
+            raise ModelError(f"compensator windows per target must be {n_targets} values in 0..{window}, got {windows}")
         self.window = window
+        self.target_windows = windows
         self._errors = np.zeros((window, n_targets))
         self._count = 0  # errors seen since the last reset (saturates at window)
         self._next = 0
@@ -53,17 +66,42 @@ class ErrorCompensator:
     def filled(self) -> int:
         return self._count
 
+    def _ordered(self) -> np.ndarray:
+        """The errors held, oldest first."""
+        if not self._count:
+            return np.zeros((0, self.n_targets))
+        return np.asarray(np.roll(self._errors, -self._next, axis=0)[self.window - self._count :])
+
     def compensation(self) -> np.ndarray:
         if self._count == 0:
             return np.zeros(self.n_targets)
-        return np.asarray(self._errors[: self._count].mean(axis=0))
+        if (self.target_windows == self.window).all():
+            return np.asarray(self._errors[: self._count].mean(axis=0))
+        ordered = self._ordered()
+        out = np.zeros(self.n_targets)
+        for k, s in enumerate(self.target_windows):
+            if s:
+                out[k] = ordered[-int(s) :, k].mean()
+        return out
 
     def spread(self, min_errors: int) -> np.ndarray | None:
-        """The standard deviation of the errors in the window about their mean (the spread left
-        after compensation), per target; None with fewer than ``min_errors`` errors."""
+        """The spread left after compensation, per target: the standard deviation of the errors
+        in the window about their mean (their RMS for a target that runs uncompensated: its bias
+        is not taken out); None with fewer than ``min_errors`` errors."""
         if self._count < max(min_errors, 2):
             return None
-        return np.asarray(self._errors[: self._count].std(axis=0, ddof=1))
+        held = self._errors[: self._count]
+        rms = np.sqrt(np.mean(held**2, axis=0))
+        return np.asarray(np.where(self.target_windows == OFF, rms, held.std(axis=0, ddof=1)))
+
+    def with_windows(self, target_windows: Sequence[int]) -> ErrorCompensator:
+        """The same errors under other windows (a restored state under this run's choice of S)."""
+        windows = [int(s) for s in target_windows]
+        if windows == [int(s) for s in self.target_windows]:
+            return self
+        other = ErrorCompensator.from_errors(self._ordered(), max(*windows, 1), windows)
+        other.resets, other.last_reset_reason = self.resets, self.last_reset_reason
+        return other
 
     def update(self, error: np.ndarray) -> None:
         """Add one error vector; a non-finite one is ignored (it would poison S ticks)."""
@@ -84,17 +122,14 @@ class ErrorCompensator:
     def state(self, model_sha256: str, last_stamp_ns: int, unit: str, run: str) -> dict[str, Any]:
         """The state as a JSON-ready document, hashed, tied to the model it compensates, the unit
         and the run it came from, and the plant time of its last error."""
-        ordered = (
-            np.roll(self._errors, -self._next, axis=0)[self.window - self._count :]
-            if self._count
-            else np.zeros((0, self.n_targets))
-        )
+        ordered = self._ordered()
         body = {
             "schema": STATE_SCHEMA,
             "model_sha256": model_sha256,
             "unit": unit,
             "run": run,
             "window": self.window,
+            "target_windows": [int(s) for s in self.target_windows],
             "last_stamp_ns": int(last_stamp_ns),
             "errors": [[float(v) for v in row] for row in ordered],
         }
@@ -102,9 +137,11 @@ class ErrorCompensator:
         return body
 
     @classmethod
-    def from_errors(cls, errors: np.ndarray, window: int) -> ErrorCompensator:
+    def from_errors(
+        cls, errors: np.ndarray, window: int, target_windows: Sequence[int] | None = None
+    ) -> ErrorCompensator:
         """A compensator holding ``errors`` (oldest first; the last ``window`` of them)."""
-        compensator = cls(int(errors.shape[1]), window)
+        compensator = cls(int(errors.shape[1]), window, target_windows)
         for row in errors[-window:]:
             compensator.update(row)
         return compensator
@@ -157,11 +194,31 @@ def restored_compensator(
         window = int(document["window"])
         int(document["last_stamp_ns"])
         errors = np.array(document["errors"], dtype=float).reshape(-1, n_targets)
+        windows = [int(s) for s in document.get("target_windows", [window] * n_targets)]
     except (KeyError, TypeError, ValueError) as err:
         raise ModelError(f"{source}: malformed compensator state ({err})") from err
     if window < 1:
         raise ModelError(f"{source}: compensator state window {window} is not at least 1")
-    return ErrorCompensator.from_errors(errors, window)
+    return ErrorCompensator.from_errors(errors, window, windows)
+
+
+def compensated_errors(errors: np.ndarray, rows: np.ndarray, window: int) -> np.ndarray:
+    """What the compensator leaves of ``errors`` (n, targets; one-tick errors of the uncompensated
+    model, in time order at history rows ``rows``): each minus the mean of up to ``window``
+    errors before it in the same run of consecutive rows (a break in the rows is a gap or a bad
+    row, where the run-time compensator starts again). ``window`` 0: the errors unchanged."""
+    errors = np.asarray(errors, dtype=float)
+    if window == OFF or errors.shape[0] == 0:
+        return errors.copy()
+    n = errors.shape[0]
+    breaks = np.concatenate([[True], np.diff(rows) != 1])
+    run_start = np.maximum.accumulate(np.where(breaks, np.arange(n), 0))
+    sums = np.vstack([np.zeros((1, errors.shape[1])), np.cumsum(errors, axis=0)])
+    idx = np.arange(n)
+    low = np.maximum(idx - window, run_start)
+    count = (idx - low)[:, None]
+    mean = (sums[idx] - sums[low]) / np.maximum(count, 1)
+    return np.asarray(errors - np.where(count > 0, mean, 0.0))
 
 
 def save_state(document: dict[str, Any], path: Path) -> None:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.compensator import MAX_WINDOW
 from boiler_ctrl.core.documents import finite_number, load_yaml
 from boiler_ctrl.core.errors import ConfigError
 from boiler_ctrl.core.hashing import sha256_json
@@ -136,7 +137,7 @@ class PlantFollow:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    compensation_window: int
+    compensation_window: int | None  # S for every target; None: each target's S as training chose it
     balance: tuple[BalanceTerm, ...]
     level: tuple[LevelTerm, ...]
     move_suppression: float
@@ -164,6 +165,7 @@ def load_config(catalog: Catalog, path: str | Path | None = None) -> ControllerC
     return config_from_document(document, catalog, str(path))
 
 
+MODEL_CHOICE = "model"  # compensation_window: each target's S as training chose it on validation rows
 TOP_KEYS = (
     "schema",
     "compensation_window",
@@ -174,7 +176,6 @@ TOP_KEYS = (
     "identification",
     "plant_follow",
 )
-MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
 MAX_WEIGHT = 1e6
 
 
@@ -233,8 +234,11 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
     if not isinstance(document, dict) or document.get("schema") != CONFIG_SCHEMA:
         raise read.error(f"'schema' must be {CONFIG_SCHEMA!r} (is this a controller configuration?)")
     read.mapping(document, "the configuration", TOP_KEYS)
-    window = int(
-        read.number(document.get("compensation_window", 50), "compensation_window", 1, MAX_WINDOW, integer=True)
+    configured = document.get("compensation_window", MODEL_CHOICE)
+    window = (
+        None
+        if configured == MODEL_CHOICE
+        else int(read.number(configured, "compensation_window", 1, MAX_WINDOW, integer=True))
     )
     objective = read.mapping(document.get("objective"), "objective", ("balance", "level", "move_suppression"))
     balance, level = _balance(read, objective), _level(read, objective)

@@ -137,8 +137,9 @@ class TrainingSet:
     rows: np.ndarray  # (n,) history row index of the predicted tick
 
 
-def training_set(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> TrainingSet:
-    """Every (features, next targets) pair whose window and target row lie in one usable segment."""
+def training_rows(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> np.ndarray:
+    """The history rows a layout can predict: its window and the target row lie in one usable
+    segment (without building the features). Raises DataError naming why none can."""
     n = len(history)
     window = layout.window
     ok = usable_rows(history, catalog)
@@ -160,10 +161,23 @@ def training_set(history: PlantHistory, catalog: Catalog, layout: FeatureLayout)
             f"(the catalog's tick) and fit to learn from; the data comes every {history.interval_s():g} s (median "
             f"step) and has {gaps} gaps, {counts}"
         )
+    return np.asarray(rows)
+
+
+def training_set(
+    history: PlantHistory, catalog: Catalog, layout: FeatureLayout, rows: np.ndarray | None = None
+) -> TrainingSet:
+    """Every (features, next targets) pair whose window and target row lie in one usable segment;
+    with ``rows``, only those of them (the features of the others are never built: a long export's
+    every lag set at once would not fit in memory)."""
+    usable = training_rows(history, catalog, layout)
+    rows = usable if rows is None else np.intersect1d(usable, rows)
+    window = layout.window
     u_cols = catalog.columns(layout.controllables)
     lag_rows, lag_cols = layout.lag_columns(catalog)
     values = history.values
-    x_next = values[rows][:, u_cols]
-    x_lagged = values[(rows - window)[:, None] + lag_rows[None, :], lag_cols[None, :]]
+    x = np.empty((rows.size, len(u_cols) + lag_cols.size))
+    x[:, : len(u_cols)] = values[rows][:, u_cols]
+    x[:, len(u_cols) :] = values[(rows - window)[:, None] + lag_rows[None, :], lag_cols[None, :]]
     y = values[rows][:, catalog.columns(catalog.targets)]
-    return TrainingSet(np.hstack([x_next, x_lagged]), y, rows)
+    return TrainingSet(x, y, rows)

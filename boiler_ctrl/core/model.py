@@ -17,32 +17,49 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
+from boiler_ctrl.core.compensator import MAX_WINDOW
 from boiler_ctrl.core.documents import MODEL_MAX_BYTES, finite_number, parse_json, read_text
 from boiler_ctrl.core.errors import CatalogError, ModelError
 from boiler_ctrl.core.features import DataType, FeatureLayout
 from boiler_ctrl.core.hashing import sha256_json
 from boiler_ctrl.core.names import name_list
 
-MODEL_SCHEMA = "boiler_ctrl.model/1"
+MODEL_SCHEMA = "boiler_ctrl.model/2"  # /2: the verdict on a test block, S per target
 VALIDITY_QUANTILE = 0.005
 
 
 @dataclass(frozen=True)
 class TargetFit:
-    """What training found for one target: hyperparameters and validation metrics."""
+    """What training found for one target: the choice (hyperparameters, compensation window S)
+    made on the validation rows, and the verdict on the verdict rows (the training's
+    ``verdict``: a test block neither fit nor choice touched), persistence and ridge on those."""
 
     c: float
     epsilon: float
-    validation_mse: float
+    validation_mse: float  # the chosen fit, uncompensated, on the validation rows (selection score)
     validation_mape_pct: float
-    persistence_mse: float = math.nan  # on the same validation rows (model files before: unknown)
+    persistence_mse: float = math.nan  # on the verdict rows (unknown: NaN)
     ridge_mse: float = math.nan
     duality_gap: float = math.nan  # the fit's certified relative duality gap
+    verdict_mse: float = math.nan  # the model as it runs (compensated with its S) on the verdict rows
+    verdict_uncompensated_mse: float = math.nan
+    compensation_window: int | None = None  # S chosen per target, 0 = off (None: not chosen by training)
+    c_searched: tuple[float, ...] = ()  # the Cs tried (at the chosen epsilon), ascending
+    epsilon_searched: tuple[float, ...] = ()
 
     @property
     def beats_persistence(self) -> bool:
-        """Lower validation MSE than "next value = current value" (False when unknown)."""
-        return bool(self.validation_mse < self.persistence_mse)
+        """Lower verdict MSE than "next value = current value" on the same rows (False when unknown)."""
+        return bool(self.verdict_mse < self.persistence_mse)
+
+    @property
+    def interior(self) -> bool:
+        """The chosen C lies strictly inside the Cs tried, and epsilon below the largest tried
+        (an optimum on the edge of a grid that could not grow further may lie beyond it)."""
+        if not self.c_searched:
+            return False
+        c_inside = self.c_searched[0] < self.c < self.c_searched[-1]
+        return c_inside and (len(self.epsilon_searched) <= 1 or self.epsilon < self.epsilon_searched[-1])
 
 
 @dataclass(frozen=True)
@@ -163,12 +180,21 @@ class LinearModelSet:
                     "name": name,
                     "weights": [float(w) for w in self.weights[i]],
                     "intercept": float(self.intercepts[i]),
-                    "hyperparameters": {"C": fit.c, "epsilon": fit.epsilon},
-                    "validation": {
-                        "mse": fit.validation_mse,
-                        "mape_pct": fit.validation_mape_pct,
+                    "hyperparameters": {
+                        "C": fit.c,
+                        "epsilon": fit.epsilon,
+                        "C_searched": list(fit.c_searched),
+                        "epsilon_searched": list(fit.epsilon_searched),
+                        "interior": fit.interior,
+                    },
+                    "compensation": {"window": fit.compensation_window},
+                    "validation": {"mse": fit.validation_mse, "mape_pct": fit.validation_mape_pct},
+                    "verdict": {
+                        "mse": _json_number(fit.verdict_mse),
+                        "uncompensated_mse": _json_number(fit.verdict_uncompensated_mse),
                         "persistence_mse": _json_number(fit.persistence_mse),
                         "ridge_mse": _json_number(fit.ridge_mse),
+                        "beats_persistence": fit.beats_persistence,
                     },
                     "fit": {"duality_gap": _json_number(fit.duality_gap)},
                 }
@@ -272,11 +298,16 @@ def _model_from_document(document: dict[str, Any], source: str) -> LinearModelSe
             epsilon=float(t["hyperparameters"]["epsilon"]),
             validation_mse=float(t["validation"]["mse"]),
             validation_mape_pct=float(t["validation"]["mape_pct"]),
-            persistence_mse=_number_or_nan(t["validation"].get("persistence_mse")),
-            ridge_mse=_number_or_nan(t["validation"].get("ridge_mse")),
+            persistence_mse=_number_or_nan(t["verdict"].get("persistence_mse")),
+            ridge_mse=_number_or_nan(t["verdict"].get("ridge_mse")),
             duality_gap=_number_or_nan(t.get("fit", {}).get("duality_gap")),
+            verdict_mse=_number_or_nan(t["verdict"].get("mse")),
+            verdict_uncompensated_mse=_number_or_nan(t["verdict"].get("uncompensated_mse")),
+            compensation_window=_window(t["compensation"].get("window"), f"{source}: targets[{k}].compensation"),
+            c_searched=tuple(float(v) for v in t["hyperparameters"].get("C_searched", [])),
+            epsilon_searched=tuple(float(v) for v in t["hyperparameters"].get("epsilon_searched", [])),
         )
-        for t in targets
+        for k, t in enumerate(targets)
     )
     return LinearModelSet(
         targets=tuple(str(t["name"]) for t in targets),
@@ -299,6 +330,12 @@ def load_model(path: Path, catalog: Catalog | None = None) -> LinearModelSet:
     if catalog is not None:
         model.check_catalog(catalog, str(path))
     return model
+
+
+def _window(value: Any, where: str) -> int | None:
+    if value is None:
+        return None
+    return int(finite_number(value, where, ModelError, 0, MAX_WINDOW, integer=True))
 
 
 def _json_number(value: float) -> float | None:

@@ -76,13 +76,13 @@ class OnlinePredictor:
         self,
         model: LinearModelSet,
         catalog: Catalog,
-        compensation_window: int = DEFAULT_WINDOW,
+        compensation_window: int | None = None,
         max_gap_ticks: float = 1.5,
         compensator: ErrorCompensator | None = None,
     ) -> None:
         self.affine = AffineModel(model, catalog)
         self.catalog = catalog
-        self.compensator = compensator or ErrorCompensator(len(catalog.targets), compensation_window)
+        self.compensator = compensator or new_compensator(model, compensation_window)
         self._frames = np.zeros((self.affine.window, len(catalog.signals)))
         self._filled = 0
         self._last_stamp_ns: int | None = None
@@ -92,8 +92,8 @@ class OnlinePredictor:
         self.last_error: np.ndarray | None = None
         # the error of the compensated prediction for the latest frame (what the controller acted on)
         self.last_compensated_error: np.ndarray | None = None
-        # until the window holds enough errors, the spread the model showed on its validation rows
-        self._validation_rmse = np.sqrt(np.nan_to_num(np.array([f.validation_mse for f in model.fits]), nan=0.0))
+        # until the window holds enough errors, the spread the model showed in training
+        self._validation_rmse = cold_start_rmse(model)
 
     @property
     def last_stamp_ns(self) -> int | None:
@@ -153,6 +153,27 @@ class OnlinePredictor:
             error_spread=self._validation_rmse if spread is None else spread,
             u_now=frame[self.affine.u_cols],
         )
+
+
+def cold_start_rmse(model: LinearModelSet) -> np.ndarray:
+    """Per target, the error spread assumed before the run has measured its own: the RMS of the
+    model as it runs on the training's verdict rows (the test block), else on its validation rows."""
+    mse = [f.verdict_mse if np.isfinite(f.verdict_mse) else f.validation_mse for f in model.fits]
+    return np.asarray(np.sqrt(np.nan_to_num(np.array(mse, dtype=float), nan=0.0)))
+
+
+def compensation_windows(model: LinearModelSet, configured: int | None) -> tuple[int, ...]:
+    """S per target: ``configured`` for every target, else what training chose for each (0: off),
+    else the paper's ``DEFAULT_WINDOW``."""
+    if configured is not None:
+        return (configured,) * len(model.targets)
+    return tuple(DEFAULT_WINDOW if f.compensation_window is None else f.compensation_window for f in model.fits)
+
+
+def new_compensator(model: LinearModelSet, configured: int | None) -> ErrorCompensator:
+    """An empty compensator with :func:`compensation_windows`."""
+    windows = compensation_windows(model, configured)
+    return ErrorCompensator(len(windows), max(*windows, 1), windows)
 
 
 def spread_from(values: Sequence[float] | None, n_targets: int) -> np.ndarray:

@@ -25,7 +25,7 @@ from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.identification import IdentificationSolver
 from boiler_ctrl.core.margins import LimitTracker
-from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor
+from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, cold_start_rmse, compensation_windows
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
@@ -88,11 +88,14 @@ class Observer:
     def __init__(self, setup: ControllerSetup, compensator: ErrorCompensator | None = None) -> None:
         self.setup = setup
         self.input = InputCheck(setup.catalog, setup.config.inputs)
+        windows = compensation_windows(setup.model, setup.config.compensation_window)
         self.predictor = OnlinePredictor(
-            setup.model, setup.catalog, setup.config.compensation_window, compensator=compensator
+            setup.model,
+            setup.catalog,
+            setup.config.compensation_window,
+            compensator=None if compensator is None else compensator.with_windows(windows),
         )
-        rmse = np.sqrt(np.nan_to_num(np.array([f.validation_mse for f in setup.model.fits]), nan=0.0))
-        self.limits = LimitTracker(setup.config, rmse)
+        self.limits = LimitTracker(setup.config, cold_start_rmse(setup.model))
 
     @property
     def compensator(self) -> ErrorCompensator:

@@ -17,8 +17,17 @@ from typing import Any
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, Role
+from boiler_ctrl.core.compensator import compensated_errors
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.features import ROW_PROBLEMS, DataType, FeatureLayout, TrainingSet, row_problems, training_set
+from boiler_ctrl.core.features import (
+    ROW_PROBLEMS,
+    DataType,
+    FeatureLayout,
+    TrainingSet,
+    row_problems,
+    training_rows,
+    training_set,
+)
 from boiler_ctrl.core.history import PlantHistory, iso_from_ns
 from boiler_ctrl.core.model import VALIDITY_QUANTILE, LinearModelSet, TargetFit, ValidityRegion, mape_pct
 from boiler_ctrl.core.svr import SvrProblem
@@ -32,6 +41,15 @@ MAX_ITER = 5_000
 RIDGE_ALPHAS = tuple(np.logspace(-4, 3, 8))
 NO_WINDOW = "no complete lag window before it (the start of a run, or after a gap or a bad row)"
 SOLVER = "linear epsilon-SVR primal by ADMM, stopped at a certified relative duality gap"
+C_RANGE = (1e-4, 1e3)  # the grid grows by decades inside this where the best C sits on its edge
+EPSILON_MAX = 1.0  # standard deviations of the target
+GROWTH_ROUNDS = 4
+COMPENSATION_GRID = (0, 1, 2, 5, 10, 20, 50)  # S tried per target; 0: uncompensated
+SPLIT = (0.70, 0.15, 0.15)  # training, validation, test: consecutive blocks in time within each source
+VERDICT_TEXT = {
+    "test": "the last block of each source: rows neither the fit nor the choice of lags, C, epsilon and S touched",
+    "validation": "the validation rows the choice was made on (no test block: a number biased towards the model)",
+}
 
 
 @dataclass(frozen=True)
@@ -61,10 +79,15 @@ class Scaled:
         sx, sy = Standardiser.fit(ts.x), Standardiser.fit(ts.y)
         return cls(SvrProblem(sx.apply(ts.x), sy.apply(ts.y)), sx, sy)
 
-    def unscale(self, weights: np.ndarray, intercepts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Standardised ``(features, targets)`` weights and intercepts -> ``(targets, features)`` in units."""
-        w = (weights / self.sx.scale[:, None]) * self.sy.scale[None, :]
-        b = self.sy.mean + self.sy.scale * intercepts - self.sx.mean @ w
+    def unscale(
+        self, weights: np.ndarray, intercepts: np.ndarray, targets: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Standardised ``(features, columns)`` weights and intercepts -> ``(columns, features)`` in
+        units; column ``j`` is of target ``targets[j]`` (default: one column per target)."""
+        targets = np.arange(self.sy.scale.size) if targets is None else np.asarray(targets)
+        scale, mean = self.sy.scale[targets], self.sy.mean[targets]
+        w = (weights / self.sx.scale[:, None]) * scale[None, :]
+        b = mean + scale * intercepts - self.sx.mean @ w
         return np.ascontiguousarray(w.T), np.asarray(b)
 
     def rescale(self, coefficients: np.ndarray) -> np.ndarray:
@@ -91,20 +114,29 @@ def fit_linear_svr(
 
 @dataclass(frozen=True)
 class TargetScore:
-    """One target on the validation rows: the model against persistence and ridge, same rows."""
+    """One target: the choice made on the validation rows, and the verdict on the verdict rows
+    (the test block when there is one: rows neither the fit nor the choice touched), with
+    persistence and ridge on those same rows."""
 
-    mse: float
+    mse: float  # the chosen fit on the validation rows, uncompensated (the selection score)
     mape_pct: float
-    persistence_mse: float
-    persistence_mape_pct: float
-    ridge_mse: float
     c: float
     epsilon: float
     search_gap: float  # certified relative duality gap of the fit scored
+    c_searched: tuple[float, ...]  # every C tried for this target, ascending
+    epsilon_searched: tuple[float, ...]
+    compensation_window: int  # S chosen on the validation rows; 0: off
+    compensation_mse: dict[int, float]  # validation MSE per S tried (0: uncompensated)
+    verdict_mse: float  # the model as it runs (compensated with its S) on the verdict rows
+    verdict_uncompensated_mse: float
+    verdict_mape_pct: float
+    persistence_mse: float  # on the verdict rows
+    persistence_mape_pct: float
+    ridge_mse: float  # on the verdict rows, ridge fitted on the training rows
 
     @property
     def beats_persistence(self) -> bool:
-        return self.mse < self.persistence_mse
+        return self.verdict_mse < self.persistence_mse
 
 
 @dataclass(frozen=True)
@@ -112,7 +144,9 @@ class SearchResult:
     lags: int
     scores: tuple[TargetScore, ...]
     validation_rows: int  # the same rows for every candidate
-    table: list[dict[str, float]]  # one row per (lags, C, epsilon, target)
+    verdict_rows: int
+    verdict_on: str  # "test" (a block neither fit nor choice touched) or "validation" (no test block given)
+    table: list[dict[str, float]]  # one row per (lags, C, epsilon, target) tried
     coefficients: np.ndarray  # (targets, features + 1) the chosen fits in units, weights then intercept
 
     @property
@@ -124,6 +158,41 @@ class SearchResult:
         return np.array([s.epsilon for s in self.scores])
 
 
+@dataclass
+class _Candidates:
+    """Every (epsilon, C) fitted for each target on one layout: metrics on the validation rows and
+    the standardised coefficients."""
+
+    points: list[list[tuple[float, float]]]
+    mse: list[list[float]]
+    mape: list[list[float]]
+    gap: list[list[float]]
+    theta: list[list[np.ndarray]]
+
+    @classmethod
+    def empty(cls, k: int) -> _Candidates:
+        return cls(
+            [[] for _ in range(k)],
+            [[] for _ in range(k)],
+            [[] for _ in range(k)],
+            [[] for _ in range(k)],
+            [[] for _ in range(k)],
+        )
+
+    def best(self, k: int) -> int:
+        return int(np.argmin(self.mse[k]))
+
+    def add(self, scaled: Scaled, val: TrainingSet, columns: list[tuple[int, float, float]], fit: Any) -> None:
+        weights, intercepts = scaled.unscale(fit.weights, fit.intercepts, np.array([k for k, _, _ in columns]))
+        for j, (k, eps, c) in enumerate(columns):
+            predicted = val.x @ weights[j] + intercepts[j]
+            self.points[k].append((eps, c))
+            self.mse[k].append(float(np.mean((val.y[:, k] - predicted) ** 2)))
+            self.mape[k].append(mape_pct(val.y[:, k], predicted))
+            self.gap[k].append(float(fit.gap[j]))
+            self.theta[k].append(np.append(fit.weights[:, j], fit.intercepts[j]))
+
+
 def grid_search(
     history: PlantHistory,
     catalog: Catalog,
@@ -131,109 +200,175 @@ def grid_search(
     train_rows: np.ndarray,
     val_rows: np.ndarray,
     *,
+    test_rows: np.ndarray | None = None,
     lags_grid: Sequence[int] = DEFAULT_LAGS,
     c_grid: Sequence[float] = DEFAULT_C,
     epsilon_grid: Sequence[float] = DEFAULT_EPSILON,
+    compensation_grid: Sequence[int] = COMPENSATION_GRID,
     progress: Callable[[int], None] | None = None,
 ) -> SearchResult:
-    """Pick lags (shared by all targets: one feature layout) and C, epsilon (per target) by the
-    validation MSE, every candidate scored on the same validation rows (those every layout can
-    predict). ``train_rows``/``val_rows`` select history rows of predicted ticks.
+    """Fit on ``train_rows``; choose lags (shared by all targets: one feature layout), C and
+    epsilon (per target; the grid grows by a decade where the best sits on its edge, within
+    ``C_RANGE`` and ``EPSILON_MAX``) and the compensation window S (per target, 0 = off) on
+    ``val_rows``, every candidate scored on the same rows (those every layout can predict);
+    give the verdict on ``test_rows`` (without them: on the validation rows, a number biased
+    towards the model) against persistence and ridge on the same rows. Rows are history rows
+    of predicted ticks.
 
     Raises DataError when a split holds no usable rows (the message says why, in numbers).
     """
     lags_options = tuple(lags_grid) if data_type is DataType.C else (0,)
-    sets = {
-        lags: training_set(history, catalog, FeatureLayout.for_catalog(catalog, data_type, lags))
-        for lags in lags_options
-    }
-    common = np.asarray(val_rows)
-    for ts in sets.values():
-        common = np.intersect1d(common, ts.rows)
+    layouts = {lags: FeatureLayout.for_catalog(catalog, data_type, lags) for lags in lags_options}
+    # a longer window's rows are a subset of a shorter one's: the longest decides the common rows
+    common = np.intersect1d(val_rows, training_rows(history, catalog, layouts[max(lags_options)]))
     if common.size == 0:
         raise DataError("the validation split holds no row every lag candidate can predict; give more history")
     table: list[dict[str, float]] = []
-    grid = list(itertools.product(epsilon_grid, c_grid))
-    best: tuple[float, int, np.ndarray, np.ndarray] | None = None
-    for lags, ts in sets.items():
-        train, val = _rows(ts, train_rows), _rows(ts, common)
+    best: tuple[float, int, Scaled, TrainingSet, TrainingSet, _Candidates] | None = None
+    for lags, layout in layouts.items():
+        # one layout's features at a time: a long export's every lag set at once would not fit in memory
+        train = training_set(history, catalog, layout, np.asarray(train_rows))
+        val = training_set(history, catalog, layout, common)
+        if train.rows.size == 0:
+            raise DataError("the training split holds no usable rows; give more history")
         scaled = Scaled.of(train)
-        k = ts.y.shape[1]
-        # every (grid point, target) is one column of a single run: grid-major, target-minor
-        fit = scaled.problem.fit(
-            np.repeat([c for _, c in grid], k),
-            np.repeat([e for e, _ in grid], k),
-            targets=np.tile(np.arange(k), len(grid)),
-            tol=SEARCH_TOL,
-            max_iter=MAX_ITER,
-        )
-        metrics = np.full((3, len(grid), k), np.inf)  # mse, mape, gap per grid point and target
-        for g, (eps, c) in enumerate(grid):
-            cols = slice(g * k, (g + 1) * k)
-            weights, intercepts = scaled.unscale(fit.weights[:, cols], fit.intercepts[cols])
-            predicted = val.x @ weights.T + intercepts
-            metrics[0, g] = np.mean((val.y - predicted) ** 2, axis=0)
-            metrics[1, g] = [mape_pct(val.y[:, j], predicted[:, j]) for j in range(k)]
-            metrics[2, g] = fit.gap[cols]
-            table += [
-                {
-                    "lags": lags,
-                    "C": c,
-                    "epsilon": eps,
-                    "target": j,
-                    "mse": float(metrics[0, g, j]),
-                    "gap": float(fit.gap[g * k + j]),
-                }
-                for j in range(k)
-            ]
+        k = train.y.shape[1]
+        candidates = _Candidates.empty(k)
+        _fit_columns(scaled, val, candidates, [(j, e, c) for e in epsilon_grid for c in c_grid for j in range(k)])
         if progress is not None:
             progress(1)
-        pick = metrics[0].argmin(axis=0)
-        chosen = metrics[:, pick, np.arange(k)]  # (3, targets)
+        chosen = np.array([candidates.mse[j][candidates.best(j)] for j in range(k)])
         # lags are shared: compare layouts by the mean of per-target MSE relative to the target's variance
-        score = float(np.mean(chosen[0] / np.maximum(val.y.var(axis=0), 1e-12)))
+        score = float(np.mean(chosen / np.maximum(val.y.var(axis=0), 1e-12)))
         if best is None or score < best[0]:
-            columns = pick * k + np.arange(k)
-            units = scaled.unscale(fit.weights[:, columns], fit.intercepts[columns])
-            best = (score, lags, np.vstack([chosen, pick]), np.hstack([units[0], units[1][:, None]]))
+            best = (score, lags, scaled, train, val, candidates)
+        table += _table(lags, candidates)
+        del train, val, scaled
     assert best is not None
-    _, lags, chosen, coefficients = best
-    scores = _scores(history, catalog, sets[lags], train_rows, common, chosen, grid)
-    return SearchResult(lags, scores, int(common.size), table, coefficients)
+    _, lags, scaled, train, val, candidates = best
+    _grow(scaled, val, candidates)
+    table = [row for row in table if row["lags"] != lags] + _table(lags, candidates)
+    k = train.y.shape[1]
+    picks = [candidates.best(j) for j in range(k)]
+    theta = np.column_stack([candidates.theta[j][picks[j]] for j in range(k)])
+    weights, intercepts = scaled.unscale(theta[:-1], theta[-1])
+    coefficients = np.hstack([weights, intercepts[:, None]])
+    verdict = training_set(history, catalog, layouts[lags], common if test_rows is None else np.asarray(test_rows))
+    if verdict.rows.size == 0:
+        raise DataError("the test split holds no usable rows; give more history")
+    scores = _scores(history, catalog, train, val, verdict, candidates, picks, coefficients, compensation_grid)
+    return SearchResult(
+        lags,
+        scores,
+        int(common.size),
+        int(verdict.rows.size),
+        "validation" if test_rows is None else "test",
+        table,
+        coefficients,
+    )
+
+
+def _fit_columns(
+    scaled: Scaled, val: TrainingSet, candidates: _Candidates, columns: list[tuple[int, float, float]]
+) -> None:
+    """Fit every (target, epsilon, C) column in one run and add them to ``candidates``."""
+    fit = scaled.problem.fit(
+        np.array([c for _, _, c in columns]),
+        np.array([e for _, e, _ in columns]),
+        targets=np.array([j for j, _, _ in columns]),
+        tol=SEARCH_TOL,
+        max_iter=MAX_ITER,
+    )
+    candidates.add(scaled, val, columns, fit)
+
+
+def _grow(scaled: Scaled, val: TrainingSet, candidates: _Candidates) -> None:
+    """Extend each target's grid by a decade where its best point sits on an edge (C up or down,
+    epsilon up), within ``C_RANGE`` and ``EPSILON_MAX``, until every best is interior or at a
+    bound (at most ``GROWTH_ROUNDS`` rounds)."""
+    for _ in range(GROWTH_ROUNDS):
+        columns: list[tuple[int, float, float]] = []
+        for j, points in enumerate(candidates.points):
+            eps, c = points[candidates.best(j)]
+            cs = sorted({p[1] for p in points if p[0] == eps})
+            es = sorted({p[0] for p in points if p[1] == c})
+            tries = []
+            if c >= cs[-1] and c * 10 <= C_RANGE[1] * (1 + 1e-9):
+                tries.append((eps, c * 10))
+            if c <= cs[0] and c / 10 >= C_RANGE[0] * (1 - 1e-9):
+                tries.append((eps, c / 10))
+            if eps > 0 and eps >= es[-1] and eps * 10 <= EPSILON_MAX * (1 + 1e-9):
+                tries.append((eps * 10, c))
+            columns += [(j, e, cc) for e, cc in tries if (e, cc) not in points]
+        if not columns:
+            return
+        _fit_columns(scaled, val, candidates, columns)
+
+
+def _table(lags: int, candidates: _Candidates) -> list[dict[str, float]]:
+    return [
+        {"lags": lags, "C": c, "epsilon": eps, "target": j, "mse": mse, "gap": gap}
+        for j, points in enumerate(candidates.points)
+        for (eps, c), mse, gap in zip(points, candidates.mse[j], candidates.gap[j], strict=True)
+    ]
 
 
 def _scores(
     history: PlantHistory,
     catalog: Catalog,
-    ts: TrainingSet,
-    train_rows: np.ndarray,
-    val_rows: np.ndarray,
-    chosen: np.ndarray,
-    grid: list[tuple[float, float]],
+    train: TrainingSet,
+    val: TrainingSet,
+    verdict: TrainingSet,
+    candidates: _Candidates,
+    picks: list[int],
+    coefficients: np.ndarray,
+    compensation_grid: Sequence[int],
 ) -> tuple[TargetScore, ...]:
-    """The chosen fit per target (``chosen``: mse, mape, gap, grid index per target) against
-    persistence (the target as it is now) and ridge on the same features, same rows."""
+    """Per target: S chosen on the validation rows (the compensated error of the chosen fit, as
+    the run-time compensator makes it), then the verdict on ``verdict`` rows: the model as it
+    runs against persistence (the target as it is now) and ridge on the same features, same rows."""
     from sklearn.linear_model import RidgeCV
 
-    train, val = _rows(ts, train_rows), _rows(ts, val_rows)
-    now = history.values[val.rows - 1][:, catalog.columns(catalog.targets)]  # frame t: a window never crosses a gap
+    def errors(ts: TrainingSet) -> np.ndarray:
+        return np.asarray(ts.y - (ts.x @ coefficients[:, :-1].T + coefficients[:, -1]))
+
+    # the compensator runs on in time: the validation rows' errors come before the test block's
+    joined = np.concatenate([val.rows, verdict.rows])
+    order = np.argsort(joined, kind="stable")
+    joined_rows, keep = np.unique(joined[order], return_index=True)
+    joined_errors = np.vstack([errors(val), errors(verdict)])[order][keep]
+    at_val = np.isin(joined_rows, val.rows)
+    at_verdict = np.isin(joined_rows, verdict.rows)
+    compensated = {s: compensated_errors(joined_errors, joined_rows, s) for s in sorted({0, *compensation_grid})}
+    now = history.values[verdict.rows - 1][:, catalog.columns(catalog.targets)]  # frame t: a window never crosses a gap
     sx, sy = Standardiser.fit(train.x), Standardiser.fit(train.y)
     ridge = RidgeCV(alphas=RIDGE_ALPHAS).fit(sx.apply(train.x), sy.apply(train.y))
-    ridge_pred = ridge.predict(sx.apply(val.x)) * sy.scale + sy.mean
+    ridge_pred = ridge.predict(sx.apply(verdict.x)) * sy.scale + sy.mean
     scores = []
-    for k in range(ts.y.shape[1]):
-        mse, mape, gap, g = chosen[:, k]
-        eps, c = grid[int(g)]
+    for k in range(train.y.shape[1]):
+        by_window = {s: float(np.mean(e[at_val, k] ** 2)) for s, e in compensated.items()}
+        window = min(by_window, key=lambda s: (by_window[s], s))  # a tie: the smaller S (off first)
+        run_error = compensated[window][at_verdict, k]
+        actual = verdict.y[:, k]
+        pick = picks[k]
+        eps, c = candidates.points[k][pick]
         scores.append(
             TargetScore(
-                mse=float(mse),
-                mape_pct=float(mape),
-                persistence_mse=float(np.mean((val.y[:, k] - now[:, k]) ** 2)),
-                persistence_mape_pct=mape_pct(val.y[:, k], now[:, k]),
-                ridge_mse=float(np.mean((val.y[:, k] - ridge_pred[:, k]) ** 2)),
+                mse=candidates.mse[k][pick],
+                mape_pct=candidates.mape[k][pick],
                 c=float(c),
                 epsilon=float(eps),
-                search_gap=float(gap),
+                search_gap=candidates.gap[k][pick],
+                c_searched=tuple(sorted({p[1] for p in candidates.points[k] if p[0] == eps})),
+                epsilon_searched=tuple(sorted({p[0] for p in candidates.points[k] if p[1] == c})),
+                compensation_window=int(window),
+                compensation_mse=by_window,
+                verdict_mse=float(np.mean(run_error**2)),
+                verdict_uncompensated_mse=float(np.mean(compensated[0][at_verdict, k] ** 2)),
+                verdict_mape_pct=mape_pct(actual, actual - run_error),
+                persistence_mse=float(np.mean((actual - now[:, k]) ** 2)),
+                persistence_mape_pct=mape_pct(actual, now[:, k]),
+                ridge_mse=float(np.mean((actual - ridge_pred[:, k]) ** 2)),
             )
         )
     return tuple(scores)
@@ -262,10 +397,12 @@ def fit_models(
     resampled_from: dict[str, Any] | None = None,
 ) -> LinearModelSet:
     """Refit every target with its chosen hyperparameters on ``fit_rows`` to ``FIT_TOL`` and
-    package the model, with the validation, the baselines and the row accounting in it
+    package the model, with the choice, the verdict, the baselines and the row accounting in it
     (``resampled_from``: how the source was read before it was resampled to the tick)."""
     layout = FeatureLayout.for_catalog(catalog, data_type, search.lags)
-    ts = _rows(training_set(history, catalog, layout), fit_rows)
+    ts = training_set(history, catalog, layout, np.asarray(fit_rows))
+    if ts.rows.size == 0:
+        raise DataError("no usable rows to fit on; give more history")
     scaled = Scaled.of(ts)
     fit = scaled.problem.fit(
         search.c, search.epsilon, tol=FIT_TOL, max_iter=MAX_ITER, start=scaled.rescale(search.coefficients)
@@ -280,6 +417,11 @@ def fit_models(
             persistence_mse=s.persistence_mse,
             ridge_mse=s.ridge_mse,
             duality_gap=float(fit.gap[k]),
+            verdict_mse=s.verdict_mse,
+            verdict_uncompensated_mse=s.verdict_uncompensated_mse,
+            compensation_window=s.compensation_window,
+            c_searched=s.c_searched,
+            epsilon_searched=s.epsilon_searched,
         )
         for k, s in enumerate(search.scores)
     )
@@ -309,9 +451,38 @@ def fit_models(
                 "iterations": int(fit.iterations.max()),
             },
             "validation_rows": search.validation_rows,
+            "verdict": {
+                "on": search.verdict_on,
+                "rows": search.verdict_rows,
+                "what": VERDICT_TEXT[search.verdict_on],
+            },
             **({"resampled_from": resampled_from} if resampled_from is not None else {}),
         },
     )
+
+
+def train_models(
+    history: PlantHistory,
+    catalog: Catalog,
+    data_type: DataType = DataType.C,
+    *,
+    source: str,
+    lags_grid: Sequence[int] = DEFAULT_LAGS,
+    source_starts_ns: Sequence[int] = (),
+    progress: Callable[[int], None] | None = None,
+    resampled_from: dict[str, Any] | None = None,
+) -> tuple[LinearModelSet, SearchResult]:
+    """The training procedure every route uses (``train``, the benches, re-identification): split
+    each source in time into training, validation and test blocks (``SPLIT``), search and choose
+    on the first two, give the verdict on the third, then refit on every row with the choice
+    (the model written; its verdict is that of the same procedure on the rows before the test
+    block)."""
+    train, val, test = split_rows_by_source(history, source_starts_ns, SPLIT)
+    search = grid_search(
+        history, catalog, data_type, train, val, test_rows=test, lags_grid=lags_grid, progress=progress
+    )
+    every = split_rows(history, [1.0])[0]
+    return fit_models(history, catalog, search, data_type, every, source=source, resampled_from=resampled_from), search
 
 
 def data_region(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> ValidityRegion:

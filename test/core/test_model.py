@@ -26,7 +26,7 @@ def trained(catalog, tmp_path_factory):  # type: ignore[no-untyped-def]
 def test_model_file_round_trips_and_is_plain_json(trained, catalog):
     model, path, _ = trained
     document = json.loads(path.read_text())
-    assert document["schema"] == "boiler_ctrl.model/1"
+    assert document["schema"] == "boiler_ctrl.model/2"
     assert document["catalog"]["sha256"] == catalog.sha256
     assert len(document["features"]) == len(model.layout.names)
     assert {"window_start", "window_end", "rows"} <= set(document["training"])

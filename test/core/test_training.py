@@ -4,10 +4,23 @@ import numpy as np
 import pytest
 
 from boiler_ctrl.core.catalog import catalog_from_document
+from boiler_ctrl.core.compensator import ErrorCompensator, compensated_errors
 from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
-from boiler_ctrl.core.training import FIT_TOL, fit_linear_svr, fit_models, grid_search, split_rows, split_rows_by_source
+from boiler_ctrl.core.training import (
+    C_RANGE,
+    DEFAULT_C,
+    EPSILON_MAX,
+    FIT_TOL,
+    SPLIT,
+    fit_linear_svr,
+    fit_models,
+    grid_search,
+    split_rows,
+    split_rows_by_source,
+    train_models,
+)
 from test.conftest import small_catalog_document
 
 
@@ -118,3 +131,72 @@ def test_each_source_keeps_its_share_of_the_validation_rows(small_catalog):
     assert np.array_equal(np.sort(np.concatenate([train, val])), np.arange(1200))
     assert (val < 1000).sum() == 150 and (val >= 1000).sum() == 30
     assert val[val < 1000].min() == 850 and val[val >= 1000].min() == 1170
+
+
+def _drifting_plant(catalog, n=2400, seed=5):  # type: ignore[no-untyped-def]
+    """The known linear plant, with a slow random-walk bias on the first target (a fouling
+    furnace: what the compensator is for) and white noise only on the others."""
+    history, _ = _known_linear_plant(catalog, n, seed)
+    rng = np.random.default_rng(seed + 1)
+    values = history.values.copy()
+    col = catalog.columns(catalog.targets)[0]
+    values[:, col] += np.cumsum(rng.normal(0, 0.5, n))
+    return PlantHistory(history.names, history.stamps_ns, values)
+
+
+def test_the_verdict_is_given_on_a_test_block_neither_fit_nor_choice_touched(small_catalog):
+    history = _drifting_plant(small_catalog)
+    model, search = train_models(history, small_catalog, DataType.C, source="synthetic", lags_grid=(0, 1))
+    train, val, test = split_rows(history, SPLIT)
+    assert search.verdict_on == "test" and model.training["verdict"]["on"] == "test"
+    ts = training_set(history, small_catalog, model.layout, test)
+    assert search.verdict_rows == ts.rows.size > 0 and ts.rows.min() > max(train.max(), val.max())
+    # persistence computed here, independently, on the test rows
+    now = history.values[ts.rows - 1][:, small_catalog.columns(small_catalog.targets)]
+    for k, fit in enumerate(model.fits):
+        assert fit.persistence_mse == pytest.approx(float(np.mean((ts.y[:, k] - now[:, k]) ** 2)))
+        assert fit.beats_persistence == (fit.verdict_mse < fit.persistence_mse)
+
+
+def test_compensation_is_chosen_per_target_and_off_where_it_does_not_help(small_catalog):
+    history = _drifting_plant(small_catalog)
+    model, search = train_models(history, small_catalog, DataType.C, source="synthetic", lags_grid=(0,))
+    windows = [fit.compensation_window for fit in model.fits]
+    drifting, white = search.scores[0], search.scores[1:]
+    assert windows[0] > 0, drifting.compensation_mse
+    assert drifting.compensation_mse[windows[0]] < drifting.compensation_mse[0]
+    # a white-noise error gains nothing from the mean of past errors: such targets run uncompensated
+    assert sum(s.compensation_window == 0 for s in white) >= len(white) - 1, [s.compensation_mse for s in white]
+    for s in search.scores:  # the choice is the best S on the validation rows, off included
+        assert s.compensation_mse[s.compensation_window] == min(s.compensation_mse.values())
+
+
+def test_the_training_compensation_is_the_run_time_compensator(small_catalog):
+    """S chosen in training is scored with the errors the run-time compensator would leave."""
+    rng = np.random.default_rng(3)
+    errors = np.cumsum(rng.normal(0, 1, (300, 2)), axis=0)
+    rows = np.concatenate([np.arange(100, 250), np.arange(260, 410)])  # a gap: the compensator starts again
+    expected = []
+    compensator = ErrorCompensator(2, 7)
+    for k in range(errors.shape[0]):
+        if k and rows[k] != rows[k - 1] + 1:
+            compensator.reset("gap")
+        expected.append(errors[k] - compensator.compensation())
+        compensator.update(errors[k])
+    np.testing.assert_allclose(compensated_errors(errors, rows, 7), np.array(expected), atol=1e-9)
+
+
+def test_the_grid_grows_where_the_best_sits_on_its_edge(small_catalog):
+    """Where the best C of the default grid sits on its edge, the grid grows by decades past it
+    until the best is inside (or the bound is reached), and the model says which."""
+    history, _ = _known_linear_plant(small_catalog, n=1500, seed=2)
+    model, _ = train_models(history, small_catalog, DataType.C, source="synthetic", lags_grid=(1,))
+    grew = 0
+    for fit in model.fits:
+        assert set(DEFAULT_C) <= set(fit.c_searched), fit.c_searched
+        grew += len(fit.c_searched) > len(DEFAULT_C)
+        if fit.c in (min(DEFAULT_C), max(DEFAULT_C)):  # an edge of the default grid: it grew past it
+            assert min(fit.c_searched) < fit.c or max(fit.c_searched) > fit.c, fit
+        if not fit.interior:  # only where the grid could not grow further
+            assert fit.c >= C_RANGE[1] or fit.c <= C_RANGE[0] or fit.epsilon >= EPSILON_MAX, fit
+    assert grew, "this plant's best C lies outside the default grid for some target"
