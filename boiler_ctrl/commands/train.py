@@ -11,12 +11,15 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from boiler_ctrl.commands.common import add_history_source, history_of
 from boiler_ctrl.commands.progress import progress_bar
 from boiler_ctrl.core.catalog import Catalog, load_catalog
+from boiler_ctrl.core.config import CONFIG_SCHEMA, InputPolicy, config_from_document, load_config
 from boiler_ctrl.core.errors import ConfigError, DataError
 from boiler_ctrl.core.features import DataType
-from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
+from boiler_ctrl.core.history import NS_PER_S, PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
 from boiler_ctrl.core.reidentification import DATA_RULE, GrowthPolicy, region_decision
 from boiler_ctrl.core.training import DEFAULT_LAGS, SPLIT, check_interval, resample, search_steps, train_models
@@ -43,6 +46,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--data-type", choices=[d.value for d in DataType], default="C", help="paper's data type (default C)"
     )
     train.add_argument("--lags", type=int, nargs="+", default=list(DEFAULT_LAGS), help="lags to search (type C)")
+    train.add_argument(
+        "--config",
+        help="controller YAML whose input rules screen the history as the run time would (default: "
+        "config/controller.yaml when it fits the catalog, else the default rules for the catalog)",
+    )
     train.add_argument("--report", help="write the training report (baselines, row accounting) to this JSON file")
     train.add_argument(
         "--require-beat-persistence",
@@ -79,7 +87,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 
 def handle(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
+    policy = screening_policy(catalog, args.config)
     history = history_of(args, catalog)
+    if not args.max_rows and len(history) > MAX_TRAINING_ROWS:
+        history = latest_rows(history, MAX_TRAINING_ROWS, catalog)
     update = None
     if args.previous or args.recording:
         update = RegionUpdate(
@@ -99,8 +110,44 @@ def handle(args: argparse.Namespace) -> int:
         allow_resample=args.resample,
         update=update,
         history_files=file_hashes(Path(args.bag or args.csv)),
+        input_policy=policy,
     )
     return 0
+
+
+MAX_TRAINING_ROWS = 150_000  # about 2 years at 432 s; more costs memory and time and adds little
+
+
+def latest_rows(history: PlantHistory, rows: int, catalog: Catalog) -> PlantHistory:
+    """The latest ``rows`` of a long history (a copy: the rest is freed), with a warning saying so."""
+    days = rows * catalog.tick_s / 86_400
+    total_days = (int(history.stamps_ns[-1]) - int(history.stamps_ns[0])) / NS_PER_S / 86_400
+    print(
+        f"WARNING: the history holds {len(history)} rows ({total_days:.0f} days); training on the latest {rows} "
+        f"(about {days:.0f} days at the catalog's tick), as --max-rows {rows} would. A linear model of the unit as "
+        "it is now learns little from years back, and a search on every row needs memory in proportion. Choose "
+        "another window with --since/--until or --max-rows.",
+        file=sys.stderr,
+    )
+    keep = np.arange(len(history) - rows, len(history))
+    provenance = history.provenance
+    dropped = dict(provenance.dropped) if provenance is not None else {}
+    dropped[f"before the latest {rows} rows (train's default window)"] = len(history) - rows
+    read = provenance.read if provenance is not None else len(history)
+    source = provenance.source if provenance is not None else ""
+    return PlantHistory(history.names, history.stamps_ns[keep], history.values[keep], Provenance(source, read, dropped))
+
+
+def screening_policy(catalog: Catalog, config_path: str | None) -> InputPolicy:
+    """The input rules the history is screened with: those of ``config_path``, else of the
+    default configuration when it fits the catalog, else the default rules for the catalog.
+    Raises ConfigError for a ``config_path`` that does not load."""
+    if config_path:
+        return load_config(catalog, config_path).inputs
+    try:
+        return load_config(catalog).inputs
+    except ConfigError:  # the default configuration is the twin's: another plant's catalog gets the default rules
+        return config_from_document({"schema": CONFIG_SCHEMA}, catalog, "the default input rules").inputs
 
 
 @dataclass(frozen=True)
@@ -156,6 +203,7 @@ def train_and_save(
     allow_resample: bool = False,
     update: RegionUpdate | None = None,
     history_files: dict[str, str] | None = None,
+    input_policy: InputPolicy | None = None,
 ) -> LinearModelSet:
     """Check the data's interval against the tick (or resample), search on a chronological split,
     refit on all the history, print the fit table and the row accounting, write ``report`` and
@@ -204,6 +252,14 @@ def train_and_save(
             source_starts_ns=starts,
             progress=advance,
             resampled_from=resampled_from,
+            input_policy=input_policy,
+        )
+    for stretch in model.training["screening"]["long_bad_stretches"]:
+        print(
+            f"WARNING: {stretch['signal']} was bad (as the run time judges it: stuck, missing, out of range) on "
+            f"{stretch['ticks']} ticks in a row, {stretch['from']} to {stretch['to']}: those rows are not learned from; "
+            "a dead analyser or a tag mapped to the wrong column looks like this.",
+            file=sys.stderr,
         )
     if history_files is not None:
         model = replace(model, training={**model.training, "history": {"source": source, "files": history_files}})

@@ -11,13 +11,14 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.compensator import compensated_errors
+from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.features import (
     ROW_PROBLEMS,
@@ -30,6 +31,7 @@ from boiler_ctrl.core.features import (
 )
 from boiler_ctrl.core.history import PlantHistory, iso_from_ns
 from boiler_ctrl.core.model import VALIDITY_QUANTILE, LinearModelSet, TargetFit, ValidityRegion, mape_pct
+from boiler_ctrl.core.screening import BadStretch, screen
 from boiler_ctrl.core.svr import SvrProblem
 
 DEFAULT_LAGS = (0, 1, 2, 3)
@@ -471,18 +473,37 @@ def train_models(
     source_starts_ns: Sequence[int] = (),
     progress: Callable[[int], None] | None = None,
     resampled_from: dict[str, Any] | None = None,
+    input_policy: InputPolicy | None = None,
 ) -> tuple[LinearModelSet, SearchResult]:
-    """The training procedure every route uses (``train``, the benches, re-identification): split
-    each source in time into training, validation and test blocks (``SPLIT``), search and choose
-    on the first two, give the verdict on the third, then refit on every row with the choice
-    (the model written; its verdict is that of the same procedure on the rows before the test
-    block)."""
+    """The training procedure every route uses (``train``, the benches, re-identification): with
+    ``input_policy``, drop every row the run time's input check would refuse (``core.screening``);
+    split each source in time into training, validation and test blocks (``SPLIT``), search and
+    choose on the first two, give the verdict on the third, then refit on every row with the
+    choice (the model written; its verdict is that of the same procedure on the rows before the
+    test block)."""
+    stretches: tuple[BadStretch, ...] = ()
+    if input_policy is not None:
+        screened = screen(history, catalog, input_policy)
+        history, stretches = screened.history, screened.long_stretches
     train, val, test = split_rows_by_source(history, source_starts_ns, SPLIT)
     search = grid_search(
         history, catalog, data_type, train, val, test_rows=test, lags_grid=lags_grid, progress=progress
     )
     every = split_rows(history, [1.0])[0]
-    return fit_models(history, catalog, search, data_type, every, source=source, resampled_from=resampled_from), search
+    model = fit_models(history, catalog, search, data_type, every, source=source, resampled_from=resampled_from)
+    screening = {
+        "input_check": "the run time's" if input_policy is not None else "none (rows judged on their own only)",
+        "long_bad_stretches": [
+            {
+                "signal": s.signal,
+                "from": iso_from_ns(s.start_ns),
+                "to": iso_from_ns(s.end_ns),
+                "ticks": s.ticks,
+            }
+            for s in stretches
+        ],
+    }
+    return replace(model, training={**model.training, "screening": screening}), search
 
 
 def data_region(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> ValidityRegion:
