@@ -19,10 +19,11 @@ from boiler_ctrl.core.catalog import Catalog, load_catalog
 from boiler_ctrl.core.config import CONFIG_SCHEMA, InputPolicy, config_from_document, load_config
 from boiler_ctrl.core.errors import ConfigError, DataError
 from boiler_ctrl.core.features import DataType
-from boiler_ctrl.core.history import NS_PER_S, PlantHistory, Provenance, iso_from_ns
+from boiler_ctrl.core.history import PlantHistory, Provenance, iso_from_ns
 from boiler_ctrl.core.model import LinearModelSet, ValidityRegion, load_model, save_model
 from boiler_ctrl.core.reidentification import DATA_RULE, GrowthPolicy, region_decision
 from boiler_ctrl.core.training import DEFAULT_LAGS, SPLIT, check_interval, resample, search_steps, train_models
+from boiler_ctrl.io.historian_csv import BEYOND_MAX_ROWS
 from boiler_ctrl.io.recording import file_hashes
 from boiler_ctrl.io.run_reader import RunRecord, merged_history, read_run, recordings_evidence
 from boiler_ctrl.io.staging import complete_or_nothing
@@ -88,9 +89,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
 def handle(args: argparse.Namespace) -> int:
     catalog = load_catalog(args.catalog)
     policy = screening_policy(catalog, args.config)
+    default_window = not args.max_rows
+    if default_window and args.csv:  # the reader keeps only the latest rows: the rest is never held
+        args.max_rows = MAX_TRAINING_ROWS
     history = history_of(args, catalog)
-    if not args.max_rows and len(history) > MAX_TRAINING_ROWS:
+    if default_window and len(history) > MAX_TRAINING_ROWS:  # a bag is read whole
         history = latest_rows(history, MAX_TRAINING_ROWS, catalog)
+    provenance = history.provenance
+    if default_window and provenance is not None and provenance.dropped.get(BEYOND_MAX_ROWS):
+        _warn_window(len(history) + provenance.dropped[BEYOND_MAX_ROWS], MAX_TRAINING_ROWS, catalog)
     update = None
     if args.previous or args.recording:
         update = RegionUpdate(
@@ -118,21 +125,23 @@ def handle(args: argparse.Namespace) -> int:
 MAX_TRAINING_ROWS = 150_000  # about 2 years at 432 s; more costs memory and time and adds little
 
 
-def latest_rows(history: PlantHistory, rows: int, catalog: Catalog) -> PlantHistory:
-    """The latest ``rows`` of a long history (a copy: the rest is freed), with a warning saying so."""
-    days = rows * catalog.tick_s / 86_400
-    total_days = (int(history.stamps_ns[-1]) - int(history.stamps_ns[0])) / NS_PER_S / 86_400
+def _warn_window(total: int, rows: int, catalog: Catalog) -> None:
     print(
-        f"WARNING: the history holds {len(history)} rows ({total_days:.0f} days); training on the latest {rows} "
-        f"(about {days:.0f} days at the catalog's tick), as --max-rows {rows} would. A linear model of the unit as "
-        "it is now learns little from years back, and a search on every row needs memory in proportion. Choose "
-        "another window with --since/--until or --max-rows.",
+        f"WARNING: the history holds {total} rows; training on the latest {rows} (about "
+        f"{rows * catalog.tick_s / 86_400:.0f} days at the catalog's tick), as --max-rows {rows} would. A linear model "
+        "of the unit as it is now learns little from years back, and a search on every row needs memory in "
+        "proportion. Choose another window with --since/--until or --max-rows.",
         file=sys.stderr,
     )
+
+
+def latest_rows(history: PlantHistory, rows: int, catalog: Catalog) -> PlantHistory:
+    """The latest ``rows`` of a long history (a copy: the rest is freed), the others counted as
+    dropped (``BEYOND_MAX_ROWS``, as the CSV reader counts them)."""
     keep = np.arange(len(history) - rows, len(history))
     provenance = history.provenance
     dropped = dict(provenance.dropped) if provenance is not None else {}
-    dropped[f"before the latest {rows} rows (train's default window)"] = len(history) - rows
+    dropped[BEYOND_MAX_ROWS] = dropped.get(BEYOND_MAX_ROWS, 0) + len(history) - rows
     read = provenance.read if provenance is not None else len(history)
     source = provenance.source if provenance is not None else ""
     return PlantHistory(history.names, history.stamps_ns[keep], history.values[keep], Provenance(source, read, dropped))

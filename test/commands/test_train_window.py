@@ -7,9 +7,10 @@ import numpy as np
 
 from boiler_ctrl.commands.train import latest_rows
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory, Provenance
+from boiler_ctrl.io.historian_csv import BEYOND_MAX_ROWS
 
 
-def test_the_latest_rows_are_kept_and_the_rest_counted(small_catalog, capsys):
+def test_the_latest_rows_are_kept_and_the_rest_counted(small_catalog):
     n = 1000
     stamps = np.arange(n, dtype=np.int64) * int(small_catalog.tick_s * NS_PER_S)
     values = np.zeros((n, len(small_catalog.names)))
@@ -20,5 +21,5 @@ def test_the_latest_rows_are_kept_and_the_rest_counted(small_catalog, capsys):
     assert not np.shares_memory(kept.values, history.values)  # the rest can be freed
     assert kept.provenance is not None and kept.provenance.read == 1010
     assert kept.provenance.dropped["bad time"] == 10
+    assert kept.provenance.dropped[BEYOND_MAX_ROWS] == 700
     assert sum(kept.provenance.dropped.values()) == 1010 - 300
-    assert "--since" in capsys.readouterr().err
