@@ -54,6 +54,7 @@ from boiler_ctrl.core.reidentification import (
     proposed_region,
     region_decision,
 )
+from boiler_ctrl.core.screening import screening_policy_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.training import data_region, resample
 from boiler_ctrl.io.recording import file_hashes
@@ -361,7 +362,7 @@ def _compare_data_region(
             data = resample(data, catalog.tick_s)
         if records:
             data = merged_history(data, records, catalog)
-        derived = data_region(data, catalog, model.layout)
+        derived = data_region(data, catalog, model.layout, screening_policy_of(model.training, catalog, label))
     except BoilerCtrlError as err:
         report.failures.append(f"{label}: its region cannot be derived from the history {history.path}: {err}")
         return None

@@ -16,11 +16,13 @@ envelope: ``core.features.row_problems``) stay for the training set's own accoun
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.config import InputPolicy
+from boiler_ctrl.core.errors import ModelError
 from boiler_ctrl.core.features import row_problems
 from boiler_ctrl.core.history import PlantHistory, Provenance
 from boiler_ctrl.core.reasons import ReasonCode
@@ -100,3 +102,35 @@ def _long_stretches(history: PlantHistory, catalog: Catalog, bad: np.ndarray) ->
                     BadStretch(name, int(history.stamps_ns[start]), int(history.stamps_ns[stop - 1]), int(stop - start))
                 )
     return tuple(stretches)
+
+
+def policy_document(policy: InputPolicy, catalog: Catalog) -> dict[str, Any]:
+    """The input rules a history was screened with, as a model file records them (signal names,
+    not indices), so an audit screens the same history the same way."""
+    return {
+        "critical": [catalog.names[i] for i in policy.critical],
+        "max_bad_reads": policy.max_bad_reads,
+        "resume_after_good_ticks": policy.resume_after_good_ticks,
+        "stuck_ticks": policy.stuck_ticks,
+        "max_age_s": policy.max_age_s,
+        "noncritical_hold": policy.noncritical_hold,
+    }
+
+
+def screening_policy_of(training: dict[str, Any], catalog: Catalog, source: str) -> InputPolicy | None:
+    """The input rules a model's training screened its history with (None: not screened).
+    Raises ModelError for a record that does not fit the catalog."""
+    document = training.get("screening", {}).get("policy")
+    if document is None:
+        return None
+    try:
+        return InputPolicy(
+            critical=tuple(catalog.index[name] for name in document["critical"]),
+            max_bad_reads=int(document["max_bad_reads"]),
+            resume_after_good_ticks=int(document["resume_after_good_ticks"]),
+            stuck_ticks=int(document["stuck_ticks"]),
+            max_age_s=float(document["max_age_s"]),
+            noncritical_hold=bool(document["noncritical_hold"]),
+        )
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelError(f"{source}: training.screening.policy is not input rules of this catalog ({err})") from err

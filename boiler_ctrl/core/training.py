@@ -31,7 +31,7 @@ from boiler_ctrl.core.features import (
 )
 from boiler_ctrl.core.history import PlantHistory, iso_from_ns
 from boiler_ctrl.core.model import VALIDITY_QUANTILE, LinearModelSet, TargetFit, ValidityRegion, mape_pct
-from boiler_ctrl.core.screening import BadStretch, screen
+from boiler_ctrl.core.screening import BadStretch, policy_document, screen
 from boiler_ctrl.core.svr import SvrProblem
 
 DEFAULT_LAGS = (0, 1, 2, 3)
@@ -493,6 +493,7 @@ def train_models(
     model = fit_models(history, catalog, search, data_type, every, source=source, resampled_from=resampled_from)
     screening = {
         "input_check": "the run time's" if input_policy is not None else "none (rows judged on their own only)",
+        **({"policy": policy_document(input_policy, catalog)} if input_policy is not None else {}),
         "long_bad_stretches": [
             {
                 "signal": s.signal,
@@ -506,9 +507,14 @@ def train_models(
     return replace(model, training={**model.training, "screening": screening}), search
 
 
-def data_region(history: PlantHistory, catalog: Catalog, layout: FeatureLayout) -> ValidityRegion:
-    """The validity region a model fitted on all of ``history`` gets (what :func:`fit_models`
-    gives for every row): how an audit re-derives a model's region from the history it names."""
+def data_region(
+    history: PlantHistory, catalog: Catalog, layout: FeatureLayout, input_policy: InputPolicy | None = None
+) -> ValidityRegion:
+    """The validity region a model fitted on all of ``history`` gets (what :func:`train_models`
+    gives for every row, screened with ``input_policy`` as training was): how an audit
+    re-derives a model's region from the history it names."""
+    if input_policy is not None:
+        history = screen(history, catalog, input_policy).history
     return _validity(history, catalog, _rows(training_set(history, catalog, layout), split_rows(history, [1.0])[0]))
 
 
