@@ -18,10 +18,13 @@ objective:
     - {group: zone_temperatures, weight: 1.0, scale_per_unit: 10.0}   # degC
     - {group: flue_o2, weight: 1.0, scale_per_unit: 0.1}              # pct
   level:
-    - {group: zone_temperatures, direction: maximize, weight: 1.0, scale_per_unit: 10.0}
+    # heat is bought with NOx (a hotter furnace makes more of it): at these weights 10 degC more
+    # costs about 0.5 and the NOx it makes (about +7 %, 22 mg/Nm3 on the twin) about 2.2, so the
+    # controller keeps mean NOx at or below base control's (bench control, 3 seeds) and takes its
+    # gains from balance and lower O2
+    - {group: zone_temperatures, direction: maximize, weight: 0.5, scale_per_unit: 10.0}
     - {group: flue_o2, direction: minimize, weight: 1.0, scale_per_unit: 0.1}
-    # NOx is paid for: a hotter furnace makes more of it (thermal NOx), so heat is bought with NOx
-    - {group: flue_nox, direction: minimize, weight: 0.3, scale_per_unit: 10.0}    # mg/Nm3
+    - {group: flue_nox, direction: minimize, weight: 1.0, scale_per_unit: 10.0}    # mg/Nm3
   move_suppression: 0.02
 
 constraints:

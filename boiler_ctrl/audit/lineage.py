@@ -358,6 +358,9 @@ def _compare_data_region(
     derives it; for a first model, compared with its region. None when it cannot be derived."""
     try:
         data = history.load(catalog)
+        latest = model.training.get("history", {}).get("latest_rows")
+        if isinstance(latest, int) and 0 < latest < len(data):  # the window train read
+            data = data.select(np.arange(len(data) - latest, len(data)))
         if "resampled_from" in model.training:
             data = resample(data, catalog.tick_s)
         if records:

@@ -118,6 +118,7 @@ def handle(args: argparse.Namespace) -> int:
         update=update,
         history_files=file_hashes(Path(args.bag or args.csv)),
         input_policy=policy,
+        latest=MAX_TRAINING_ROWS if default_window else (args.max_rows or None),
     )
     return 0
 
@@ -130,7 +131,8 @@ def _warn_window(total: int, rows: int, catalog: Catalog) -> None:
         f"WARNING: the history holds {total} rows; training on the latest {rows} (about "
         f"{rows * catalog.tick_s / 86_400:.0f} days at the catalog's tick), as --max-rows {rows} would. A linear model "
         "of the unit as it is now learns little from years back, and a search on every row needs memory in "
-        "proportion. Choose another window with --since/--until or --max-rows.",
+        "proportion. Choose which rows with --since/--until (the latest of that window are kept) or --max-rows N "
+        "(N rows; train has no 'all').",
         file=sys.stderr,
     )
 
@@ -213,6 +215,7 @@ def train_and_save(
     update: RegionUpdate | None = None,
     history_files: dict[str, str] | None = None,
     input_policy: InputPolicy | None = None,
+    latest: int | None = None,
 ) -> LinearModelSet:
     """Check the data's interval against the tick (or resample), search on a chronological split,
     refit on all the history, print the fit table and the row accounting, write ``report`` and
@@ -271,7 +274,11 @@ def train_and_save(
             file=sys.stderr,
         )
     if history_files is not None:
-        model = replace(model, training={**model.training, "history": {"source": source, "files": history_files}})
+        # ``latest_rows``: the history's latest rows train read (its window), so an audit cuts it the same way
+        window = {"latest_rows": latest} if latest else {}
+        model = replace(
+            model, training={**model.training, "history": {"source": source, "files": history_files, **window}}
+        )
     if update is not None:
         region, decided = update.region(model, records, catalog)
         model = replace(

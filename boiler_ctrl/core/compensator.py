@@ -94,12 +94,12 @@ class ErrorCompensator:
         rms = np.sqrt(np.mean(held**2, axis=0))
         return np.asarray(np.where(self.target_windows == OFF, rms, held.std(axis=0, ddof=1)))
 
-    def with_windows(self, target_windows: Sequence[int]) -> ErrorCompensator:
-        """The same errors under other windows (a restored state under this run's choice of S)."""
-        windows = [int(s) for s in target_windows]
-        if windows == [int(s) for s in self.target_windows]:
+    def like(self, fresh: ErrorCompensator) -> ErrorCompensator:
+        """The same errors with ``fresh``'s buffer and windows (a restored state under this run's
+        choice of S, exactly as a compensator started now would hold them)."""
+        if self.window == fresh.window and (self.target_windows == fresh.target_windows).all():
             return self
-        other = ErrorCompensator.from_errors(self._ordered(), max(*windows, 1), windows)
+        other = ErrorCompensator.from_errors(self._ordered(), fresh.window, [int(s) for s in fresh.target_windows])
         other.resets, other.last_reset_reason = self.resets, self.last_reset_reason
         return other
 
@@ -197,8 +197,10 @@ def restored_compensator(
         windows = [int(s) for s in document.get("target_windows", [window] * n_targets)]
     except (KeyError, TypeError, ValueError) as err:
         raise ModelError(f"{source}: malformed compensator state ({err})") from err
-    if window < 1:
-        raise ModelError(f"{source}: compensator state window {window} is not at least 1")
+    if not 1 <= window <= MAX_WINDOW or not all(0 <= s <= window for s in windows):
+        raise ModelError(
+            f"{source}: compensator state window {window} (per target {windows}) is not within 1..{MAX_WINDOW}"
+        )
     return ErrorCompensator.from_errors(errors, window, windows)
 
 

@@ -235,6 +235,11 @@ def config_from_document(document: Any, catalog: Catalog, source: str = "<memory
         raise read.error(f"'schema' must be {CONFIG_SCHEMA!r} (is this a controller configuration?)")
     read.mapping(document, "the configuration", TOP_KEYS)
     configured = document.get("compensation_window", MODEL_CHOICE)
+    if isinstance(configured, str) and configured != MODEL_CHOICE:
+        raise read.error(
+            f"compensation_window must be {MODEL_CHOICE!r} (each target's S from training) or a whole number of "
+            f"ticks 1..{MAX_WINDOW}, found {configured!r}"
+        )
     window = (
         None
         if configured == MODEL_CHOICE

@@ -255,6 +255,11 @@ def model_from_json_text(text: str, source: str) -> LinearModelSet:
     document = parse_json(text, source, ModelError)
     if not isinstance(document, dict) or document.get("schema") != MODEL_SCHEMA:
         found = document.get("schema") if isinstance(document, dict) else type(document).__name__
+        if found == "boiler_ctrl.model/1":
+            raise ModelError(
+                f"{source}: a model file of the older schema {found!r} (validation-row verdicts, one S for all); "
+                f"this version reads {MODEL_SCHEMA!r}: train it again from its history"
+            )
         raise ModelError(f"{source}: not a boiler_ctrl model file (schema {found!r}, expected {MODEL_SCHEMA!r})")
     stated = document.pop("sha256", None)
     actual = sha256_json(document)

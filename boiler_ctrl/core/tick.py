@@ -25,7 +25,7 @@ from boiler_ctrl.core.config import InputPolicy
 from boiler_ctrl.core.features import usable_mask
 from boiler_ctrl.core.identification import IdentificationSolver
 from boiler_ctrl.core.margins import LimitTracker
-from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, cold_start_rmse, compensation_windows
+from boiler_ctrl.core.predictor import AffinePrediction, OnlinePredictor, cold_start_rmse, new_compensator
 from boiler_ctrl.core.qp import OsqpController, QPSolution, SolveStatus, TickProblem
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
@@ -88,12 +88,9 @@ class Observer:
     def __init__(self, setup: ControllerSetup, compensator: ErrorCompensator | None = None) -> None:
         self.setup = setup
         self.input = InputCheck(setup.catalog, setup.config.inputs)
-        windows = compensation_windows(setup.model, setup.config.compensation_window)
+        fresh = new_compensator(setup.model, setup.config.compensation_window)
         self.predictor = OnlinePredictor(
-            setup.model,
-            setup.catalog,
-            setup.config.compensation_window,
-            compensator=None if compensator is None else compensator.with_windows(windows),
+            setup.model, setup.catalog, compensator=fresh if compensator is None else compensator.like(fresh)
         )
         self.limits = LimitTracker(setup.config, cold_start_rmse(setup.model))
 

@@ -334,18 +334,22 @@ def _scores(
     def errors(ts: TrainingSet) -> np.ndarray:
         return np.asarray(ts.y - (ts.x @ coefficients[:, :-1].T + coefficients[:, -1]))
 
-    # the compensator runs on in time: the validation rows' errors come before the test block's
-    joined = np.concatenate([val.rows, verdict.rows])
+    # the compensator runs on in time: at the start of the validation rows it already holds the
+    # training rows' last errors (not scored), and the validation rows' errors come before the test block's
+    lead = train.rows[train.rows < val.rows.min()] if val.rows.size else train.rows[:0]
+    lead_at = np.isin(train.rows, lead[-max(compensation_grid, default=0) :]) if lead.size else train.rows < 0
+    joined = np.concatenate([train.rows[lead_at], val.rows, verdict.rows])
     order = np.argsort(joined, kind="stable")
     joined_rows, keep = np.unique(joined[order], return_index=True)
-    joined_errors = np.vstack([errors(val), errors(verdict)])[order][keep]
+    joined_errors = np.vstack([errors(_rows_of(train, lead_at)), errors(val), errors(verdict)])[order][keep]
     at_val = np.isin(joined_rows, val.rows)
     at_verdict = np.isin(joined_rows, verdict.rows)
     compensated = {s: compensated_errors(joined_errors, joined_rows, s) for s in sorted({0, *compensation_grid})}
     now = history.values[verdict.rows - 1][:, catalog.columns(catalog.targets)]  # frame t: a window never crosses a gap
     sx, sy = Standardiser.fit(train.x), Standardiser.fit(train.y)
     ridge = RidgeCV(alphas=RIDGE_ALPHAS).fit(sx.apply(train.x), sy.apply(train.y))
-    ridge_pred = ridge.predict(sx.apply(verdict.x)) * sy.scale + sy.mean
+    # (one target: RidgeCV predicts a 1-D array)
+    ridge_pred = ridge.predict(sx.apply(verdict.x)).reshape(verdict.rows.size, -1) * sy.scale + sy.mean
     scores = []
     for k in range(train.y.shape[1]):
         by_window = {s: float(np.mean(e[at_val, k] ** 2)) for s, e in compensated.items()}
@@ -374,6 +378,10 @@ def _scores(
             )
         )
     return tuple(scores)
+
+
+def _rows_of(ts: TrainingSet, keep: np.ndarray) -> TrainingSet:
+    return TrainingSet(ts.x[keep], ts.y[keep], ts.rows[keep])
 
 
 def search_steps(data_type: DataType, catalog: Catalog, lags_grid: Sequence[int] = DEFAULT_LAGS) -> int:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from boiler_ctrl.core.features import DataType, training_set
-from boiler_ctrl.core.predictor import AffineModel, OnlinePredictor
+from boiler_ctrl.core.predictor import MIN_SPREAD_ERRORS, AffineModel, OnlinePredictor
 from boiler_ctrl.core.training import fit_models, grid_search, split_rows
 from boiler_ctrl.twin.simulate import simulate_history
 
@@ -58,7 +58,9 @@ def test_compensation_with_window_one_adds_the_last_error(setup, catalog):
         if prediction is not None and previous is not None and online.last_error is not None:
             np.testing.assert_allclose(prediction.compensation, online.last_error)
         previous = prediction
-    assert online.compensator.filled == 1
+    # S = 1 for every target; the buffer keeps enough errors for their spread all the same
+    assert (online.compensator.target_windows == 1).all()
+    assert online.compensator.filled == online.compensator.window >= MIN_SPREAD_ERRORS
 
 
 def test_gap_resets_compensation_and_window(setup, catalog):
