@@ -123,7 +123,7 @@ def handle(args: argparse.Namespace) -> int:
     return 0
 
 
-MAX_TRAINING_ROWS = 150_000  # about 2 years at 432 s; more costs memory and time and adds little
+MAX_TRAINING_ROWS = 50_000  # about 250 days at 432 s (150,000 rows had not finished its search after 22 min)
 
 
 def _warn_window(total: int, rows: int, catalog: Catalog) -> None:
