@@ -85,14 +85,24 @@ class ErrorCompensator:
         return out
 
     def spread(self, min_errors: int) -> np.ndarray | None:
-        """The spread left after compensation, per target: the standard deviation of the errors
-        in the window about their mean (their RMS for a target that runs uncompensated: its bias
-        is not taken out); None with fewer than ``min_errors`` errors."""
+        """The spread left after compensation, per target, over the errors held: the RMS of what
+        each target's own S leaves of them (its compensated errors; the standard deviation about
+        their mean where S spans the whole buffer, their RMS where the target runs uncompensated:
+        its bias is not taken out); None with fewer than ``min_errors`` errors."""
         if self._count < max(min_errors, 2):
             return None
-        held = self._errors[: self._count]
-        rms = np.sqrt(np.mean(held**2, axis=0))
-        return np.asarray(np.where(self.target_windows == OFF, rms, held.std(axis=0, ddof=1)))
+        held = self._ordered()
+        out = np.empty(self.n_targets)
+        for k, window in enumerate(int(s) for s in self.target_windows):
+            column = held[:, k]
+            if window == OFF:
+                out[k] = np.sqrt(np.mean(column**2))
+            elif window + 2 > column.size:
+                out[k] = column.std(ddof=1)
+            else:
+                left = compensated_errors(column[:, None], np.arange(column.size), window)[window:, 0]
+                out[k] = np.sqrt(np.mean(left**2))
+        return out
 
     def like(self, fresh: ErrorCompensator) -> ErrorCompensator:
         """The same errors with ``fresh``'s buffer and windows (a restored state under this run's

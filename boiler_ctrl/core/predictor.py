@@ -173,8 +173,8 @@ def compensation_windows(model: LinearModelSet, configured: int | None) -> tuple
 def new_compensator(model: LinearModelSet, configured: int | None) -> ErrorCompensator:
     """An empty compensator with :func:`compensation_windows`."""
     windows = compensation_windows(model, configured)
-    # the buffer holds at least the errors the spread needs, whatever the targets' S
-    return ErrorCompensator(len(windows), max(*windows, MIN_SPREAD_ERRORS), windows)
+    # the buffer holds the errors the largest S needs and, beyond them, those its spread needs
+    return ErrorCompensator(len(windows), max(*windows, 0) + MIN_SPREAD_ERRORS, windows)
 
 
 def spread_from(values: Sequence[float] | None, n_targets: int) -> np.ndarray:

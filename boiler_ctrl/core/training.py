@@ -223,8 +223,7 @@ def grid_search(
     layouts = {lags: FeatureLayout.for_catalog(catalog, data_type, lags) for lags in lags_options}
     # a longer window's rows are a subset of a shorter one's: the longest decides the common rows
     common = np.intersect1d(val_rows, training_rows(history, catalog, layouts[max(lags_options)]))
-    if common.size == 0:
-        raise DataError("the validation split holds no row every lag candidate can predict; give more history")
+    _enough("validation", common.size, np.size(val_rows))
     table: list[dict[str, float]] = []
     best: tuple[float, int, Scaled, TrainingSet, TrainingSet, _Candidates] | None = None
     for lags, layout in layouts.items():
@@ -256,8 +255,7 @@ def grid_search(
     weights, intercepts = scaled.unscale(theta[:-1], theta[-1])
     coefficients = np.hstack([weights, intercepts[:, None]])
     verdict = training_set(history, catalog, layouts[lags], common if test_rows is None else np.asarray(test_rows))
-    if verdict.rows.size == 0:
-        raise DataError("the test split holds no usable rows; give more history")
+    _enough("test", verdict.rows.size, np.size(common if test_rows is None else test_rows))
     scores = _scores(history, catalog, train, val, verdict, candidates, picks, coefficients, compensation_grid)
     return SearchResult(
         lags,
@@ -268,6 +266,19 @@ def grid_search(
         table,
         coefficients,
     )
+
+
+MIN_SPLIT_ROWS = 10  # predictable rows a validation or test block needs for its numbers to mean anything
+
+
+def _enough(block: str, predictable: int, rows: int) -> None:
+    """Raise DataError, in numbers, when a block holds too few rows a model can be scored on."""
+    if predictable < MIN_SPLIT_ROWS:
+        raise DataError(
+            f"the {block} block holds {predictable} rows a model can be scored on (of its {rows}; at least "
+            f"{MIN_SPLIT_ROWS} needed): give more history or, where the data ends in an outage or bad data, end the "
+            "window before it (--until)"
+        )
 
 
 def _fit_columns(

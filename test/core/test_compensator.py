@@ -64,3 +64,20 @@ def test_a_state_of_the_first_format_is_refused():
     state = {"schema": "boiler_ctrl.compensator/1", "model_sha256": "a", "window": 2, "errors": []}
     with pytest.raises(ModelError, match="not a compensator state"):
         restored_compensator(state, "a", 2)
+
+
+def test_each_target_s_spread_is_what_its_own_window_leaves():
+    """Per target S: the spread is the RMS of the errors each target's own S leaves, the raw RMS
+    where compensation is off (its bias stays in), as the reviewer's case (S = 1 beside S = 50)."""
+    rng = np.random.default_rng(8)
+    errors = np.cumsum(rng.normal(0, 1, (60, 3)), axis=0) + 5.0
+    comp = ErrorCompensator(3, 60, [1, 0, 50])
+    for row in errors:
+        comp.update(row)
+    spread = comp.spread(10)
+    assert spread is not None
+    steps = np.diff(errors[:, 0])  # S = 1 leaves e_t - e_(t-1)
+    assert spread[0] == pytest.approx(np.sqrt(np.mean(steps**2)))
+    assert spread[1] == pytest.approx(np.sqrt(np.mean(errors[:, 1] ** 2)))
+    left = errors[50:, 2] - np.array([errors[t - 50 : t, 2].mean() for t in range(50, 60)])
+    assert spread[2] == pytest.approx(np.sqrt(np.mean(left**2)))

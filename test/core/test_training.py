@@ -5,6 +5,7 @@ import pytest
 
 from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.compensator import ErrorCompensator, compensated_errors
+from boiler_ctrl.core.errors import DataError
 from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
@@ -200,3 +201,12 @@ def test_the_grid_grows_where_the_best_sits_on_its_edge(small_catalog):
         if not fit.interior:  # only where the grid could not grow further
             assert fit.c >= C_RANGE[1] or fit.c <= C_RANGE[0] or fit.epsilon >= EPSILON_MAX, fit
     assert grew, "this plant's best C lies outside the default grid for some target"
+
+
+def test_a_test_block_lost_to_an_outage_is_refused_in_numbers(small_catalog):
+    history, _ = _known_linear_plant(small_catalog, n=600)
+    values = history.values.copy()
+    values[-95:, 0] = np.nan  # the analyser failed in the last part of the export
+    broken = PlantHistory(history.names, history.stamps_ns, values)
+    with pytest.raises(DataError, match=r"the test block holds \d+ rows .*--until"):
+        train_models(broken, small_catalog, DataType.C, source="outage", lags_grid=(0,))
