@@ -20,17 +20,23 @@ from boiler_ctrl.io.historian_csv import (
 )
 from boiler_ctrl.io.source import load_history
 
+MAX_ROWS_HELP = "keep only the latest N rows (stamps) of the window (default: all)"
 
-def add_history_source(parser: argparse.ArgumentParser, *, required: bool = True) -> None:
+
+def add_history_source(
+    parser: argparse.ArgumentParser, *, required: bool = True, max_rows_help: str = MAX_ROWS_HELP
+) -> None:
     """One of --bag DIR and --csv FILE (exactly one when ``required``): where plant history comes
     from; and how the CSV is written and which of its rows to read."""
     source = parser.add_mutually_exclusive_group(required=required)
     source.add_argument("--bag", help="rosbag2 directory with PlantFrame messages")
     source.add_argument("--csv", help="historian CSV (a time column + one column per catalog signal)")
-    add_csv_format(parser)
+    add_csv_format(parser, max_rows_help=max_rows_help)
 
 
-def add_csv_format(parser: argparse.ArgumentParser, *, tag_map: bool = True) -> None:
+def add_csv_format(
+    parser: argparse.ArgumentParser, *, tag_map: bool = True, max_rows_help: str = MAX_ROWS_HELP
+) -> None:
     """How a historian CSV is written and which of its rows to read; with ``tag_map``, also
     --tag-map (whose 'historian' section names the columns), which a command with its own --tag-map
     leaves out."""
@@ -53,9 +59,7 @@ def add_csv_format(parser: argparse.ArgumentParser, *, tag_map: bool = True) -> 
         "--since", default="", help="read rows from this ISO 8601 time on (without an offset: in --timezone)"
     )
     fmt.add_argument("--until", default="", help="read rows before this ISO 8601 time (not included)")
-    fmt.add_argument(
-        "--max-rows", type=int, default=0, help="keep only the latest N rows (stamps) of the window (default: all)"
-    )
+    fmt.add_argument("--max-rows", type=int, default=0, help=max_rows_help)
     fmt.add_argument(
         "--max-line-chars",
         type=int,

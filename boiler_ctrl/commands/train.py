@@ -40,7 +40,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "per target chosen on the second, the verdict on the third (rows neither touched) beside persistence and "
         "ridge on the same rows; then a refit on all the history. Prints every dropped row by reason.",
     )
-    add_history_source(train)
+    add_history_source(
+        train,
+        max_rows_help=f"keep only the latest N rows (stamps) of the window (default and 0: the latest "
+        f"{MAX_TRAINING_ROWS}, also within --since/--until; train has no 'all')",
+    )
     train.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     train.add_argument("--out", required=True, help="model file to write (JSON)")
     train.add_argument(
