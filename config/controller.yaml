@@ -41,10 +41,14 @@ constraints:
   # on the dangerous side (over margin_window ticks, default 50), so a bias where the controller
   # now operates raises the floor within a few ticks; margin_sigma: the cold start, that many
   # validation RMSEs (alone, without a quantile: that many spreads of the compensated errors).
+  # analyser_accuracy (in the target's unit, default 0) is added to either: those errors are
+  # measured against the analyser and cannot see its own error, which the true value carries.
+  # Give the analyser's stated accuracy; 0.1 % O2 here (the twin's O2 analysers err by about
+  # 0.1 % O2, coloured and white together).
   # mean_over_ticks N: a ceiling on the rolling mean over N ticks, as a permit is written
   # (8 ticks of 432 s: about an hour); the next value is held to what keeps that mean within it.
   outputs:
-    - {group: flue_o2, min: 2.0, margin_sigma: 2.0, margin_quantile: 0.95}
+    - {group: flue_o2, min: 2.0, margin_sigma: 2.0, margin_quantile: 0.95, analyser_accuracy: 0.1}
     - {group: zone_temperatures, max: 1450.0, margin_sigma: 2.0, margin_quantile: 0.95}
     - {group: flue_nox, max: 450.0, mean_over_ticks: 200, margin_sigma: 2.0, margin_quantile: 0.95}
   # Per-controllable move-limit overrides (commissioning); default: the catalog's max_move_per_tick.

@@ -62,8 +62,10 @@ class OutputLimit:
     ``margin_quantile``: the margin is that quantile of the recent shortfalls of the compensated
     prediction (over ``margin_window`` ticks); ``margin_sigma``: its cold start, in validation
     RMSEs (alone, without a quantile: that many spreads of the compensated errors, the earlier
-    rule). ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks (a
-    permit), the next value held to what keeps that mean within it."""
+    rule). ``analyser_accuracy`` (in the target's unit) is added to either: the errors are
+    measured against the analyser, so they cannot see the analyser's own error, which the true
+    value carries. ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks
+    (a permit), the next value held to what keeps that mean within it."""
 
     target: int  # index into catalog.targets
     lower: float  # -inf when absent
@@ -72,6 +74,7 @@ class OutputLimit:
     margin_quantile: float | None = None
     margin_window: int = 50
     mean_over_ticks: int = 1
+    analyser_accuracy: float = 0.0
 
 
 SOLVER_PASSES = 3  # at most: the first pass, its refinement, the rescaled last pass (core.qp)
@@ -330,13 +333,23 @@ def _sums(read: _Reader, constraints: dict[str, Any]) -> tuple[SumConstraint, ..
     return tuple(sums)
 
 
-OUTPUT_KEYS = ("group", "signal", "min", "max", "margin_sigma", "margin_quantile", "margin_window", "mean_over_ticks")
+OUTPUT_KEYS = (
+    "group",
+    "signal",
+    "min",
+    "max",
+    "margin_sigma",
+    "margin_quantile",
+    "margin_window",
+    "mean_over_ticks",
+    "analyser_accuracy",
+)
 MAX_MEAN_TICKS = 10_000
 
 
 def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, ...]:
     outputs: list[OutputLimit] = []
-    rules: dict[tuple[int, str], tuple[tuple[float, float | None, int], str]] = {}
+    rules: dict[tuple[int, str], tuple[tuple[float, float | None, int, float], str]] = {}
     for i, entry in enumerate(read.entries(constraints.get("outputs"), "constraints.outputs")):
         where = f"constraints.outputs[{i}]"
         o = read.mapping(entry, where, OUTPUT_KEYS)
@@ -355,6 +368,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
             read.number(o["margin_quantile"], f"{where}.margin_quantile", 0.5, 1.0) if "margin_quantile" in o else None
         )
         window = int(read.number(o.get("margin_window", 50), f"{where}.margin_window", 10, MAX_WINDOW, integer=True))
+        accuracy = read.number(o.get("analyser_accuracy", 0.0), f"{where}.analyser_accuracy", 0.0, 1e6)
         mean_over = int(
             read.number(o.get("mean_over_ticks", 1), f"{where}.mean_over_ticks", 1, MAX_MEAN_TICKS, integer=True)
         )
@@ -364,7 +378,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
             for side, limit in (("min", lower), ("max", upper)):
                 if not math.isfinite(limit):
                     continue
-                rule = (sigma, quantile, window)
+                rule = (sigma, quantile, window, accuracy)
                 seen = rules.setdefault((k, side), (rule, where))
                 if seen[0] != rule:
                     raise read.error(
@@ -373,7 +387,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
                     )
             if mean_over > 1 and any(p.target == k and p.mean_over_ticks > 1 for p in outputs):
                 raise read.error(f"{where}: {read.targets[k]} has a rolling mean already; give one per target")
-            outputs.append(OutputLimit(k, lower, upper, sigma, quantile, window, mean_over))
+            outputs.append(OutputLimit(k, lower, upper, sigma, quantile, window, mean_over, accuracy))
     return tuple(outputs)
 
 

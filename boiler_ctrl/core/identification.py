@@ -5,8 +5,12 @@ keeps to that validity region. In the manner of closed-loop step testing (Profit
 SmartStep), the identification mode adds small generalised-binary-noise (GBN) test moves to each
 tick's solution and lets the solution range a bounded step beyond the region, so that the next
 training sees the plant where the controller wants to go. Every test move stays inside bounds,
-move limits and sums (the QP's own repair and check), and is dropped where it would take a
-predicted output past its limit (with margin) further than the solution does.
+move limits and sums (the QP's own repair and check). A move that would take a predicted output
+past its limit (with margin) further than the solution does goes the other way instead (a GBN's
+sign carries no information, its amplitude does), and is dropped only when that fails too. Why:
+where the controller holds O2 on its floor, about half the moves lower one side's O2, and dropping
+them dropped half of all test moves on the twin (707 of 1,397 in 7 days from history 41), every
+channel's with them; the O2 side-difference gains identified from what was left were 13 % short.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.qp import OsqpController, QPBuilder, QPSolution, TickProblem
 
 DROPPED = "test move dropped"
+REVERSED = "test move reversed"
 
 
 class GbnSequence:
@@ -76,14 +81,30 @@ def superimpose(
     builder: QPBuilder, problem: TickProblem, solution: np.ndarray, test_move: np.ndarray
 ) -> tuple[np.ndarray, str]:
     """The solution with the test move, kept inside bounds, move limits and sums (repaired and
-    checked as any solution is), or the solution alone with the reason the move was dropped."""
-    candidate, why = builder.repair_and_check(solution + test_move, problem, builder.bounds(problem))
+    checked as any solution is); else with the move reversed (and the reason it was); else the
+    solution alone with the reason the move was dropped. The reason is empty for the move as
+    designed, and starts with :data:`REVERSED` or :data:`DROPPED` otherwise."""
+    candidate, why = _with_move(builder, problem, solution, test_move)
+    if candidate is not None:
+        return candidate, ""
+    reversed_candidate, _ = _with_move(builder, problem, solution, -test_move)
+    if reversed_candidate is not None:
+        return reversed_candidate, f"{REVERSED}: {why}"
+    return solution, f"{DROPPED}: {why}"
+
+
+def _with_move(
+    builder: QPBuilder, problem: TickProblem, solution: np.ndarray, move: np.ndarray
+) -> tuple[np.ndarray | None, str]:
+    """The solution plus ``move`` if it stays inside every limit and takes no output further past
+    its limit than the solution does; else None and why not."""
+    candidate, why = builder.repair_and_check(solution + move, problem, builder.bounds(problem))
     if candidate is None:
-        return solution, f"{DROPPED}: {why}"
+        return None, why
     worse = output_excess(builder, problem, candidate) > output_excess(builder, problem, solution) + 1e-9
     if worse.any():
         target = builder.catalog.targets[int(builder.out_row_target[int(np.argmax(worse))])]
-        return solution, f"{DROPPED}: it would take {target} past its limit"
+        return None, f"it would take {target} past its limit"
     return candidate, ""
 
 
@@ -132,4 +153,4 @@ def with_test_move(
     values, why = superimpose(builder, problem, solution.values, move)
     objective = builder.objective(builder.gain @ values + problem.offset, values, problem.u_now)
     reason = "; ".join(r for r in (solution.reason, why or "test move superimposed") if r)
-    return replace(solution, values=values, objective=objective, reason=reason, test_move=move), bool(why)
+    return replace(solution, values=values, objective=objective, reason=reason, test_move=move), why.startswith(DROPPED)

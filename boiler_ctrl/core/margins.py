@@ -15,6 +15,13 @@ the margin grows with it. Until ``MIN_ERRORS`` such errors exist, the margin is
 the earlier rule (that many spreads of the compensated errors), as configurations recorded
 before this rule were held.
 
+**The analyser's own error.** Every error above is the prediction against the *analyser*; the
+limit is on the true value, which differs from the reading by the analyser's error (drift,
+noise), invisible to the controller by construction. ``analyser_accuracy`` (the instrument's
+stated accuracy, in the target's unit; default 0) is added to the margin of either rule. On the
+second plant (analyser drift and noise of about 0.06 % O2 together), the quantile alone left the
+true O2 below its floor on a quarter of the ticks while the predictions were unbiased.
+
 **Rolling means.** A permit written as a ceiling on a rolling mean (``mean_over_ticks: N``)
 holds the next value to ``(n + 1) max - sum`` of the n <= N - 1 values already in the window.
 """
@@ -40,6 +47,7 @@ class SideRule:
     sigma: float  # cold start (and the earlier rule): this many spreads
     quantile: float | None  # None: the earlier rule, sigma spreads of the compensated errors
     window: int
+    accuracy: float = 0.0  # the analyser's stated accuracy, added to the margin
 
 
 @dataclass(frozen=True)
@@ -61,9 +69,9 @@ class LimitContext:
         low, high = side_rules(config, spread.size)
         margin_low, margin_high, zeros = np.zeros(spread.size), np.zeros(spread.size), np.zeros(spread.size)
         for target, rule in low.items():
-            margin_low[target] = rule.sigma * spread[target]
+            margin_low[target] = rule.sigma * spread[target] + rule.accuracy
         for target, rule in high.items():
-            margin_high[target] = rule.sigma * spread[target]
+            margin_high[target] = rule.sigma * spread[target] + rule.accuracy
         return cls(margin_low, margin_high, zeros, zeros.copy())
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -96,7 +104,7 @@ def side_rules(config: ControllerConfig, n_targets: int) -> tuple[dict[int, Side
     low: dict[int, SideRule] = {}
     high: dict[int, SideRule] = {}
     for o in config.outputs:
-        rule = SideRule(o.margin_sigma, o.margin_quantile, o.margin_window)
+        rule = SideRule(o.margin_sigma, o.margin_quantile, o.margin_window, o.analyser_accuracy)
         if np.isfinite(o.lower):
             low[o.target] = rule
         if np.isfinite(o.upper):
@@ -151,8 +159,8 @@ class LimitTracker:
         """``shortfall`` -1 for a floor (the actual below the prediction is the danger), +1 for
         a ceiling."""
         if rule.quantile is None:
-            return float(rule.sigma * max(float(np.nan_to_num(spread[target], nan=0.0)), 0.0))
+            return float(rule.sigma * max(float(np.nan_to_num(spread[target], nan=0.0)), 0.0)) + rule.accuracy
         recent = errors[-rule.window :, target]
         if recent.size < MIN_ERRORS:
-            return float(rule.sigma * self.validation_rmse[target])
-        return max(0.0, float(np.quantile(shortfall * recent, rule.quantile)))
+            return float(rule.sigma * self.validation_rmse[target]) + rule.accuracy
+        return max(0.0, float(np.quantile(shortfall * recent, rule.quantile))) + rule.accuracy

@@ -100,7 +100,16 @@ def config_document() -> dict[str, Any]:
                 {"group": "mills", "equals_signal": "fuel_demand_tph"},
                 {"group": "secondary_air", "band_fraction_of_current": 0.05},
             ],
-            "outputs": [{"group": "o2_probes", "min": 2.0, "margin_sigma": 2.0}],
+            # the probes' own error (drift and noise, about 0.06 % O2) is not in the prediction errors
+            "outputs": [
+                {
+                    "group": "o2_probes",
+                    "min": 2.0,
+                    "margin_sigma": 2.0,
+                    "margin_quantile": 0.95,
+                    "analyser_accuracy": 0.1,
+                }
+            ],
         },
     }
 

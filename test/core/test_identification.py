@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 
 from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.config import StepTestDesign, config_from_document
-from boiler_ctrl.core.identification import GbnSequence, superimpose, widened
+from boiler_ctrl.core.identification import DROPPED, REVERSED, GbnSequence, output_excess, superimpose, widened
 from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.qp import OsqpController
 from test.conftest import small_catalog_document
@@ -47,9 +49,41 @@ def test_a_test_move_never_leaves_bounds_move_limits_or_sums(plant):
         values, why = superimpose(controller.builder, problem, solution.values, sequence.next_move(config.move_limits))
         limits = controller.builder.bounds(problem)
         assert controller.builder.verify(values, problem, limits) == ""
-        assert why.startswith("test move dropped") or why == ""
+        assert why.startswith((DROPPED, REVERSED)) or why == ""
         kept += why == ""
     assert kept > 20  # most ticks carry their test move
+
+
+def test_a_move_that_would_cross_a_held_floor_goes_the_other_way_instead_of_being_dropped(plant):
+    """Where the solution holds O2 on its floor, a test move that lowers O2 is reversed (its
+    amplitude is the excitation, its sign is not), never superimposed as designed."""
+    catalog, _ = plant
+    rng = np.random.default_rng(5)
+    o2 = catalog.targets.index("o2_a")
+    dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
+    reversed_moves = 0
+    for k in range(20):
+        gain, problem = _random_problem(catalog, rng)
+        free = OsqpController(catalog, config_from_document(dict(BASE_CONFIG), catalog), gain).solve(problem)
+        document = copy.deepcopy(BASE_CONFIG)
+        floor = float((gain @ free.values + problem.offset)[o2])  # the floor exactly where the solution is
+        document["constraints"]["outputs"] = [{"signal": "o2_a", "min": floor}]
+        config = config_from_document(document, catalog)
+        controller = OsqpController(catalog, config, gain)
+        solution = controller.solve(problem)
+        assert solution.accepted, solution.reason
+        move = np.zeros(gain.shape[1])
+        move[dampers] = 0.3 * config.move_limits[dampers] * rng.choice([-1.0, 1.0], len(dampers))
+        move[dampers] -= move[dampers].mean()  # within the throttles' band on their sum
+        move *= -np.sign(gain[o2] @ move)  # this move lowers O2 below the floor
+        values, why = superimpose(controller.builder, problem, solution.values, move)
+        builder = controller.builder
+        assert builder.verify(values, problem, builder.bounds(problem)) == ""
+        no_worse = output_excess(builder, problem, values) <= output_excess(builder, problem, solution.values) + 1e-9
+        assert no_worse.all(), f"problem {k}: {why}"
+        assert not why.startswith(REVERSED) or not np.allclose(values, solution.values)
+        reversed_moves += why.startswith(REVERSED)
+    assert reversed_moves >= 10, reversed_moves
 
 
 def test_the_region_widens_by_the_reach_on_each_side_and_for_each_sum(plant):

@@ -107,3 +107,43 @@ def test_a_prediction_recorded_before_margins_existed_keeps_the_earlier_rule():
     context = recorded_context(config, spread, (), (), (), ())
     assert context.margin_low[catalog.targets.index("o2_a")] == pytest.approx(0.2)
     assert isinstance(context, LimitContext) and not context.window_count.any()
+
+
+def test_the_analysers_accuracy_is_added_to_the_margin_under_either_rule():
+    """The errors are measured against the analyser, so an unbiased prediction of the reading
+    says nothing of the analyser's own error: ``analyser_accuracy`` is added to the cold start,
+    to the quantile of the shortfalls and to the earlier rule's spreads."""
+    accuracy = 0.1
+    catalog, config = _setup(
+        [
+            {
+                "group": "flue_o2",
+                "min": 2.0,
+                "margin_sigma": 2.0,
+                "margin_quantile": 0.95,
+                "analyser_accuracy": accuracy,
+            }
+        ]
+    )
+    _, legacy = _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": accuracy}])
+    n_y = len(catalog.targets)
+    o2 = catalog.targets.index("o2_a")
+    rmse = np.full(n_y, 0.05)
+    tracker, old = LimitTracker(config, rmse), LimitTracker(legacy, rmse)
+    assert tracker.context(np.zeros(n_y)).margin_low[o2] == pytest.approx(2.0 * 0.05 + accuracy)
+    rng = np.random.default_rng(2)
+    errors = np.zeros((60, n_y))
+    errors[:, o2] = rng.normal(0, 0.04, 60)  # unbiased predictions of the reading
+    for error in errors:
+        tracker.observe(np.full(n_y, 3.0), error)
+        old.observe(np.full(n_y, 3.0), error)
+    shortfall = np.quantile(-errors[-50:, o2], 0.95)
+    assert tracker.context(np.zeros(n_y)).margin_low[o2] == pytest.approx(shortfall + accuracy)
+    spread = np.full(n_y, 0.04)
+    assert old.context(spread).margin_low[o2] == pytest.approx(2.0 * 0.04 + accuracy)
+    assert LimitContext.from_spread(legacy, spread).margin_low[o2] == pytest.approx(2.0 * 0.04 + accuracy)
+
+
+def test_an_analyser_accuracy_must_be_a_number_not_below_zero():
+    with pytest.raises(ConfigError, match=r"analyser_accuracy"):
+        _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": -0.1}])
