@@ -5,12 +5,18 @@ keeps to that validity region. In the manner of closed-loop step testing (Profit
 SmartStep), the identification mode adds small generalised-binary-noise (GBN) test moves to each
 tick's solution and lets the solution range a bounded step beyond the region, so that the next
 training sees the plant where the controller wants to go. Every test move stays inside bounds,
-move limits and sums (the QP's own repair and check). A move that would take a predicted output
-past its limit (with margin) further than the solution does goes the other way instead (a GBN's
-sign carries no information, its amplitude does), and is dropped only when that fails too. Why:
-where the controller holds O2 on its floor, about half the moves lower one side's O2, and dropping
-them dropped half of all test moves on the twin (707 of 1,397 in 7 days from history 41), every
-channel's with them; the O2 side-difference gains identified from what was left were 13 % short.
+move limits and sums (the QP's own repair and check), and is dropped where it would take a
+predicted output past its limit (with margin) further than the solution does.
+
+**Headroom for the move, not a move fitted to the state.** The tick's test move is drawn before
+the tick is solved, and the QP holds each output limit with room for that move's predicted effect
+(``with_headroom``), so the move rarely has to be dropped. Why: where the controller holds O2 on
+its floor, about half the moves lower one side's O2; dropping them dropped half of all test moves
+on the twin (707 of 1,397 in 7 days from one history), every channel's with them. Reversing such
+a move instead kept the moves but made their sign depend on the plant's state, which carries the
+unmeasured disturbances: the O2 side-difference gains identified that way came out 0.69-1.12 of
+the true ones over five histories (dropping: 0.87-1.14), a closed-loop bias. A move drawn
+independently of the state, with room made for it, excites without that bias.
 """
 
 from __future__ import annotations
@@ -25,7 +31,6 @@ from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.qp import OsqpController, QPBuilder, QPSolution, TickProblem
 
 DROPPED = "test move dropped"
-REVERSED = "test move reversed"
 
 
 class GbnSequence:
@@ -77,34 +82,35 @@ def output_excess(builder: QPBuilder, problem: TickProblem, u: np.ndarray) -> np
     return np.asarray(np.maximum(0.0, builder.out_row_sign * (limits - predicted[builder.out_row_target])))
 
 
+def with_headroom(builder: QPBuilder, problem: TickProblem, move: np.ndarray) -> TickProblem:
+    """``problem`` with each output limit's margin grown by how far ``move`` is predicted to push
+    that target towards it (a floor by the fall, a ceiling by the rise; nothing for a move away)."""
+    if problem.limits is None or not builder.out_row_target.size:
+        return problem
+    effect = builder.gain @ move
+    limits = problem.limits
+    return replace(
+        problem,
+        limits=replace(
+            limits,
+            margin_low=limits.margin_low + np.maximum(0.0, -effect),
+            margin_high=limits.margin_high + np.maximum(0.0, effect),
+        ),
+    )
+
+
 def superimpose(
     builder: QPBuilder, problem: TickProblem, solution: np.ndarray, test_move: np.ndarray
 ) -> tuple[np.ndarray, str]:
     """The solution with the test move, kept inside bounds, move limits and sums (repaired and
-    checked as any solution is); else with the move reversed (and the reason it was); else the
-    solution alone with the reason the move was dropped. The reason is empty for the move as
-    designed, and starts with :data:`REVERSED` or :data:`DROPPED` otherwise."""
-    candidate, why = _with_move(builder, problem, solution, test_move)
-    if candidate is not None:
-        return candidate, ""
-    reversed_candidate, _ = _with_move(builder, problem, solution, -test_move)
-    if reversed_candidate is not None:
-        return reversed_candidate, f"{REVERSED}: {why}"
-    return solution, f"{DROPPED}: {why}"
-
-
-def _with_move(
-    builder: QPBuilder, problem: TickProblem, solution: np.ndarray, move: np.ndarray
-) -> tuple[np.ndarray | None, str]:
-    """The solution plus ``move`` if it stays inside every limit and takes no output further past
-    its limit than the solution does; else None and why not."""
-    candidate, why = builder.repair_and_check(solution + move, problem, builder.bounds(problem))
+    checked as any solution is), or the solution alone with the reason the move was dropped."""
+    candidate, why = builder.repair_and_check(solution + test_move, problem, builder.bounds(problem))
     if candidate is None:
-        return None, why
+        return solution, f"{DROPPED}: {why}"
     worse = output_excess(builder, problem, candidate) > output_excess(builder, problem, solution) + 1e-9
     if worse.any():
         target = builder.catalog.targets[int(builder.out_row_target[int(np.argmax(worse))])]
-        return None, f"it would take {target} past its limit"
+        return solution, f"{DROPPED}: it would take {target} past its limit"
     return candidate, ""
 
 
@@ -135,9 +141,9 @@ class IdentificationSolver:
     def solve(self, problem: TickProblem, move: np.ndarray | None = None) -> QPSolution:
         """The tick's solution with the sequence's next test move, or with ``move`` (a recorded
         one: the sequence does not advance)."""
-        solution = self.controller.solve(problem)
         if move is None:
             move = self.sequence.next_move(self.max_move)  # the sequence runs on, whatever this tick does
+        solution = self.controller.solve(with_headroom(self.controller.builder, problem, move))
         if not solution.accepted:
             return replace(solution, test_move=move)
         solution, dropped = with_test_move(self.controller.builder, problem, solution, move)
@@ -153,4 +159,4 @@ def with_test_move(
     values, why = superimpose(builder, problem, solution.values, move)
     objective = builder.objective(builder.gain @ values + problem.offset, values, problem.u_now)
     reason = "; ".join(r for r in (solution.reason, why or "test move superimposed") if r)
-    return replace(solution, values=values, objective=objective, reason=reason, test_move=move), why.startswith(DROPPED)
+    return replace(solution, values=values, objective=objective, reason=reason, test_move=move), bool(why)

@@ -3,13 +3,22 @@
 from __future__ import annotations
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from boiler_ctrl.core.catalog import catalog_from_document
 from boiler_ctrl.core.config import StepTestDesign, config_from_document
-from boiler_ctrl.core.identification import DROPPED, REVERSED, GbnSequence, output_excess, superimpose, widened
+from boiler_ctrl.core.identification import (
+    DROPPED,
+    GbnSequence,
+    output_excess,
+    superimpose,
+    widened,
+    with_headroom,
+)
+from boiler_ctrl.core.margins import LimitContext
 from boiler_ctrl.core.model import ValidityRegion
 from boiler_ctrl.core.qp import OsqpController
 from test.conftest import small_catalog_document
@@ -49,41 +58,49 @@ def test_a_test_move_never_leaves_bounds_move_limits_or_sums(plant):
         values, why = superimpose(controller.builder, problem, solution.values, sequence.next_move(config.move_limits))
         limits = controller.builder.bounds(problem)
         assert controller.builder.verify(values, problem, limits) == ""
-        assert why.startswith((DROPPED, REVERSED)) or why == ""
+        assert why.startswith(DROPPED) or why == ""
         kept += why == ""
     assert kept > 20  # most ticks carry their test move
 
 
-def test_a_move_that_would_cross_a_held_floor_goes_the_other_way_instead_of_being_dropped(plant):
-    """Where the solution holds O2 on its floor, a test move that lowers O2 is reversed (its
-    amplitude is the excitation, its sign is not), never superimposed as designed."""
+def test_the_qp_leaves_room_for_the_ticks_test_move_so_it_is_kept_as_drawn(plant):
+    """Where the floor sits exactly on the solution, a test move that lowers O2 is dropped; solved
+    with headroom for that move (``with_headroom``), the same move is kept as drawn (its sign never
+    chosen by the plant's state) and the prediction still keeps to the floor. The 20 problems are
+    random; on this seed 13 of them drop the move without headroom, 4 with it."""
     catalog, _ = plant
     rng = np.random.default_rng(5)
     o2 = catalog.targets.index("o2_a")
     dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
-    reversed_moves = 0
+    no_limits = LimitContext(*(np.zeros(len(catalog.targets)) for _ in range(4)))
+    dropped_plain = kept_with_room = 0
     for k in range(20):
         gain, problem = _random_problem(catalog, rng)
+        problem = replace(problem, limits=no_limits)
         free = OsqpController(catalog, config_from_document(dict(BASE_CONFIG), catalog), gain).solve(problem)
         document = copy.deepcopy(BASE_CONFIG)
         floor = float((gain @ free.values + problem.offset)[o2])  # the floor exactly where the solution is
         document["constraints"]["outputs"] = [{"signal": "o2_a", "min": floor}]
         config = config_from_document(document, catalog)
         controller = OsqpController(catalog, config, gain)
-        solution = controller.solve(problem)
-        assert solution.accepted, solution.reason
+        builder = controller.builder
         move = np.zeros(gain.shape[1])
         move[dampers] = 0.3 * config.move_limits[dampers] * rng.choice([-1.0, 1.0], len(dampers))
         move[dampers] -= move[dampers].mean()  # within the throttles' band on their sum
-        move *= -np.sign(gain[o2] @ move)  # this move lowers O2 below the floor
-        values, why = superimpose(controller.builder, problem, solution.values, move)
-        builder = controller.builder
+        move *= -np.sign(gain[o2] @ move)  # this move lowers O2
+        plain = controller.solve(problem)
+        assert plain.accepted, plain.reason
+        _, why_plain = superimpose(builder, problem, plain.values, move)
+        dropped_plain += why_plain.startswith(DROPPED)
+        roomy = controller.solve(with_headroom(builder, problem, move))
+        assert roomy.accepted, roomy.reason
+        values, why = superimpose(builder, problem, roomy.values, move)
         assert builder.verify(values, problem, builder.bounds(problem)) == ""
-        no_worse = output_excess(builder, problem, values) <= output_excess(builder, problem, solution.values) + 1e-9
-        assert no_worse.all(), f"problem {k}: {why}"
-        assert not why.startswith(REVERSED) or not np.allclose(values, solution.values)
-        reversed_moves += why.startswith(REVERSED)
-    assert reversed_moves >= 10, reversed_moves
+        assert (output_excess(builder, problem, values) <= 1e-6).all(), f"problem {k}: {why}"
+        kept_with_room += why == ""
+    # a move the repair has to clip (a bound, a move limit) is not the move the room was made for
+    # and may still be dropped; most are kept
+    assert dropped_plain >= 10 and 20 - kept_with_room < dropped_plain / 2, (kept_with_room, dropped_plain)
 
 
 def test_the_region_widens_by_the_reach_on_each_side_and_for_each_sum(plant):
