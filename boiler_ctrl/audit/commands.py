@@ -147,8 +147,8 @@ def check_command(
     report: AuditReport, msg: Any, source: int, frame: np.ndarray | None, solution: Any, check: CommandCheck
 ) -> None:
     """Mode ON, catalog names, inside bounds always; with its frame, inside move limits and sums
-    too, and equal to its solution. A command whose frame or solution was lost in a crash is a gap
-    (it cannot be fully checked), anywhere else a failure."""
+    too, and equal to its solution. A command whose frame was lost in a crash is a gap (it cannot
+    be fully checked), anywhere else a failure."""
     setup = check.setup
     builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
     values = np.asarray(msg.values, dtype=float)
@@ -175,7 +175,5 @@ def check_command(
     if why and not bounds:
         report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {why}")
         report.commands_outside_limits += 1
-    if solution is None:  # lost while a node restarted: a gap there (its limits are checked above)
-        report.unexplained(f"command at {iso_from_ns(source)}: the solution it answers is not in the recording")
-    elif not np.array_equal(np.asarray(solution.values, dtype=float), values):
+    if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")

@@ -156,9 +156,7 @@ class PlantSide:
                 f"explains, never {in_a_row} in a row (first: {unexplained[0].what})"
             )
         if first_lag:
-            # late, not wrong: a gap where nodes restarted (a restarted graph's first commands can
-            # miss their scan), a failure otherwise; a move over its limit fails below either way
-            report.unexplained(f"plant side: {first_lag}; {side['lagging']} commands in all")
+            report.failures.append(f"plant side: {first_lag}; {side['lagging']} commands in all")
         if first_over:
             report.failures.append(f"plant side: {first_over}; {over} commands in all")
 

@@ -347,6 +347,12 @@ OUTPUT_KEYS = (
 MAX_MEAN_TICKS = 10_000
 
 
+def _valid_span(read: _Reader, name: str) -> float:
+    """The width of a signal's valid range in the catalog."""
+    k = read.catalog.index[name]
+    return float(read.catalog.valid_max[k] - read.catalog.valid_min[k])
+
+
 def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, ...]:
     outputs: list[OutputLimit] = []
     rules: dict[tuple[int, str], tuple[tuple[float, float | None, int, float], str]] = {}
@@ -369,6 +375,13 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
         )
         window = int(read.number(o.get("margin_window", 50), f"{where}.margin_window", 10, MAX_WINDOW, integer=True))
         accuracy = read.number(o.get("analyser_accuracy", 0.0), f"{where}.analyser_accuracy", 0.0, 1e6)
+        for k in indices:
+            span = _valid_span(read, read.targets[k])
+            if accuracy >= span / 10:  # a typo (1000 for 0.1) would make the limit one no setting meets
+                raise read.error(
+                    f"{where}.analyser_accuracy {accuracy:g} is a tenth or more of {read.targets[k]}'s valid range "
+                    f"({span:g}): give the analyser's stated accuracy in the target's unit"
+                )
         mean_over = int(
             read.number(o.get("mean_over_ticks", 1), f"{where}.mean_over_ticks", 1, MAX_MEAN_TICKS, integer=True)
         )

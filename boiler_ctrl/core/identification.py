@@ -84,9 +84,14 @@ def output_excess(builder: QPBuilder, problem: TickProblem, u: np.ndarray) -> np
 
 def with_headroom(builder: QPBuilder, problem: TickProblem, move: np.ndarray) -> TickProblem:
     """``problem`` with each output limit's margin grown by how far ``move`` is predicted to push
-    that target towards it (a floor by the fall, a ceiling by the rise; nothing for a move away)."""
+    that target towards it (a floor by the fall, a ceiling by the rise; nothing for a move away).
+    A move of the wrong length or with a non-finite value (a forged recording's) changes nothing:
+    a NaN effect would turn every margin into NaN, which the QP reads as no margin."""
+    move = np.asarray(move, dtype=float)
     if problem.limits is None or not builder.out_row_target.size:
         return problem
+    if move.shape != problem.u_now.shape or not np.isfinite(move).all():
+        return problem  # no room for a move that cannot be superimposed: it is dropped, as ever
     effect = builder.gain @ move
     limits = problem.limits
     return replace(

@@ -65,16 +65,12 @@ def _ticks(setup, applied, commands):  # type: ignore[no-untyped-def]
     ]
 
 
-def _judged(setup, ticks, restarted: bool = False) -> AuditReport:  # type: ignore[no-untyped-def]
-    """The plant side's findings on a complete recording (``restarted``: one where a node restarted)."""
-    report = AuditReport(run_dir="synthetic", complete=True)
-    if restarted:
-        report.restarts.append("setpoint restarted")
+def _judged(setup, ticks) -> AuditReport:  # type: ignore[no-untyped-def]
+    report = AuditReport(run_dir="synthetic")
     side = PlantSide(setup)
     for tick in ticks:
         side.tick(tick)
     side.finish(report, "dcs")
-    report.settle()
     return report
 
 
@@ -108,21 +104,6 @@ def test_a_command_applied_a_tick_late_still_fails_beside_the_master(setup):
     applied, commands = _closed_loop(setup, 40, late=1)
     report = _judged(setup, _ticks(setup, applied, commands))
     assert any("1 tick(s) late" in f for f in report.failures), report.failures
-
-
-def test_a_late_command_where_a_node_restarted_is_a_gap_and_a_move_over_the_limit_still_fails(setup):
-    """A restarted graph's first commands can miss their scan: late, not wrong, so a gap there; a
-    move over a limit at the plant fails whatever restarted (here the late commands themselves
-    add up to such moves, as a late plant does)."""
-    applied, commands = _closed_loop(setup, 40, late=1)
-    report = _judged(setup, _ticks(setup, applied, commands), restarted=True)
-    assert not [f for f in report.failures if "tick(s) late" in f], report.failures
-    assert any("1 tick(s) late" in g for g in report.gaps), report.gaps
-    assert any("move limits at the plant" in f for f in report.failures), report.failures
-    applied, commands = _closed_loop(setup, 20)
-    applied[10][12] = commands[9][12] = applied[9][12] + 1.5 * setup.limits.max_move[12]
-    report = _judged(setup, _ticks(setup, applied, commands), restarted=True)
-    assert any("moved 1.5 move limits" in f for f in report.failures), report.failures
 
 
 def test_a_move_over_the_limit_at_the_plant_still_fails(setup):

@@ -103,6 +103,24 @@ def test_the_qp_leaves_room_for_the_ticks_test_move_so_it_is_kept_as_drawn(plant
     assert dropped_plain >= 10 and 20 - kept_with_room < dropped_plain / 2, (kept_with_room, dropped_plain)
 
 
+def test_a_move_that_cannot_be_superimposed_makes_no_room_and_keeps_every_margin(plant):
+    """A forged recording's NaN, infinite or wrong-length test move: the margins stay as they were
+    (a NaN effect would make every margin NaN, which the QP reads as none)."""
+    catalog, _ = plant
+    gain, problem = _random_problem(catalog, np.random.default_rng(7))
+    margins = np.full(len(catalog.targets), 0.3)
+    problem = replace(problem, limits=LimitContext(margins, margins.copy(), margins * 0, margins * 0))
+    document = copy.deepcopy(BASE_CONFIG)
+    document["constraints"]["outputs"] = [{"group": "flue_o2", "min": 2.0}]
+    builder = OsqpController(catalog, config_from_document(document, catalog), gain).builder
+    n_u = len(catalog.controllables)
+    for move in (np.full(n_u, np.nan), np.full(n_u, np.inf), np.zeros(n_u + 1)):
+        roomy = with_headroom(builder, problem, move)
+        assert roomy.limits is not None
+        np.testing.assert_array_equal(roomy.limits.margin_low, margins)
+        np.testing.assert_array_equal(roomy.limits.margin_high, margins)
+
+
 def test_the_region_widens_by_the_reach_on_each_side_and_for_each_sum(plant):
     catalog, _ = plant
     n = len(catalog.controllables)

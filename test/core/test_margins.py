@@ -147,3 +147,8 @@ def test_the_analysers_accuracy_is_added_to_the_margin_under_either_rule():
 def test_an_analyser_accuracy_must_be_a_number_not_below_zero():
     with pytest.raises(ConfigError, match=r"analyser_accuracy"):
         _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": -0.1}])
+
+
+def test_an_analyser_accuracy_of_a_tenth_of_the_valid_range_is_taken_for_a_typo():
+    with pytest.raises(ConfigError, match=r"analyser_accuracy 1000 .*valid range"):
+        _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": 1000}])
