@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -42,6 +42,15 @@ from boiler_ctrl.core.reasons import ReasonCode, code_of
 GAP_TICKS = 1.5  # a step of more than this many ticks between frames is a gap
 
 
+class FrameGap(NamedTuple):
+    """Frames missing before a tick the predictor saw: ``what`` in words, and whether the
+    predictor may have seen frames the recording does not hold (the replay then cannot follow its
+    compensator exactly)."""
+
+    what: str
+    unseen: bool
+
+
 class FrameGaps:
     """Where the frames the predictor saw skip ticks: :meth:`before` each tick in order."""
 
@@ -50,21 +59,35 @@ class FrameGaps:
         self.latest: int | None = None
         self.latest_file = 0
         self.frames_in_file = 0  # frames of the latest frame's file before this tick
+        self.first_sequence: int | None = None  # the number of the recording's first frame
 
-    def before(self, tick: Tick) -> tuple[int, bool] | None:
-        """``(stamp of the latest frame before it, whether the recorder restarted between)`` when
-        ``tick`` follows a gap; None otherwise (and for a frame the predictor did not see). The
-        recorder restarted between when the file changed, or when the frames before it in its file
-        are only the tick in flight that a recorder resuming after a write failure carries over
-        into its next file (a flush per tick: at most one frame)."""
+    def before(self, tick: Tick) -> FrameGap | None:
+        """The gap ``tick`` follows; None when it follows none (and for a frame the predictor did
+        not see). The predictor may have seen frames the recording lost when the recorder
+        restarted between: the file changed, or the frames before it in its file are only the
+        tick in flight that a recorder resuming after a write failure carries over into its next
+        file (a flush per tick: at most one frame); or when the recording begins after the
+        source's first frame (a recorder that could not write from the start)."""
+        if tick.frame is not None and self.first_sequence is None:
+            self.first_sequence = int(tick.frame.sequence)
         if not tick.seen_by_predictor:
             return None
         if tick.frame_file != self.latest_file:
             self.frames_in_file = 0
         gap = None
-        if self.latest is not None and tick.stamp_ns - self.latest > self.gap_ns:
+        if self.latest is None and self.first_sequence:
+            gap = FrameGap(
+                f"the recording begins with frame {self.first_sequence} of its source ({tick.where}): "
+                "the frames before it are not in it",
+                True,
+            )
+        elif self.latest is not None and tick.stamp_ns - self.latest > self.gap_ns:
             carried_over = tick.frame_file > 0 and self.frames_in_file <= 1
-            gap = (self.latest, tick.frame_file != self.latest_file or carried_over)
+            gap = FrameGap(
+                f"{(tick.stamp_ns - self.latest) / NS_PER_S:.0f} s between frames at {iso_from_ns(self.latest)} and "
+                f"{tick.where}",
+                tick.frame_file != self.latest_file or carried_over,
+            )
         self.latest = tick.stamp_ns if self.latest is None else max(tick.stamp_ns, self.latest)
         self.latest_file = tick.frame_file
         self.frames_in_file += 1
@@ -125,13 +148,9 @@ class Completeness:
         self.latest_log[(f, m.topic)] = m.log_time_ns
 
     # --- every tick -------------------------------------------------------------------------
-    def tick(self, tick: Tick, gap: tuple[int, bool] | None) -> None:
+    def tick(self, tick: Tick, gap: FrameGap | None) -> None:
         if gap is not None:
-            before = gap[0]
-            self.report.gaps.append(
-                f"{(tick.stamp_ns - before) / NS_PER_S:.0f} s between frames at {iso_from_ns(before)} and "
-                f"{iso_from_ns(tick.stamp_ns)}"
-            )
+            self.report.gaps.append(gap.what)
         self._frame_sequence(tick)
         self._answers(tick)
         new_segment = self._setpoint_instance(tick)

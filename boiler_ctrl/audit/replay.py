@@ -16,8 +16,9 @@ softened is the solver's number, so only which limit). The controller solves eve
 same start, so ticks lost in a restart or a cut do not change how the ticks after them re-solve.
 
 Where a predictor restart or the recorder's cannot be followed exactly (frames the restarted
-predictor saw but the recording lost), only the model part of each prediction is re-derived from
-there on, until the next restart that can be.
+predictor saw but the recording lost), or the recording begins after its source's first frames
+(a recorder that could not write from the start), only the model part of each prediction is
+re-derived from there on, until the next restart that can be.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from boiler_ctrl.audit.completeness import FrameGap
 from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
 from boiler_ctrl.audit.series import Decimated
 from boiler_ctrl.audit.ticks import Tick
@@ -90,7 +92,7 @@ class Replay:
         self._observation: Observation | None = None
         self._input: TickInput | None = None
 
-    def tick(self, tick: Tick, gap: tuple[int, bool] | None) -> tuple[np.ndarray | None, bool]:
+    def tick(self, tick: Tick, gap: FrameGap | None) -> tuple[np.ndarray | None, bool]:
         """``(values, running)``: the frame's values as the controller used them (None: no frame)
         and whether the unit ran (what the KPIs are computed over)."""
         self._observation, self._input, values, running = None, None, None, False
@@ -163,7 +165,7 @@ class Replay:
             )
             return None
 
-    def _frame(self, tick: Tick, gap: tuple[int, bool] | None) -> np.ndarray:
+    def _frame(self, tick: Tick, gap: FrameGap | None) -> np.ndarray:
         self._follow_predictor(tick)
         assert self.observer is not None
         msg = tick.frame
@@ -178,8 +180,8 @@ class Replay:
                 tick.frame_log_ns,
             )
         )
-        if gap is not None and gap[1]:
-            # frames lost while the recorder restarted: the predictor saw them, the replay cannot
+        if gap is not None and gap.unseen:
+            # frames the predictor saw and the recording lost: the replay cannot follow them
             self._after_restart = True
         values = observation.values
         if self._pending_offset is not None and np.isfinite(values).all():

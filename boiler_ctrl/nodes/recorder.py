@@ -269,10 +269,11 @@ class RecorderNode(LifecycleNode):
         except RecordingError:
             return False
         kept, self.unflushed, self.state_in_outage = len(self.unflushed), [], {}
+        # 0: writing failed before the plant's clock started (a restart or a start on a full disk)
+        since = iso_from_ns(self.lost_since_ns) if self.lost_since_ns else "the start"
         text = (
             f"recording resumed in {self.recorder.path.name} after a write failure ({self.failure}): "
-            f"{self.lost} messages not recorded since {iso_from_ns(self.lost_since_ns)}; the {kept} of the tick in "
-            "flight then recorded here"
+            f"{self.lost} messages not recorded since {since}; the {kept} of the tick in flight then recorded here"
         )
         self.failure, self.files = "", None
         self.get_logger().warning(text)

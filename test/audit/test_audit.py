@@ -12,7 +12,7 @@ from boiler_ctrl.audit import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, audit_run, 
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
-from test.audit.rewriting import drop, edit, rewrite, set_item, values
+from test.audit.rewriting import drop, edit, forge_command, rewrite, set_item, values
 
 
 def test_a_clean_recording_verifies(genuine, tmp_path):
@@ -79,6 +79,31 @@ def test_a_prediction_missing_without_a_restart_fails_naming_the_tick_and_its_co
     beyond = edit(topics.SETPOINT, command, values(set_item(0, 1e6)))
     report = audit_run(rewrite(genuine, tmp_path / "run2", lambda m: beyond(missing(m))))
     assert any("outside" in f for f in report.failures), report.failures
+
+
+def _begin_at_frame(first: int):  # type: ignore[no-untyped-def]
+    """A recorder that could not write until the source's frame ``first``: every message before
+    that frame is lost but the state it keeps and writes when it resumes (mode, run info)."""
+    kept = (topics.MODE, topics.RUN_INFO)
+
+    def transform(messages):  # type: ignore[no-untyped-def]
+        frames = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topics.PLANT_FRAME]
+        start = frames[first]
+        return [m for i, m in enumerate(messages) if i >= start or topics.relative(m.topic) in kept]
+
+    return transform
+
+
+def test_a_recording_that_begins_after_the_first_frames_is_a_gap_and_still_checks_commands(genuine, tmp_path):
+    """The predictor saw frames the recording lacks (its compensator cannot be followed exactly):
+    a gap naming where the recording begins, not a re-decision that differs. Found under --processes
+    on a disk full from the start (test_recording_failure)."""
+    late = _begin_at_frame(10)
+    report = audit_run(rewrite(genuine, tmp_path / "run", late))
+    assert report.verdict == "VERIFIED_WITH_GAPS", report.failures[:3]
+    assert any("begins with frame 10 of its source" in g for g in report.gaps), report.gaps
+    report = audit_run(rewrite(genuine, tmp_path / "forged", lambda m: forge_command(20)(late(m))))
+    assert report.verdict == "FAILED", report.gaps[:3]
 
 
 def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:
