@@ -30,7 +30,7 @@ from pathlib import Path
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from boiler_ctrl.audit.commands import CommandCheck
-from boiler_ctrl.audit.completeness import Completeness, FrameGaps
+from boiler_ctrl.audit.completeness import Completeness, FrameGap, FrameGaps
 from boiler_ctrl.audit.html import write_html
 from boiler_ctrl.audit.identity import Announcements, check_continuation, load_identity
 from boiler_ctrl.audit.lineage import DecisionSpan
@@ -49,6 +49,7 @@ from boiler_ctrl.audit.scan import (
 from boiler_ctrl.audit.series import KpiFrames
 from boiler_ctrl.audit.signatures import SignatureCheck
 from boiler_ctrl.audit.ticks import Tick, TickWindow
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.kpis import kpi_definitions
 from boiler_ctrl.core.setup import ControllerSetup
 
@@ -60,6 +61,8 @@ class _Steps:
 
     def __init__(self, report: AuditReport, setup: ControllerSetup) -> None:
         self.report, self.setup = report, setup
+        report.tick_ns = setup.catalog.tick_s * NS_PER_S
+        self.latest: Tick | None = None  # the latest tick with a frame, in the order ticks are handed on
         self.predictors = PredictorStates()
         self.announcements = Announcements(report, setup, self.predictors)
         self.gaps = FrameGaps(setup.catalog.tick_s)
@@ -80,6 +83,7 @@ class _Steps:
 
     def tick(self, tick: Tick) -> None:
         gap = self.gaps.before(tick)
+        self._disruption(tick, gap)
         values, running = self.replay.tick(tick, gap)
         self.commands.tick(tick, values)
         self.plant.tick(tick)
@@ -87,6 +91,18 @@ class _Steps:
         self.span.tick(tick)
         if values is not None and running:
             self.kpis.add(values)
+
+    def _disruption(self, tick: Tick, gap: FrameGap | None) -> None:
+        """Where messages may be lost: the recorder went on in another file (its restart is named
+        where the file ends), or the predictor saw frames the recording lacks (a recording that
+        begins late)."""
+        latest, report = self.latest, self.report
+        report.last_tick_ns = tick.stamp_ns if report.last_tick_ns is None else max(report.last_tick_ns, tick.stamp_ns)
+        if tick.frame is None:
+            return
+        if (latest is not None and tick.frame_file != latest.frame_file) or (gap and gap.unseen):
+            report.disrupted(latest.stamp_ns if latest is not None else None, tick.stamp_ns)
+        self.latest = tick
 
     def finish(self, scan: RecordingScan, run_dir: Path) -> None:
         for tick in self.window.drain():

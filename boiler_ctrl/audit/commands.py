@@ -60,7 +60,9 @@ class CommandCheck:
         solution = tick.solution
         if solution is None or answered is None:
             if published:
-                report.unexplained(f"tick {tick.where}: a command whose solution or frame is not in the recording")
+                report.unexplained(
+                    f"tick {tick.where}: a command whose solution or frame is not in the recording", tick.stamp_ns
+                )
             return
         self.gate.mode = Mode(msg.mode)
         sent_before = self.gate.last_command
@@ -99,8 +101,9 @@ class CommandCheck:
             if not published:
                 report.unexplained(
                     what,
-                    f"tick {tick.where}: {what}; a restarted node refuses until it has seen a frame",
                     tick.stamp_ns,
+                    f"tick {tick.where}: {what}; a restarted node refuses until it has seen a frame",
+                    difference=True,
                 )
             else:
                 report.differ(tick.stamp_ns, what)
@@ -128,7 +131,10 @@ class CommandCheck:
             report.differ(tick.stamp_ns, f"decision reason {recorded!r} is not the prose of {code.name}")
         elif self.hold_known:
             report.unexplained(
-                what, f"tick {iso_from_ns(tick.stamp_ns)}: {what}; the tick that shed may be lost", tick.stamp_ns
+                what,
+                tick.stamp_ns,
+                f"tick {iso_from_ns(tick.stamp_ns)}: {what}; the tick that shed may be lost",
+                difference=True,
             )
 
     def _command(self, tick: Tick, answered: np.ndarray | None) -> None:
@@ -147,8 +153,8 @@ def check_command(
     report: AuditReport, msg: Any, source: int, frame: np.ndarray | None, solution: Any, check: CommandCheck
 ) -> None:
     """Mode ON, catalog names, inside bounds always; with its frame, inside move limits and sums
-    too, and equal to its solution. A command whose frame was lost in a crash is a gap (it cannot
-    be fully checked), anywhere else a failure."""
+    too, and equal to its solution. A command whose frame or solution was lost beside a restart or
+    a cut is a gap (it cannot be fully checked), anywhere else a failure."""
     setup = check.setup
     builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
     values = np.asarray(msg.values, dtype=float)
@@ -166,7 +172,7 @@ def check_command(
         report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {bounds}")
         report.commands_outside_limits += 1
     if frame is None:
-        report.unexplained(f"command at {iso_from_ns(source)}: answers no recorded frame")
+        report.unexplained(f"command at {iso_from_ns(source)}: answers no recorded frame", source)
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording
@@ -175,5 +181,8 @@ def check_command(
     if why and not bounds:
         report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {why}")
         report.commands_outside_limits += 1
-    if solution is None or not np.array_equal(np.asarray(solution.values, dtype=float), values):
+    if solution is None:
+        # lost beside a restart (DDS matching anew), the command checked against its frame above
+        report.unexplained(f"command at {iso_from_ns(source)}: its solution is not in the recording", source)
+    elif not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")

@@ -101,8 +101,10 @@ class Completeness:
     def __init__(self, report: AuditReport) -> None:
         self.report = report
         self.previous_frame: int | None = None
-        # the setpoint instance deciding, and where its last decision was
+        self.previous_frame_ns: int | None = None
+        # the setpoint instance deciding, and where its last decision was (and the frame it answered)
         self.instance: str | None = None
+        self.instance_ns: int | None = None
         self.instance_position, self.instance_file = -1, 0
         self.activations: list[tuple[int, str]] = []  # (position, instance) of each activation announced
         self.expected_heartbeat: int | None = None
@@ -158,8 +160,8 @@ class Completeness:
         if tick.decision is not None:
             self.in_force.add(int(tick.decision.mode))
 
-    def _finding(self, what: str) -> None:
-        self.report.unexplained(f"completeness: {what}")
+    def _finding(self, what: str, tick: Tick) -> None:
+        self.report.unexplained(f"completeness: {what}", tick.stamp_ns)
 
     def _frame_sequence(self, tick: Tick) -> None:
         if tick.frame is None:
@@ -170,14 +172,18 @@ class Completeness:
             if number == previous:
                 report.failures.append(f"completeness: frame {number} ({tick.where}) recorded twice")
             elif number == 0:
-                report.restarts.append(f"the frame source restarted before the frame of {tick.where}")
+                report.restarted(
+                    f"the frame source restarted before the frame of {tick.where}",
+                    self.previous_frame_ns,
+                    tick.stamp_ns,
+                )
             elif number < previous:
                 report.failures.append(
                     f"completeness: frame {number} ({tick.where}) comes after frame {previous}: reordered"
                 )
             else:
-                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {tick.where}")
-        self.previous_frame = number
+                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {tick.where}", tick)
+        self.previous_frame, self.previous_frame_ns = number, tick.stamp_ns
 
     def _answers(self, tick: Tick) -> None:
         """Every frame the predictor saw has its prediction, solution and decision."""
@@ -189,7 +195,7 @@ class Completeness:
             if msg is None
         ]
         if missing:
-            self._finding(f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(missing)}")
+            self._finding(f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(missing)}", tick)
 
     def _setpoint_instance(self, tick: Tick) -> bool:
         """Whether this decision begins a new setpoint segment (a recorded restart). An instance
@@ -198,14 +204,15 @@ class Completeness:
         if decision is None:
             return False
         instance = str(decision.header.frame_id)
-        previous, since, file = self.instance, self.instance_position, self.instance_file
+        previous, since, file, before_ns = self.instance, self.instance_position, self.instance_file, self.instance_ns
         self.instance, self.instance_position, self.instance_file = instance, tick.decision_position, tick.decision_file
+        self.instance_ns = tick.stamp_ns
         self.activations = [(p, i) for p, i in self.activations if p > since]
         if previous is None or instance == previous:
             return False
         announced = any(name in ("", instance) for _, name in self.activations)
         if announced or tick.decision_file != file:
-            self.report.restarts.append(f"setpoint restarted ({instance})")
+            self.report.restarted(f"setpoint restarted ({instance})", before_ns, tick.stamp_ns)
             return True
         self.report.failures.append(
             f"completeness: the decision of {iso_from_ns(tick.stamp_ns)} is setpoint instance {instance!r}, the one "
@@ -219,7 +226,7 @@ class Completeness:
         decision = tick.decision
         if decision is None:
             if tick.command is not None:
-                self._finding(f"a command for {tick.where} whose decision is not in the recording")
+                self._finding(f"a command for {tick.where} whose decision is not in the recording", tick)
             return
         published = len(decision.values) > 0
         if new_segment:
@@ -236,7 +243,8 @@ class Completeness:
         self.expected_heartbeat, self.heartbeat_file = count, tick.decision_file
         if published and tick.command is None:
             self._finding(
-                f"the decision of {tick.where} published a command (heartbeat {count}) that is not in the recording"
+                f"the decision of {tick.where} published a command (heartbeat {count}) that is not in the recording",
+                tick,
             )
         elif tick.command is not None and (not published or int(tick.command.heartbeat) != count):
             report.failures.append(

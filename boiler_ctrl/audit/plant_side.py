@@ -10,7 +10,9 @@ someone else writing its tags for a scan: the recording cannot tell). A command 
 the controllables it changed, most match an older command and fewer match it: the plant applied
 commands a tick or more late, which is how a bridge that mixes scans shows. The plant-side move
 is the change of the read-back between the two frames, where the plant did what a command said;
-over a move limit (beyond :data:`MOVE_TOL`) it is a failure, as is any lag, naming the first tick.
+over a move limit (beyond :data:`MOVE_TOL`) it is a failure, as is any lag, naming the first tick,
+but a lag within a few ticks of a restart (the restarted node's first commands missing their
+scan: ``AuditReport.explained``), which is a gap.
 
 A DCS fuel master holds a group's total: it rescales the commanded feeders to its own demand, and
 what that adds is the master's doing, not the command's. A group's sum is taken as the master
@@ -109,7 +111,10 @@ class PlantSide:
         in_a_row, tick_ns = self.setup.config.plant_follow.scans, self.tick_ns
         side: dict[str, Any] = {"checked": True, "commands_checked": 0, "followed": 0, "not_followed": 0}
         side.update(lagging=0, rescaled_by_master=self.rescaled, not_forwarded=0, unexplained=0)
-        largest, over, first_lag, first_over = 0.0, 0, "", ""
+        largest, over, first_over = 0.0, 0, ""
+        # lags beside a restart (True) or not: how many, and the first in words
+        lags: dict[bool, int] = {True: 0, False: 0}
+        first_lag: dict[bool, str] = {True: "", False: ""}
         unexplained: list[_Judged] = []
         run: list[_Judged] = []
         first_run: list[_Judged] = []
@@ -130,7 +135,9 @@ class PlantSide:
                 run = []
             if j.lag_ticks:
                 side["lagging"] += 1
-                first_lag = first_lag or (
+                beside = report.explained(j.stamp_ns)
+                lags[beside] += 1
+                first_lag[beside] = first_lag[beside] or (
                     f"the plant applied the command for {iso_from_ns(j.stamp_ns - j.lag_ticks * round(tick_ns))} "
                     f"after the frame of {iso_from_ns(j.stamp_ns)}: {j.lag_ticks} tick(s) late "
                     f"({j.lagged} controllables)"
@@ -155,8 +162,11 @@ class PlantSide:
                 f"plant side: the plant did not follow {len(unexplained)} command(s), beyond what the fuel master "
                 f"explains, never {in_a_row} in a row (first: {unexplained[0].what})"
             )
-        if first_lag:
-            report.failures.append(f"plant side: {first_lag}; {side['lagging']} commands in all")
+        if lags[False]:
+            report.failures.append(f"plant side: {first_lag[False]}; {lags[False]} commands in all")
+        if lags[True]:
+            # the first commands of a restarted node may miss the DCS scan they were meant for
+            report.gaps.append(f"plant side: beside a restart, {first_lag[True]}; {lags[True]} commands in all")
         if first_over:
             report.failures.append(f"plant side: {first_over}; {over} commands in all")
 

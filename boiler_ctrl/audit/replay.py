@@ -85,6 +85,9 @@ class Replay:
         self._pending_offset: np.ndarray | None = None
         self._instance: str | None = None  # the predictor instance of the last recorded prediction
         self._optimizer: str | None = None
+        # the frames the last recorded prediction and solution answered (where a restart begins)
+        self._predicted_ns: int | None = None
+        self._solved_ns: int | None = None
         self._unannounced: set[str] = set()  # predictor instances named without an announcement
         self._last_seen_predicted = True  # the last tick the predictor saw has its prediction recorded
         self._after_restart = False
@@ -112,8 +115,10 @@ class Replay:
             self.report.ticks += 1
         if tick.prediction is not None:
             self._prediction(tick)
+            self._predicted_ns = tick.stamp_ns
         if tick.solution is not None:
             self._solution(tick)
+            self._solved_ns = tick.stamp_ns
         return values, running
 
     # --- stage 1 ------------------------------------------------------------------------------
@@ -143,9 +148,11 @@ class Replay:
         compensator = self._compensator(state, tick)
         restarted = self.observer is not None
         if restarted:
-            self.report.restarts.append(
+            self.report.restarted(
                 f"predictor restarted ({instance})"
-                + (f", from the compensator state it announced ({compensator.filled} errors)" if compensator else "")
+                + (f", from the compensator state it announced ({compensator.filled} errors)" if compensator else ""),
+                self._predicted_ns,
+                tick.stamp_ns,
             )
         # exact again only when no tick the new instance may have seen lacks its prediction
         self._after_restart = restarted and not self._last_seen_predicted
@@ -200,8 +207,9 @@ class Replay:
         if ours is None:
             report.unexplained(
                 "prediction for a frame that is not in the recording",
-                f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut",
                 tick.stamp_ns,
+                f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut",
+                difference=True,
             )
             return
         recorded_offset = np.asarray(msg.offset, dtype=float)
@@ -273,7 +281,7 @@ class Replay:
         msg, report = tick.solution, self.report
         instance = str(msg.header.frame_id)
         if self._optimizer is not None and instance != self._optimizer:
-            report.restarts.append(f"optimizer restarted ({instance})")
+            report.restarted(f"optimizer restarted ({instance})", self._solved_ns, tick.stamp_ns)
         self._optimizer = instance
         tick_input = self._input
         if tick_input is None:
@@ -284,8 +292,9 @@ class Replay:
             elif msg.accepted:
                 report.unexplained(
                     "an accepted solution without a valid prediction",
-                    f"solution at {tick.where} whose prediction was lost in a restart",
                     tick.stamp_ns,
+                    f"solution at {tick.where} whose prediction was lost in a restart",
+                    difference=True,
                 )
             return
         test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed

@@ -13,6 +13,9 @@ SOLUTION_TOL_MOVES = 1e-6  # in units of each controllable's move limit
 OBJECTIVE_ABS_TOL = 1e-6  # objective units: another point is as good as the optimum only this close
 EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
 FINDINGS_KEPT = 2_000  # of each kind, in words; the rest are counted
+# a finding this many ticks or fewer from where the graph was disrupted (a node restarted, the
+# recording lost messages, it ends cut) may be the disruption's: the messages in flight then
+RESTART_REACH_TICKS = 3
 
 
 class Findings(list[str]):
@@ -57,6 +60,17 @@ class RunModel:
     model: LinearModelSet | None = None  # the model in force (the lineage re-derives its region from it)
 
 
+@dataclass(frozen=True)
+class Pending:
+    """A finding a disruption near it explains (then ``gap``), a failure otherwise (a re-decision
+    that differs, when ``difference``)."""
+
+    failure: str
+    gap: str
+    stamp_ns: int  # the frame the finding is about
+    difference: bool
+
+
 @dataclass
 class AuditReport:
     run_dir: str
@@ -83,36 +97,58 @@ class AuditReport:
         }
     )
     series: dict[str, Any] = field(default_factory=dict, repr=False)
-    # findings a restart or a cut explains (gaps then, failures otherwise): decided at the end,
-    # when the audit has read how the recording ends: (failure, gap, tick or None)
-    pending: list[tuple[str, str, int | None]] = field(default_factory=list, repr=False)
+    # findings a disruption near them explains (gaps then, failures otherwise): decided at the
+    # end, when the audit has read every restart and how the recording ends
+    pending: list[Pending] = field(default_factory=list, repr=False)
     pending_more: int = 0  # pending findings beyond FINDINGS_KEPT: only counted
+    tick_ns: float = 0.0  # the catalog's tick: how far a disruption reaches
+    # plant time (ns) from the last frame before each disruption to the first after it
+    disruptions: list[tuple[int, int]] = field(default_factory=list, repr=False)
+    last_tick_ns: int | None = None  # the latest frame the audit saw (a cut ending reaches back from it)
 
     @property
     def interrupted(self) -> bool:
         """A node restarted or the recording was cut: some ticks cannot be proven in full."""
         return bool(self.restarts) or not self.complete
 
-    def unexplained(self, failure: str, gap: str = "", stamp_ns: int | None = None) -> None:
-        """A finding that is a gap where nodes restarted or the recording was cut (``gap``, or
-        ``failure`` again), and a failure otherwise (with ``stamp_ns``, a re-decision that
-        differs). How the recording ends is known only once it is read: :meth:`settle`."""
+    def restarted(self, what: str, before_ns: int | None, after_ns: int) -> None:
+        """A node restarted between the frames of ``before_ns`` (its last tick before, None when
+        unknown) and ``after_ns`` (the first after)."""
+        self.restarts.append(what)
+        self.disrupted(before_ns, after_ns)
+
+    def disrupted(self, before_ns: int | None, after_ns: int) -> None:
+        """Messages may be lost between these frames (a restart, a recorder that lost its tick)."""
+        self.disruptions.append((after_ns if before_ns is None else before_ns, after_ns))
+
+    def explained(self, stamp_ns: int) -> bool:
+        """A disruption reaches the frame of ``stamp_ns``: within :data:`RESTART_REACH_TICKS` of
+        one, or of the end of a recording that was cut. Anywhere else nothing explains a lost or
+        late message, however often the graph restarted elsewhere."""
+        reach = RESTART_REACH_TICKS * self.tick_ns
+        if not self.complete and self.last_tick_ns is not None and stamp_ns >= self.last_tick_ns - reach:
+            return True
+        return any(before - reach <= stamp_ns <= after + reach for before, after in self.disruptions)
+
+    def unexplained(self, failure: str, stamp_ns: int, gap: str = "", difference: bool = False) -> None:
+        """A finding about the frame of ``stamp_ns`` that a disruption near it explains (``gap``,
+        or ``failure`` again), and that is a failure otherwise (with ``difference``, a re-decision
+        that differs). Restarts later in the recording may be near it: :meth:`settle`."""
         if len(self.pending) < FINDINGS_KEPT:
-            self.pending.append((failure, gap or failure, stamp_ns))
+            self.pending.append(Pending(failure, gap or failure, stamp_ns, difference))
         else:
             self.pending_more += 1
 
     def settle(self) -> None:
         """Decide every pending finding, now that the ending and the restarts are known."""
-        interrupted = self.interrupted
-        for failure, gap, stamp in self.pending:
-            if interrupted:
-                self.gaps.append(gap)
-            elif stamp is not None:
-                self.differ(stamp, failure)
+        for finding in self.pending:
+            if self.explained(finding.stamp_ns):
+                self.gaps.append(finding.gap)
+            elif finding.difference:
+                self.differ(finding.stamp_ns, finding.failure)
             else:
-                self.failures.append(failure)
-        (self.gaps if interrupted else self.failures).more += self.pending_more
+                self.failures.append(finding.failure)
+        (self.gaps if self.interrupted else self.failures).more += self.pending_more  # beyond the words: counted
         self.pending, self.pending_more = [], 0
 
     def differ(self, stamp_ns: int, what: str) -> None:

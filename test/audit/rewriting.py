@@ -41,6 +41,23 @@ def rewrite(
     return dst
 
 
+def split(src: Path, dst: Path, at_frame: int, messages: Callable[[Messages], Messages] = lambda m: m) -> Path:
+    """A recorder restart emulated: the messages before frame ``at_frame`` in ``NAME.mcap`` (cut
+    by a crash: no metadata.yaml), the rest in ``NAME_1.mcap`` as the restarted recorder writes it
+    (``messages`` alters the whole sequence first)."""
+    scan = scan_mcap(next(src.glob("*.mcap")))
+    found = dict(scan.attachments)
+    altered = messages(list(scan.messages))
+    frames = [i for i, m in enumerate(altered) if topics.relative(m.topic) == topics.PLANT_FRAME]
+    for part, append in ((altered[: frames[at_frame]], False), (altered[frames[at_frame] :], True)):
+        with Recorder(dst, found, append=append) as recorder:
+            for m in part:
+                recorder.write(m.topic, m.schema, m.log_time_ns, m.data)
+        if not append:
+            (dst / "metadata.yaml").unlink()
+    return dst
+
+
 def write_mcap(
     path: Path,
     attachments: dict[str, bytes],

@@ -12,7 +12,7 @@ from boiler_ctrl.audit import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, audit_run, 
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
-from test.audit.rewriting import drop, edit, forge_command, rewrite, set_item, values
+from test.audit.rewriting import drop, edit, forge_command, rewrite, set_item, split, values
 
 
 def test_a_clean_recording_verifies(genuine, tmp_path):
@@ -104,6 +104,18 @@ def test_a_recording_that_begins_after_the_first_frames_is_a_gap_and_still_check
     assert any("begins with frame 10 of its source" in g for g in report.gaps), report.gaps
     report = audit_run(rewrite(genuine, tmp_path / "forged", lambda m: forge_command(20)(late(m))))
     assert report.verdict == "FAILED", report.gaps[:3]
+
+
+def test_a_solution_lost_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(genuine, tmp_path):
+    """The recorder restarted at frame 60 (DDS matching anew may lose the first tick's messages):
+    a solution lost there is a gap; the same loss 40 ticks later fails, however the run restarted
+    elsewhere (a forger's deleted solution must not hide behind a restart)."""
+    beside = audit_run(split(genuine, tmp_path / "beside", 60, drop(topics.SOLUTION, lambda n: n == 60)))
+    assert beside.verdict == "VERIFIED_WITH_GAPS", beside.failures[:3]
+    assert any("its solution is not in the recording" in g for g in beside.gaps), beside.gaps
+    far = audit_run(split(genuine, tmp_path / "far", 60, drop(topics.SOLUTION, lambda n: n == 100)))
+    assert far.verdict == "FAILED"
+    assert any("its solution is not in the recording" in f for f in far.failures), far.failures
 
 
 def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:

@@ -65,8 +65,13 @@ def _ticks(setup, applied, commands):  # type: ignore[no-untyped-def]
     ]
 
 
-def _judged(setup, ticks) -> AuditReport:  # type: ignore[no-untyped-def]
-    report = AuditReport(run_dir="synthetic")
+def _judged(setup, ticks, restart_at: int | None = None) -> AuditReport:  # type: ignore[no-untyped-def]
+    """The plant side of a complete recording, with a setpoint restart between the ticks before
+    and at ``restart_at``."""
+    tick_ns = setup.catalog.tick_s * 1e9
+    report = AuditReport(run_dir="synthetic", complete=True, tick_ns=tick_ns)
+    if restart_at is not None:
+        report.restarted("setpoint restarted (synthetic)", int((restart_at - 1) * tick_ns), int(restart_at * tick_ns))
     side = PlantSide(setup)
     for tick in ticks:
         side.tick(tick)
@@ -74,10 +79,11 @@ def _judged(setup, ticks) -> AuditReport:  # type: ignore[no-untyped-def]
     return report
 
 
-def _closed_loop(setup, n: int, late: int = 0, seed: int = 0):  # type: ignore[no-untyped-def]
+def _closed_loop(setup, n: int, late: int = 0, seed: int = 0, late_at: int = -1):  # type: ignore[no-untyped-def]
     """``(read-backs, commands)`` of ``n`` ticks: each command a move limit at most from the frame
-    it answers, the feeders' total kept (band 0); the plant applies it ``late`` ticks late, and its
-    master rescales the feeders by a few % to its own demand."""
+    it answers, the feeders' total kept (band 0); the plant applies it ``late`` ticks late (the
+    command of ``late_at`` alone: one tick late), and its master rescales the feeders by a few %
+    to its own demand."""
     rng = np.random.default_rng(seed)
     limits = setup.limits
     applied = [(limits.lower + limits.upper) / 2]
@@ -86,7 +92,7 @@ def _closed_loop(setup, n: int, late: int = 0, seed: int = 0):  # type: ignore[n
         move = rng.uniform(-1, 1, applied[-1].size) * limits.max_move
         move[:12] -= move[:12].mean()
         commands.append(applied[-1] + np.clip(move, -limits.max_move, limits.max_move))
-        followed = commands[max(k - late, 0)].copy()
+        followed = commands[max(k - (1 if k == late_at else late), 0)].copy()
         followed[:12] *= 1.0 + rng.uniform(-0.03, 0.03)
         applied.append(followed)
     return applied[:n], commands
@@ -104,6 +110,18 @@ def test_a_command_applied_a_tick_late_still_fails_beside_the_master(setup):
     applied, commands = _closed_loop(setup, 40, late=1)
     report = _judged(setup, _ticks(setup, applied, commands))
     assert any("1 tick(s) late" in f for f in report.failures), report.failures
+
+
+def test_a_command_applied_late_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(setup):
+    """A restarted setpoint node's first command may miss the scan it was meant for; a lag many
+    ticks from any restart is the plant's (or a bridge's) and fails however the run restarted."""
+    ticks = _ticks(setup, *_closed_loop(setup, 40, late_at=20))
+    beside = _judged(setup, ticks, restart_at=19)
+    assert not [f for f in beside.failures if "late" in f], beside.failures
+    assert any("beside a restart" in g and "1 tick(s) late" in g for g in beside.gaps), beside.gaps
+    far = _judged(setup, ticks, restart_at=5)
+    assert any("1 tick(s) late" in f for f in far.failures), far.failures
+    assert not [g for g in far.gaps if "late" in g], far.gaps
 
 
 def test_a_move_over_the_limit_at_the_plant_still_fails(setup):
