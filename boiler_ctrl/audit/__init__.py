@@ -36,7 +36,7 @@ from boiler_ctrl.audit.identity import Announcements, check_continuation, load_i
 from boiler_ctrl.audit.lineage import DecisionSpan
 from boiler_ctrl.audit.plant_side import PlantSide
 from boiler_ctrl.audit.replay import PredictorStates, Replay
-from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport
+from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport, Node
 from boiler_ctrl.audit.scan import (
     Attachment,
     FileEnd,
@@ -65,7 +65,7 @@ class _Steps:
         self.latest: Tick | None = None  # the latest tick with a frame, in the order ticks are handed on
         self.predictors = PredictorStates()
         self.announcements = Announcements(report, setup, self.predictors)
-        self.gaps = FrameGaps(setup.catalog.tick_s)
+        self.gaps = FrameGaps(setup.catalog.tick_s, report.cut_files)
         self.replay = Replay(report, setup, self.predictors)
         self.commands = CommandCheck(report, setup, self.replay.builder, self.replay.identify_builder)
         self.plant = PlantSide(setup)
@@ -93,20 +93,28 @@ class _Steps:
             self.kpis.add(values)
 
     def _disruption(self, tick: Tick, gap: FrameGap | None) -> None:
-        """Where messages may be lost: the recorder went on in another file (its restart is named
-        where the file ends), or the predictor saw frames the recording lacks (a recording that
-        begins late)."""
+        """Where messages may be lost: the recording's first ticks (every node matching its peers
+        for the first time), where the recorder went on in another file after a crash or a write
+        failure cut the one before (its restart is named where the file ends; a file closed
+        properly loses nothing), or where the predictor saw frames the recording lacks."""
         latest, report = self.latest, self.report
+        if report.last_tick_ns is None:
+            for node in Node:
+                report.disrupted(node, None, tick.stamp_ns)
         report.last_tick_ns = tick.stamp_ns if report.last_tick_ns is None else max(report.last_tick_ns, tick.stamp_ns)
         if tick.frame is None:
             return
-        if (latest is not None and tick.frame_file != latest.frame_file) or (gap and gap.unseen):
-            report.disrupted(latest.stamp_ns if latest is not None else None, tick.stamp_ns)
+        after_cut = (
+            latest is not None and tick.frame_file != latest.frame_file and latest.frame_file in report.cut_files
+        )
+        if after_cut or (gap and gap.unseen):
+            report.disrupted(Node.RECORDER, latest.stamp_ns if latest is not None else None, tick.stamp_ns)
         self.latest = tick
 
     def finish(self, scan: RecordingScan, run_dir: Path) -> None:
         for tick in self.window.drain():
             self.tick(tick)
+        self.replay.finish()
         report = self.report
         self.announcements.finish()
         self.plant.finish(report, self.announcements.source)

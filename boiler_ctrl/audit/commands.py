@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.report import ANY_NODE, LOST_FRAME, LOST_SOLUTION, AuditReport
 from boiler_ctrl.audit.series import Decimated
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, SetpointGate
@@ -61,7 +61,9 @@ class CommandCheck:
         if solution is None or answered is None:
             if published:
                 report.unexplained(
-                    f"tick {tick.where}: a command whose solution or frame is not in the recording", tick.stamp_ns
+                    f"tick {tick.where}: a command whose solution or frame is not in the recording",
+                    tick.stamp_ns,
+                    LOST_SOLUTION if solution is None else LOST_FRAME,
                 )
             return
         self.gate.mode = Mode(msg.mode)
@@ -99,9 +101,11 @@ class CommandCheck:
                 f"{expected.publish} ({expected.reason})"
             )
             if not published:
+                # holding is safe, and what reached the setpoint node when is timing: any restart moves it
                 report.unexplained(
                     what,
                     tick.stamp_ns,
+                    ANY_NODE,
                     f"tick {tick.where}: {what}; a restarted node refuses until it has seen a frame",
                     difference=True,
                 )
@@ -133,6 +137,7 @@ class CommandCheck:
             report.unexplained(
                 what,
                 tick.stamp_ns,
+                ANY_NODE,
                 f"tick {iso_from_ns(tick.stamp_ns)}: {what}; the tick that shed may be lost",
                 difference=True,
             )
@@ -172,7 +177,7 @@ def check_command(
         report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {bounds}")
         report.commands_outside_limits += 1
     if frame is None:
-        report.unexplained(f"command at {iso_from_ns(source)}: answers no recorded frame", source)
+        report.unexplained(f"command at {iso_from_ns(source)}: answers no recorded frame", source, LOST_FRAME)
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording
@@ -183,6 +188,8 @@ def check_command(
         report.commands_outside_limits += 1
     if solution is None:
         # lost beside a restart (DDS matching anew), the command checked against its frame above
-        report.unexplained(f"command at {iso_from_ns(source)}: its solution is not in the recording", source)
+        report.unexplained(
+            f"command at {iso_from_ns(source)}: its solution is not in the recording", source, LOST_SOLUTION
+        )
     elif not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")

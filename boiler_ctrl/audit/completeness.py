@@ -29,7 +29,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.report import LOST_DECISION, LOST_FRAME, LOST_PREDICTION, LOST_SOLUTION, AuditReport, Node
 from boiler_ctrl.audit.scan import RecordedMessage
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core import topics
@@ -54,8 +54,9 @@ class FrameGap(NamedTuple):
 class FrameGaps:
     """Where the frames the predictor saw skip ticks: :meth:`before` each tick in order."""
 
-    def __init__(self, tick_s: float) -> None:
+    def __init__(self, tick_s: float, cut_files: set[int]) -> None:
         self.gap_ns = GAP_TICKS * tick_s * NS_PER_S
+        self.cut_files = cut_files  # (filled in as the files end: a file's end is read before the next file's ticks)
         self.latest: int | None = None
         self.latest_file = 0
         self.frames_in_file = 0  # frames of the latest frame's file before this tick
@@ -64,10 +65,11 @@ class FrameGaps:
     def before(self, tick: Tick) -> FrameGap | None:
         """The gap ``tick`` follows; None when it follows none (and for a frame the predictor did
         not see). The predictor may have seen frames the recording lost when the recorder
-        restarted between: the file changed, or the frames before it in its file are only the
-        tick in flight that a recorder resuming after a write failure carries over into its next
-        file (a flush per tick: at most one frame); or when the recording begins after the
-        source's first frame (a recorder that could not write from the start)."""
+        restarted between after a crash or a write failure cut its file: the file changed, or the
+        frames before it in its file are only the tick in flight that a recorder resuming after a
+        write failure carries over into its next file (a flush per tick: at most one frame); or
+        when the recording begins after the source's first frame (a recorder that could not
+        write from the start)."""
         if tick.frame is not None and self.first_sequence is None:
             self.first_sequence = int(tick.frame.sequence)
         if not tick.seen_by_predictor:
@@ -83,10 +85,14 @@ class FrameGaps:
             )
         elif self.latest is not None and tick.stamp_ns - self.latest > self.gap_ns:
             carried_over = tick.frame_file > 0 and self.frames_in_file <= 1
+            restarted = tick.frame_file != self.latest_file or carried_over
             gap = FrameGap(
                 f"{(tick.stamp_ns - self.latest) / NS_PER_S:.0f} s between frames at {iso_from_ns(self.latest)} and "
                 f"{tick.where}",
-                tick.frame_file != self.latest_file or carried_over,
+                restarted
+                and any(
+                    f in self.cut_files for f in range(min(self.latest_file, tick.frame_file - 1), tick.frame_file)
+                ),
             )
         self.latest = tick.stamp_ns if self.latest is None else max(tick.stamp_ns, self.latest)
         self.latest_file = tick.frame_file
@@ -160,8 +166,8 @@ class Completeness:
         if tick.decision is not None:
             self.in_force.add(int(tick.decision.mode))
 
-    def _finding(self, what: str, tick: Tick) -> None:
-        self.report.unexplained(f"completeness: {what}", tick.stamp_ns)
+    def _finding(self, what: str, tick: Tick, by: frozenset[Node]) -> None:
+        self.report.unexplained(f"completeness: {what}", tick.stamp_ns, by)
 
     def _frame_sequence(self, tick: Tick) -> None:
         if tick.frame is None:
@@ -174,6 +180,7 @@ class Completeness:
             elif number == 0:
                 report.restarted(
                     f"the frame source restarted before the frame of {tick.where}",
+                    Node.SOURCE,
                     self.previous_frame_ns,
                     tick.stamp_ns,
                 )
@@ -182,20 +189,26 @@ class Completeness:
                     f"completeness: frame {number} ({tick.where}) comes after frame {previous}: reordered"
                 )
             else:
-                self._finding(f"frames {previous + 1} to {number - 1} missing before the frame of {tick.where}", tick)
+                self._finding(
+                    f"frames {previous + 1} to {number - 1} missing before the frame of {tick.where}", tick, LOST_FRAME
+                )
         self.previous_frame, self.previous_frame_ns = number, tick.stamp_ns
 
     def _answers(self, tick: Tick) -> None:
         """Every frame the predictor saw has its prediction, solution and decision."""
         if not tick.seen_by_predictor:
             return
-        missing = [
-            what
-            for what, msg in (("prediction", tick.prediction), ("solution", tick.solution), ("decision", tick.decision))
-            if msg is None
-        ]
+        answers = (
+            ("prediction", tick.prediction, LOST_PREDICTION),
+            ("solution", tick.solution, LOST_SOLUTION),
+            ("decision", tick.decision, LOST_DECISION),
+        )
+        missing = [(what, by) for what, msg, by in answers if msg is None]
         if missing:
-            self._finding(f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(missing)}", tick)
+            by = frozenset().union(*(b for _, b in missing))
+            self._finding(
+                f"the frame of {iso_from_ns(tick.stamp_ns)} has no {' and no '.join(w for w, _ in missing)}", tick, by
+            )
 
     def _setpoint_instance(self, tick: Tick) -> bool:
         """Whether this decision begins a new setpoint segment (a recorded restart). An instance
@@ -212,7 +225,7 @@ class Completeness:
             return False
         announced = any(name in ("", instance) for _, name in self.activations)
         if announced or tick.decision_file != file:
-            self.report.restarted(f"setpoint restarted ({instance})", before_ns, tick.stamp_ns)
+            self.report.restarted(f"setpoint restarted ({instance})", Node.SETPOINT, before_ns, tick.stamp_ns)
             return True
         self.report.failures.append(
             f"completeness: the decision of {iso_from_ns(tick.stamp_ns)} is setpoint instance {instance!r}, the one "
@@ -226,7 +239,7 @@ class Completeness:
         decision = tick.decision
         if decision is None:
             if tick.command is not None:
-                self._finding(f"a command for {tick.where} whose decision is not in the recording", tick)
+                self._finding(f"a command for {tick.where} whose decision is not in the recording", tick, LOST_DECISION)
             return
         published = len(decision.values) > 0
         if new_segment:
@@ -245,6 +258,7 @@ class Completeness:
             self._finding(
                 f"the decision of {tick.where} published a command (heartbeat {count}) that is not in the recording",
                 tick,
+                LOST_DECISION,
             )
         elif tick.command is not None and (not published or int(tick.command.heartbeat) != count):
             report.failures.append(

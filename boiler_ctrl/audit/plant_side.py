@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.report import ANY_NODE, AuditReport
 from boiler_ctrl.audit.scan import RecordedMessage
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core import topics
@@ -135,7 +135,7 @@ class PlantSide:
                 run = []
             if j.lag_ticks:
                 side["lagging"] += 1
-                beside = report.explained(j.stamp_ns)
+                beside = report.explained(j.stamp_ns, ANY_NODE)
                 lags[beside] += 1
                 first_lag[beside] = first_lag[beside] or (
                     f"the plant applied the command for {iso_from_ns(j.stamp_ns - j.lag_ticks * round(tick_ns))} "

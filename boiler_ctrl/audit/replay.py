@@ -18,17 +18,28 @@ same start, so ticks lost in a restart or a cut do not change how the ticks afte
 Where a predictor restart or the recorder's cannot be followed exactly (frames the restarted
 predictor saw but the recording lost), or the recording begins after its source's first frames
 (a recorder that could not write from the start), only the model part of each prediction is
-re-derived from there on, until the next restart that can be.
+re-derived at first, the rest again as the replay's own windows come to hold only recorded
+frames (:class:`Resync`; a gap names the ticks). A restarted predictor's announced state must be
+what the replay's compensator held at the tick the state names.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.audit.completeness import FrameGap
-from boiler_ctrl.audit.report import OBJECTIVE_ABS_TOL, PREDICTION_TOL, SOLUTION_TOL_MOVES, AuditReport
+from boiler_ctrl.audit.report import (
+    LOST_FRAME,
+    LOST_PREDICTION,
+    OBJECTIVE_ABS_TOL,
+    PREDICTION_TOL,
+    SOLUTION_TOL_MOVES,
+    AuditReport,
+    Node,
+)
 from boiler_ctrl.audit.series import Decimated
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.compensator import ErrorCompensator, restored_compensator
@@ -49,6 +60,9 @@ ROUNDING = 1e-9  # relative: the same objective computed two ways
 SOFTENED = "output limit on "  # a solution's note whose number is the solver's, not the limits'
 # fallbacks whose prose comes from the tick's inputs alone (the others name solver numbers)
 INPUT_DERIVED = frozenset({ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME, ReasonCode.INVALID_INPUT, ReasonCode.NO_ROOM})
+# the replay's compensator after each of this many recent ticks: what a restarted predictor's
+# announced state (saved every state_every_ticks) is checked against
+STATES_KEPT = 64
 
 
 class PredictorStates:
@@ -63,6 +77,70 @@ class PredictorStates:
 
     def announced(self, instance: str) -> bool:
         return instance in self.states or "" in self.states  # recordings before instances were named
+
+
+class Resync:
+    """Where the replay cannot follow the predictor exactly (the predictor saw frames the
+    recording lacks): which parts of a prediction it derives exactly again, as each windowed
+    state of its own observer comes to hold only what both saw since. The compensation and the
+    error spread once the compensator took a whole window of errors without a reset; the
+    margins once the margin window then took a whole window of compensated errors; the rolling
+    windows once they took a whole window of values. Until then only the model part of each
+    prediction is compared (the frames and the model alone give it)."""
+
+    def __init__(self, observer: Observer, stamp_ns: int) -> None:
+        self.observer, self.since_ns = observer, stamp_ns
+        compensator, limits = observer.compensator, observer.limits
+        self.resets, self.updates = compensator.resets, compensator.updates
+        self.values = limits.values_seen
+        self.errors: int | None = None  # margin errors seen when the compensation became exact
+        self.exact_from: dict[str, int] = {}  # part -> the first frame it was derived exactly again
+
+    def advance(self, stamp_ns: int) -> None:
+        """After each frame the observer took."""
+        compensator, limits = self.observer.compensator, self.observer.limits
+        if compensator.resets != self.resets:  # the window begins again: count from here
+            self.resets, self.updates, self.errors = compensator.resets, compensator.updates, None
+            self.exact_from = {}
+        if self.errors is None and self.compensation:
+            self.errors = limits.errors_seen
+        for part, exact in (("compensation and error spread", self.compensation), ("margins", self.margins)):
+            if exact:
+                self.exact_from.setdefault(part, stamp_ns)
+        if self.windows:
+            self.exact_from.setdefault("rolling windows", stamp_ns)
+
+    def gap(self, until: str) -> str:
+        """The ticks derived in part, in words."""
+        parts = ("compensation and error spread", "margins", "rolling windows")
+        exact = "; ".join(
+            f"{part} from {iso_from_ns(self.exact_from[part])}" if part in self.exact_from else f"{part} never"
+            for part in parts
+        )
+        return (
+            f"predictions from {iso_from_ns(self.since_ns)} to {until} re-derived in part, the predictor having seen "
+            f"frames the recording lacks: the model part throughout; {exact} (once the replay's windows held only "
+            "recorded frames)"
+        )
+
+    @property
+    def compensation(self) -> bool:
+        compensator = self.observer.compensator
+        return compensator.updates - self.updates >= compensator.window
+
+    @property
+    def margins(self) -> bool:
+        limits = self.observer.limits
+        return self.errors is not None and limits.errors_seen - self.errors >= (limits.errors.maxlen or 0)
+
+    @property
+    def windows(self) -> bool:
+        limits = self.observer.limits
+        return limits.values_seen - self.values >= (limits.values.maxlen or 0)
+
+    @property
+    def done(self) -> bool:
+        return self.compensation and self.margins and self.windows
 
 
 class Replay:
@@ -90,7 +168,8 @@ class Replay:
         self._solved_ns: int | None = None
         self._unannounced: set[str] = set()  # predictor instances named without an announcement
         self._last_seen_predicted = True  # the last tick the predictor saw has its prediction recorded
-        self._after_restart = False
+        self._resync: Resync | None = None  # None: the replay follows the predictor exactly
+        self._held: deque[tuple[int, np.ndarray]] = deque(maxlen=STATES_KEPT)  # (stamp, errors) while exact
         # this tick's: the replay's observation, and the input of stage 2 from the recorded prediction
         self._observation: Observation | None = None
         self._input: TickInput | None = None
@@ -133,7 +212,8 @@ class Replay:
             # the first prediction recorded after ticks whose predictions were not: the replay
             # began without knowing what this instance restored
             self._instance = instance
-            self._after_restart = self.predictors.states.get(instance or "") is not None
+            if self.predictors.states.get(instance or "") is not None:
+                self._inexact(tick)
             return
         if instance is not None and not self.predictors.announced(instance):
             if instance not in self._unannounced:
@@ -147,18 +227,72 @@ class Replay:
         state = self.predictors.states.get(instance) if instance is not None else None
         compensator = self._compensator(state, tick)
         restarted = self.observer is not None
+        if restarted and state is not None and compensator is not None:
+            self._check_announced(instance, state, compensator, tick)
         if restarted:
             self.report.restarted(
                 f"predictor restarted ({instance})"
                 + (f", from the compensator state it announced ({compensator.filled} errors)" if compensator else ""),
+                Node.PREDICTOR,
                 self._predicted_ns,
                 tick.stamp_ns,
             )
-        # exact again only when no tick the new instance may have seen lacks its prediction
-        self._after_restart = restarted and not self._last_seen_predicted
         self.observer = Observer(self.setup, compensator)
         self._pending_offset = None
         self._instance = instance
+        self._exact(tick)
+        # exact from the start when no tick the new instance may have seen lacks its prediction
+        if restarted and not self._last_seen_predicted:
+            self._inexact(tick)
+
+    def _inexact(self, tick: Tick) -> None:
+        """From this tick the predictor's windows hold frames the replay has not seen."""
+        assert self.observer is not None
+        self._exact(tick)
+        self._resync = Resync(self.observer, tick.stamp_ns)
+
+    def _exact(self, tick: Tick) -> None:
+        """The replay follows the predictor exactly again (from the next tick): the gap says
+        which ticks were derived in part."""
+        if self._resync is not None:
+            self.report.gaps.append(self._resync.gap(iso_from_ns(tick.stamp_ns)))
+        self._resync = None
+
+    @property
+    def _unfollowed(self) -> bool:
+        """Whether the predictor could predict cannot be told yet: its windows may hold frames
+        the replay has not seen."""
+        return self._resync is not None and not self._resync.compensation
+
+    def finish(self) -> None:
+        """At the end of the recording: the ticks still derived in part."""
+        if self._resync is not None:
+            self.report.gaps.append(self._resync.gap("the end"))
+            self._resync = None
+
+    def _check_announced(
+        self, instance: str | None, state: dict[str, Any], announced: ErrorCompensator, tick: Tick
+    ) -> None:
+        """A restarted predictor's restored state must be what the instance before it held at
+        the tick the state names (it saves every few ticks): the errors the replay derived from
+        the recorded frames. A state the replay cannot vouch for (older than the ticks it keeps,
+        or from ticks it followed in part) is a gap; one that differs fails: the compensation the
+        run acted on would be the announcer's, not the plant's."""
+        last = state.get("last_stamp_ns")
+        last_ns = last if isinstance(last, int) else None
+        held = dict(self._held).get(last_ns) if last_ns is not None else None
+        where = f"predictor {instance!r} at {tick.where}"
+        if last_ns is None or held is None:
+            self.report.gaps.append(
+                f"{where} announced a compensator state ending at {last!r} that the replay cannot check (not among "
+                f"the last {STATES_KEPT} ticks it followed exactly)"
+            )
+        elif announced.held.shape != held.shape or not _close(announced.held, held, PREDICTION_TOL):
+            self.report.failures.append(
+                f"{where} announced a compensator state of {announced.filled} errors ending at "
+                f"{iso_from_ns(last_ns)} that is not what the predictor held then ({held.shape[0]} errors the "
+                "recorded frames give)"
+            )
 
     def _compensator(self, state: dict[str, Any] | None, tick: Tick) -> ErrorCompensator | None:
         if state is None:
@@ -189,7 +323,15 @@ class Replay:
         )
         if gap is not None and gap.unseen:
             # frames the predictor saw and the recording lost: the replay cannot follow them
-            self._after_restart = True
+            self._inexact(tick)
+        elif self._resync is not None:
+            self._resync.advance(tick.stamp_ns)
+            if self._resync.done:
+                self._exact(tick)
+        if self._resync is None:
+            self._held.append((tick.stamp_ns, self.observer.compensator.held))
+        else:
+            self._held.clear()
         values = observation.values
         if self._pending_offset is not None and np.isfinite(values).all():
             self.series["stamps"].append(tick.stamp_ns)
@@ -208,23 +350,24 @@ class Replay:
             report.unexplained(
                 "prediction for a frame that is not in the recording",
                 tick.stamp_ns,
+                LOST_FRAME,
                 f"prediction at {iso_from_ns(tick.stamp_ns)} for a frame lost in a restart or cut",
                 difference=True,
             )
             return
         recorded_offset = np.asarray(msg.offset, dtype=float)
         if ours.prediction is None:
-            if msg.valid and not self._after_restart:
+            if msg.valid and not self._unfollowed:
                 report.differ(
                     tick.stamp_ns, "recorded a prediction where the replay has none (window or unusable frame)"
                 )
         elif not msg.valid:
-            if not self._after_restart:
+            if not self._unfollowed:
                 report.differ(tick.stamp_ns, f"recorded no prediction ({msg.reason}) where the replay has one")
         else:
             self._compare_prediction(tick, ours.prediction, recorded_offset)
         recorded_code = code_of(getattr(msg, "reason_code", 0))
-        if not self._after_restart and recorded_code is not ReasonCode.UNSPECIFIED:
+        if not self._unfollowed and recorded_code is not ReasonCode.UNSPECIFIED:
             if recorded_code is not ours.code:
                 report.differ(
                     tick.stamp_ns, f"prediction reason recorded {recorded_code.name}, the replay gives {ours.code.name}"
@@ -247,9 +390,9 @@ class Replay:
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)
-        if self._after_restart:
-            pairs = [("offset", recorded_offset - compensation, ours.model_offset)]
-        else:
+        resync = self._resync
+        pairs = [("offset", recorded_offset - compensation, ours.model_offset)]
+        if resync is None or resync.compensation:
             pairs = [
                 ("offset", recorded_offset, ours.offset),
                 ("compensation", compensation, ours.compensation),
@@ -259,13 +402,15 @@ class Replay:
                     ours.error_spread,
                 ),
             ]
-            fields = _limit_fields(tick.prediction)
-            if ours.limits is not None and all(len(f) for f in fields):  # recorded since the fields exist
-                names = ("floor margin", "ceiling margin", "rolling window sum", "rolling window count")
-                pairs += [
-                    (what, np.asarray(f, dtype=float), mine)
-                    for what, f, mine in zip(names, fields, ours.limits.arrays(), strict=True)
-                ]
+        fields = _limit_fields(tick.prediction)
+        if ours.limits is not None and all(len(f) for f in fields):  # recorded since the fields exist
+            names = ("floor margin", "ceiling margin", "rolling window sum", "rolling window count")
+            exact = (resync is None or resync.margins,) * 2 + (resync is None or resync.windows,) * 2
+            pairs += [
+                (what, np.asarray(f, dtype=float), mine)
+                for what, f, mine, compared in zip(names, fields, ours.limits.arrays(), exact, strict=True)
+                if compared
+            ]
         for what, recorded, replay in pairs:
             if not _close(recorded, replay, PREDICTION_TOL):
                 worst = int(np.argmax(np.abs(recorded - replay)))
@@ -281,7 +426,7 @@ class Replay:
         msg, report = tick.solution, self.report
         instance = str(msg.header.frame_id)
         if self._optimizer is not None and instance != self._optimizer:
-            report.restarted(f"optimizer restarted ({instance})", self._solved_ns, tick.stamp_ns)
+            report.restarted(f"optimizer restarted ({instance})", Node.OPTIMIZER, self._solved_ns, tick.stamp_ns)
         self._optimizer = instance
         tick_input = self._input
         if tick_input is None:
@@ -293,6 +438,7 @@ class Replay:
                 report.unexplained(
                     "an accepted solution without a valid prediction",
                     tick.stamp_ns,
+                    LOST_PREDICTION,
                     f"solution at {tick.where} whose prediction was lost in a restart",
                     difference=True,
                 )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,9 +14,32 @@ SOLUTION_TOL_MOVES = 1e-6  # in units of each controllable's move limit
 OBJECTIVE_ABS_TOL = 1e-6  # objective units: another point is as good as the optimum only this close
 EXIT_VERIFIED, EXIT_GAPS, EXIT_FAILED = 0, 3, 4
 FINDINGS_KEPT = 2_000  # of each kind, in words; the rest are counted
-# a finding this many ticks or fewer from where the graph was disrupted (a node restarted, the
-# recording lost messages, it ends cut) may be the disruption's: the messages in flight then
-RESTART_REACH_TICKS = 3
+# a finding this many ticks or fewer before or after where the graph was disrupted (a node
+# restarted, the recording lost messages, it ends cut) may be the disruption's: the messages in
+# flight as it went down, and those of a restarted node matching its peers anew
+REACH_BEFORE_TICKS, REACH_AFTER_TICKS = 1, 3
+
+
+class Node(enum.Enum):
+    """Whose disruption a lost message can be: the recorder (a crash, a write failure, a late
+    start, a cut end) loses any; a restarted node loses what it publishes and what its peers
+    matching it anew miss of it."""
+
+    RECORDER = "recorder"
+    SOURCE = "frame source"
+    PREDICTOR = "predictor"
+    OPTIMIZER = "optimizer"
+    SETPOINT = "setpoint"
+
+
+# what each tick message's loss can be, besides the recorder's
+LOST_FRAME = frozenset({Node.RECORDER, Node.SOURCE})
+LOST_PREDICTION = frozenset({Node.RECORDER, Node.PREDICTOR})
+LOST_SOLUTION = frozenset({Node.RECORDER, Node.OPTIMIZER})
+LOST_DECISION = frozenset({Node.RECORDER, Node.SETPOINT})
+# what is timing, not a lost message (a hold where the gate would publish, a command that missed
+# its DCS scan): any node's restart moves when messages arrive
+ANY_NODE = frozenset(Node)
 
 
 class Findings(list[str]):
@@ -69,6 +93,7 @@ class Pending:
     gap: str
     stamp_ns: int  # the frame the finding is about
     difference: bool
+    by: frozenset[Node]  # whose disruption may explain it
 
 
 @dataclass
@@ -102,47 +127,56 @@ class AuditReport:
     pending: list[Pending] = field(default_factory=list, repr=False)
     pending_more: int = 0  # pending findings beyond FINDINGS_KEPT: only counted
     tick_ns: float = 0.0  # the catalog's tick: how far a disruption reaches
-    # plant time (ns) from the last frame before each disruption to the first after it
-    disruptions: list[tuple[int, int]] = field(default_factory=list, repr=False)
+    # plant time (ns) from the last frame before each disruption to the first after it, and whose
+    disruptions: list[tuple[int, int, Node]] = field(default_factory=list, repr=False)
     last_tick_ns: int | None = None  # the latest frame the audit saw (a cut ending reaches back from it)
+    cut_files: set[int] = field(default_factory=set, repr=False)  # files of the run a crash or a write failure cut
 
     @property
     def interrupted(self) -> bool:
         """A node restarted or the recording was cut: some ticks cannot be proven in full."""
         return bool(self.restarts) or not self.complete
 
-    def restarted(self, what: str, before_ns: int | None, after_ns: int) -> None:
-        """A node restarted between the frames of ``before_ns`` (its last tick before, None when
+    def restarted(self, what: str, node: Node, before_ns: int | None, after_ns: int) -> None:
+        """``node`` restarted between the frames of ``before_ns`` (its last tick before, None when
         unknown) and ``after_ns`` (the first after)."""
         self.restarts.append(what)
-        self.disrupted(before_ns, after_ns)
+        self.disrupted(node, before_ns, after_ns)
 
-    def disrupted(self, before_ns: int | None, after_ns: int) -> None:
-        """Messages may be lost between these frames (a restart, a recorder that lost its tick)."""
-        self.disruptions.append((after_ns if before_ns is None else before_ns, after_ns))
+    def disrupted(self, node: Node, before_ns: int | None, after_ns: int) -> None:
+        """``node``'s messages may be lost between these frames (a restart, a recorder that lost
+        its tick)."""
+        self.disruptions.append((after_ns if before_ns is None else before_ns, after_ns, node))
 
-    def explained(self, stamp_ns: int) -> bool:
-        """A disruption reaches the frame of ``stamp_ns``: within :data:`RESTART_REACH_TICKS` of
-        one, or of the end of a recording that was cut. Anywhere else nothing explains a lost or
-        late message, however often the graph restarted elsewhere."""
-        reach = RESTART_REACH_TICKS * self.tick_ns
-        if not self.complete and self.last_tick_ns is not None and stamp_ns >= self.last_tick_ns - reach:
+    def explained(self, stamp_ns: int, by: frozenset[Node]) -> bool:
+        """A disruption of one of ``by`` reaches the frame of ``stamp_ns``: from
+        :data:`REACH_BEFORE_TICKS` before it to :data:`REACH_AFTER_TICKS` after it, or the end of a
+        recording that was cut (the recorder's). Anywhere else, or by another node, nothing
+        explains a lost or late message, however often the graph restarted."""
+        before_ns, after_ns = REACH_BEFORE_TICKS * self.tick_ns, REACH_AFTER_TICKS * self.tick_ns
+        cut_end = not self.complete and self.last_tick_ns is not None and stamp_ns >= self.last_tick_ns - before_ns
+        if cut_end and Node.RECORDER in by:
             return True
-        return any(before - reach <= stamp_ns <= after + reach for before, after in self.disruptions)
+        return any(
+            node in by and start - before_ns <= stamp_ns <= end + after_ns for start, end, node in self.disruptions
+        )
 
-    def unexplained(self, failure: str, stamp_ns: int, gap: str = "", difference: bool = False) -> None:
-        """A finding about the frame of ``stamp_ns`` that a disruption near it explains (``gap``,
-        or ``failure`` again), and that is a failure otherwise (with ``difference``, a re-decision
-        that differs). Restarts later in the recording may be near it: :meth:`settle`."""
+    def unexplained(
+        self, failure: str, stamp_ns: int, by: frozenset[Node], gap: str = "", difference: bool = False
+    ) -> None:
+        """A finding about the frame of ``stamp_ns`` that a disruption of one of ``by`` near it
+        explains (``gap``, or ``failure`` again), and that is a failure otherwise (with
+        ``difference``, a re-decision that differs). Restarts later in the recording may be near
+        it: :meth:`settle`."""
         if len(self.pending) < FINDINGS_KEPT:
-            self.pending.append(Pending(failure, gap or failure, stamp_ns, difference))
+            self.pending.append(Pending(failure, gap or failure, stamp_ns, difference, by))
         else:
             self.pending_more += 1
 
     def settle(self) -> None:
         """Decide every pending finding, now that the ending and the restarts are known."""
         for finding in self.pending:
-            if self.explained(finding.stamp_ns):
+            if self.explained(finding.stamp_ns, finding.by):
                 self.gaps.append(finding.gap)
             elif finding.difference:
                 self.differ(finding.stamp_ns, finding.failure)

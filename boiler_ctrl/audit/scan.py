@@ -162,6 +162,8 @@ class RecordingScan:
         report = self.report
         last = i == len(self.files) - 1
         report.complete = file.complete
+        if not file.complete:
+            report.cut_files.add(i)
         report.ending = f"{path.name}: {file.description}"
         if not last:
             report.restarts.append(

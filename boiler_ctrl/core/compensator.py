@@ -57,6 +57,7 @@ class ErrorCompensator:
         self._next = 0
         self.resets = 0
         self.last_reset_reason = ""
+        self.updates = 0  # errors taken in all (an audit tells from it when a window is refilled)
 
     @property
     def n_targets(self) -> int:
@@ -65,6 +66,11 @@ class ErrorCompensator:
     @property
     def filled(self) -> int:
         return self._count
+
+    @property
+    def held(self) -> np.ndarray:
+        """The errors held, oldest first (a copy)."""
+        return self._ordered().copy()
 
     def _ordered(self) -> np.ndarray:
         """The errors held, oldest first."""
@@ -121,6 +127,7 @@ class ErrorCompensator:
         self._errors[self._next] = error
         self._next = (self._next + 1) % self.window
         self._count = min(self._count + 1, self.window)
+        self.updates += 1
 
     def reset(self, reason: str) -> None:
         """Forget every error: after a restart or a long gap the old bias no longer applies."""

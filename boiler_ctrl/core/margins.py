@@ -130,14 +130,17 @@ class LimitTracker:
         self.errors: deque[np.ndarray] = deque(maxlen=max(longest, MIN_ERRORS))
         self.windows = {o.target: o.mean_over_ticks for o in config.outputs if o.mean_over_ticks > 1}
         self.values: deque[np.ndarray] = deque(maxlen=max((*self.windows.values(), 2)) - 1)
+        self.errors_seen = self.values_seen = 0  # appended in all (an audit tells from them when a window is refilled)
 
     def observe(self, targets_now: np.ndarray, compensated_error: np.ndarray | None) -> None:
         """This frame's target values, and the error of the compensated prediction made for it
         (actual - predicted; None when there was none)."""
         if compensated_error is not None and np.isfinite(compensated_error).all():
             self.errors.append(np.asarray(compensated_error, dtype=float).copy())
+            self.errors_seen += 1
         if np.isfinite(targets_now).all():
             self.values.append(np.asarray(targets_now, dtype=float).copy())
+            self.values_seen += 1
 
     def context(self, spread: np.ndarray) -> LimitContext:
         """This tick's margins (``spread``: the compensated errors' spread, for the earlier rule)

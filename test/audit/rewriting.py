@@ -41,10 +41,13 @@ def rewrite(
     return dst
 
 
-def split(src: Path, dst: Path, at_frame: int, messages: Callable[[Messages], Messages] = lambda m: m) -> Path:
-    """A recorder restart emulated: the messages before frame ``at_frame`` in ``NAME.mcap`` (cut
-    by a crash: no metadata.yaml), the rest in ``NAME_1.mcap`` as the restarted recorder writes it
-    (``messages`` alters the whole sequence first)."""
+def split(
+    src: Path, dst: Path, at_frame: int, messages: Callable[[Messages], Messages] = lambda m: m, cut: bool = True
+) -> Path:
+    """A recorder restart emulated: the messages before frame ``at_frame`` in ``NAME.mcap``, cut
+    by a crash (its summary half written, no metadata.yaml), the rest in ``NAME_1.mcap`` as the
+    restarted recorder writes it (``messages`` alters the whole sequence first). Without ``cut``
+    the first file is closed properly: what a forger who splits a recording writes."""
     scan = scan_mcap(next(src.glob("*.mcap")))
     found = dict(scan.attachments)
     altered = messages(list(scan.messages))
@@ -55,6 +58,10 @@ def split(src: Path, dst: Path, at_frame: int, messages: Callable[[Messages], Me
                 recorder.write(m.topic, m.schema, m.log_time_ns, m.data)
         if not append:
             (dst / "metadata.yaml").unlink()
+        if not append and cut:
+            first = next(dst.glob("*.mcap"))
+            data = first.read_bytes()
+            first.write_bytes(data[: (scan_mcap(first).end_offset + len(data)) // 2])
     return dst
 
 

@@ -12,7 +12,7 @@ from boiler_ctrl.audit import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, audit_run, 
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
-from test.audit.rewriting import drop, edit, forge_command, rewrite, set_item, split, values
+from test.audit.rewriting import add, drop, edit, forge_command, rewrite, set_item, split, values
 
 
 def test_a_clean_recording_verifies(genuine, tmp_path):
@@ -106,6 +106,22 @@ def test_a_recording_that_begins_after_the_first_frames_is_a_gap_and_still_check
     assert report.verdict == "FAILED", report.gaps[:3]
 
 
+def test_after_a_late_beginning_the_compensation_is_checked_again_once_the_windows_refilled(genuine, tmp_path):
+    """A forger who makes the recording seem to begin late (a frame number changed) gets the model
+    part only checked for as long as the replay's windows hold unseen frames, not for the rest of
+    the recording: a compensation forged later (offset and compensation moved together, the model
+    part kept) is named. Found by an attack on the change above."""
+    late = _begin_at_frame(10)
+
+    def shift(msg):  # type: ignore[no-untyped-def]
+        values(add(0, 5.0), "offset")(msg)
+        values(add(0, 5.0), "compensation")(msg)
+
+    nth = 100 - 10  # the prediction of tick 100 among those kept
+    report = audit_run(rewrite(genuine, tmp_path / "forged", lambda m: edit(topics.PREDICTION, nth, shift)(late(m))))
+    assert any("recorded offset" in f or "recorded compensation" in f for f in report.failures), report.failures[:5]
+
+
 def test_a_solution_lost_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(genuine, tmp_path):
     """The recorder restarted at frame 60 (DDS matching anew may lose the first tick's messages):
     a solution lost there is a gap; the same loss 40 ticks later fails, however the run restarted
@@ -116,6 +132,9 @@ def test_a_solution_lost_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(g
     far = audit_run(split(genuine, tmp_path / "far", 60, drop(topics.SOLUTION, lambda n: n == 100)))
     assert far.verdict == "FAILED"
     assert any("its solution is not in the recording" in f for f in far.failures), far.failures
+    # a file closed properly loses nothing: a continuation after it explains no loss
+    clean = audit_run(split(genuine, tmp_path / "clean", 60, drop(topics.SOLUTION, lambda n: n == 60), cut=False))
+    assert any("its solution is not in the recording" in f for f in clean.failures), clean.failures
 
 
 def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:

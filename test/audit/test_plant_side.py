@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from boiler_ctrl.audit.plant_side import PlantSide
-from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.report import AuditReport, Node
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.core.setup import load_setup
@@ -71,7 +71,9 @@ def _judged(setup, ticks, restart_at: int | None = None) -> AuditReport:  # type
     tick_ns = setup.catalog.tick_s * 1e9
     report = AuditReport(run_dir="synthetic", complete=True, tick_ns=tick_ns)
     if restart_at is not None:
-        report.restarted("setpoint restarted (synthetic)", int((restart_at - 1) * tick_ns), int(restart_at * tick_ns))
+        report.restarted(
+            "setpoint restarted", Node.SETPOINT, int((restart_at - 1) * tick_ns), int(restart_at * tick_ns)
+        )
     side = PlantSide(setup)
     for tick in ticks:
         side.tick(tick)

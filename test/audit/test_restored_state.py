@@ -89,3 +89,50 @@ def test_a_state_that_ends_later_than_the_run_is_refused(earlier, tmp_path):
     assert not [i for i in _messages(run, topics.RUN_INFO) if i.compensator_state]
     assert _first_compensation(run) == 0.0
     assert audit_run(run).verdict == "VERIFIED"
+
+
+def test_a_restart_announcing_a_state_the_predictor_never_held_fails(genuine, tmp_path):
+    """A forger inserts a predictor 'restart' whose announced state biases the zone errors by 25 K
+    (hashed like a real one): the replay would start the new instance from it and re-derive its
+    predictions exactly, so the state itself is checked against what the replay's compensator
+    held at the tick the state names. Found by an attack on the audit."""
+    from boiler_ctrl.core.hashing import sha256_json
+    from boiler_ctrl.io.mcap_scan import ScannedMessage
+    from boiler_ctrl.io.msgtypes import typestore
+    from test.audit.rewriting import rewrite
+
+    store = typestore()
+    document = json.loads((genuine / COMPENSATOR_STATE).read_text())
+    forged = "predictor pid 4242 started 1"
+    first = 40
+
+    def restart(messages):  # type: ignore[no-untyped-def]
+        frames = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topics.PLANT_FRAME]
+        before = store.deserialize_cdr(messages[frames[first - 1]].data, messages[frames[first - 1]].schema)
+        state = {k: v for k, v in document.items() if k != "sha256"}
+        state["errors"] = [[e + 25.0 if j < 6 else e for j, e in enumerate(row)] for row in state["errors"]]
+        state["last_stamp_ns"] = before.header.stamp.sec * 10**9 + before.header.stamp.nanosec
+        state["sha256"] = sha256_json(state)
+        info_at = [i for i, m in enumerate(messages) if topics.relative(m.topic) == topics.RUN_INFO][-1]
+        info = store.deserialize_cdr(messages[info_at].data, messages[info_at].schema)
+        info.header.frame_id, info.compensator_state = forged, json.dumps(state)
+        at = messages[frames[first]]
+        out = list(messages)
+        for i in range(frames[first], len(out)):
+            if topics.relative(out[i].topic) == topics.PREDICTION:
+                msg = store.deserialize_cdr(out[i].data, out[i].schema)
+                msg.header.frame_id = forged
+                out[i] = ScannedMessage(
+                    out[i].topic, out[i].schema, out[i].log_time_ns, store.serialize_cdr(msg, out[i].schema), 0
+                )
+        announcement = store.serialize_cdr(info, messages[info_at].schema)
+        out.insert(
+            frames[first],
+            ScannedMessage(messages[info_at].topic, messages[info_at].schema, at.log_time_ns, announcement, 0),
+        )
+        return out
+
+    report = audit_run(rewrite(genuine, tmp_path / "run", restart))
+    assert any("announced a compensator state" in f and "not what the predictor held" in f for f in report.failures), (
+        report.failures[:5]
+    )
