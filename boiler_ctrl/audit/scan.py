@@ -113,6 +113,8 @@ class RecordingScan:
     messages: int = 0
 
     def __post_init__(self) -> None:
+        if not self.run_dir.is_dir():
+            raise RecordingError(f"{self.run_dir}: no such recording folder")
         self.files = recording_files(self.run_dir)
         if not self.files:
             raise RecordingError(f"{self.run_dir}: no .mcap file in the recording")

@@ -85,6 +85,7 @@ def handle(args: argparse.Namespace) -> int:
         codes.append(report.exit_code)
         if args.html:
             write_html(report, Path(args.html))
+            print(f"{args.html}: the report with pictures")
     out: dict[str, Any] = documents[0]
     if len(args.run_dir) > 1 or args.history:
         allowed = GrowthPolicy(args.max_region_step, args.max_error_ratio, args.min_evidence_ticks)
@@ -97,6 +98,7 @@ def handle(args: argparse.Namespace) -> int:
         codes.append(lineage.exit_code)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n")
+        print(f"{args.json}: the report as JSON")
     return max(codes)
 
 

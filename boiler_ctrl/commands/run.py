@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.add_argument("--bag", type=Path, help="bag to replay (--source bag)")
     run.add_argument("--csv", type=Path, help="historian CSV to replay (--source csv)")
     run.add_argument("--models", type=Path, required=True, help="model file from 'boiler-ctrl train'")
-    run.add_argument("--days", type=float, default=14.0, help="plant days on the twin (--source sim)")
+    run.add_argument("--days", type=float, default=14.0, help="plant days on the twin (--source sim; default 14)")
     run.add_argument("--seed", type=int, default=1, help="twin disturbance seed")
     run.add_argument(
         "--start-day", type=float, default=0.0, help="the twin's clock starts this many days after 2026-01-01"
@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     )
     run.add_argument("--ticks", type=int, default=0, help="stop once this many ticks were served (any source)")
     run.add_argument("--wall-limit-s", type=float, default=0.0, help="stop after this many wall seconds (any source)")
-    run.add_argument("--record", type=Path, help="rosbag2 directory to record into (must not exist)")
+    run.add_argument("--record", type=Path, help="rosbag2 directory to record into (new, or empty)")
     run.add_argument(
         "--mode",
         choices=["OFF", "ADVISORY", "ON", "IDENTIFY"],
@@ -77,11 +77,33 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     run.set_defaults(handler=handle)
 
 
+def _warn_of_weak_targets(models: Path, mode: str) -> None:
+    """Training's warning again where it matters: commanding on targets no better than persistence."""
+    from boiler_ctrl.core.errors import BoilerCtrlError
+    from boiler_ctrl.core.model import load_model
+
+    try:
+        model = load_model(models)
+    except BoilerCtrlError:
+        return  # the run itself says what is wrong with the file
+    losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
+    if losers:
+        print(
+            f"boiler-ctrl run: warning: mode {mode} on a model no better than persistence on its test rows for "
+            f"{', '.join(losers)} ({len(losers)} of {len(model.targets)} targets): see 'boiler-ctrl train' and the "
+            "README's Training section before commanding a plant on it",
+            file=sys.stderr,
+        )
+
+
 def handle(args: argparse.Namespace) -> int:
     from boiler_ctrl.nodes.discovery import apply_discovery
     from boiler_ctrl.nodes.launcher import RunOptions, run_in_process, run_processes
+    from boiler_ctrl.nodes.options import COMMANDING_MODES
 
     print(apply_discovery(args.discovery, args.peers), file=sys.stderr)  # before any DDS participant exists
+    if args.mode in COMMANDING_MODES:
+        _warn_of_weak_targets(args.models, args.mode)
 
     options = RunOptions(
         source=args.source,

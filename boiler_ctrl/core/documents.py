@@ -78,6 +78,21 @@ def parse_json(text: str, source: str, error: type[BoilerCtrlError]) -> Any:
         raise error(f"{source}: {err}") from err
 
 
+def _exponent_hint(value: Any) -> str:
+    """YAML 1.1 reads ``1e-5`` or ``2.5e3`` (no point, or no sign in the exponent) as text: say how
+    to write it."""
+    if not isinstance(value, str) or "e" not in value.lower():
+        return ""
+    try:
+        number = float(value)
+    except ValueError:
+        return ""
+    mantissa, _, exponent = f"{number:e}".partition("e")
+    digits = f"{float(mantissa):g}"
+    digits += "" if "." in digits else ".0"
+    return f" (YAML reads {value} as text: write it with a point and a signed exponent, {digits}e{int(exponent):+d})"
+
+
 def finite_number(
     value: Any,
     where: str,
@@ -89,7 +104,7 @@ def finite_number(
 ) -> float:
     """``value`` as a float inside ``[low, high]`` (an int when ``integer``), else ``error`` naming ``where``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise error(f"{where} must be a finite number, found {value!r}")
+        raise error(f"{where} must be a finite number, found {value!r}{_exponent_hint(value)}")
     if integer and not (isinstance(value, int) or float(value).is_integer()):
         raise error(f"{where} must be a whole number, found {value!r}")
     if not low <= value <= high:

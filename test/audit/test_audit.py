@@ -137,6 +137,27 @@ def test_a_solution_lost_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(g
     assert any("its solution is not in the recording" in f for f in clean.failures), clean.failures
 
 
+def test_after_a_late_beginning_every_part_is_exact_again_once_its_window_refilled(model_file, tmp_path):
+    """1.2 plant days (240 ticks), the recording begun at the source's frame 10: the replay
+    derives compensation, margins and rolling windows exactly again as its windows refill (the
+    longest, the 200-tick NOx permit window), and a genuine recording then verifies with that
+    span named; margins forged after it are named too."""
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    run = tmp_path / "genuine"
+    run_in_process(RunOptions(source="sim", models=model_file, days=1.2, seed=9, record=run, mode="ON"))
+    late = _begin_at_frame(10)
+    report = audit_run(rewrite(run, tmp_path / "late", late))
+    assert report.verdict == "VERIFIED_WITH_GAPS", report.failures[:3]
+    span = [g for g in report.gaps if "re-derived in part" in g]
+    assert len(span) == 1 and "rolling windows from" in span[0] and "never" not in span[0], span
+    opened = edit(topics.PREDICTION, 220, values(add(0, 1000.0), "margin_low"))  # tick 230: after the refill
+    report = audit_run(rewrite(run, tmp_path / "forged", lambda m: opened(late(m))))
+    assert any("recorded floor margin" in f or "recorded ceiling margin" in f for f in report.failures), (
+        report.failures[:3]
+    )
+
+
 def _stamps(run: Path, topic: str) -> list[tuple[int, int]]:
     store = typestore()
     scan = scan_mcap(next(run.glob("*.mcap")))

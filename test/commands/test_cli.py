@@ -70,3 +70,23 @@ def test_simulate_refuses_an_existing_output(tmp_path, capsys):
     (tmp_path / "bag").mkdir()
     assert main(["simulate", "--days", "0.2", "--out", str(tmp_path / "bag")]) == 2
     assert "exists already" in capsys.readouterr().err
+
+
+def test_audit_of_a_folder_that_does_not_exist_says_so(tmp_path, capsys):
+    assert main(["audit", str(tmp_path / "nope")]) != 0
+    assert "nope: no such recording folder" in capsys.readouterr().err
+
+
+def test_commanding_on_targets_no_better_than_persistence_is_warned(model_file, monkeypatch, capsys):
+    """Training warns of such targets; a run that commands on them warns again, where it matters."""
+    from dataclasses import replace
+
+    from boiler_ctrl.commands.run import _warn_of_weak_targets
+    from boiler_ctrl.core import model as model_module
+
+    model = model_module.load_model(model_file)
+    weak = replace(model, fits=(replace(model.fits[0], persistence_mse=0.0), *model.fits[1:]))
+    monkeypatch.setattr(model_module, "load_model", lambda path: weak)
+    _warn_of_weak_targets(model_file, "ON")
+    err = capsys.readouterr().err
+    assert f"mode ON on a model no better than persistence on its test rows for {model.targets[0]}" in err, err

@@ -80,6 +80,11 @@ BAD_CATALOGS = {
     "non-positive move limit": (lambda d: _set(d, 11, "max_move_per_tick", 0), r"'max_move_per_tick' must be positive"),
     "bounds on a target": (lambda d: _set(d, 0, "bounds", [500, 900]), r"only controllables take 'bounds'"),
     "non-numeric range": (lambda d: _set(d, 0, "valid", ["low", 900]), r"'valid' lower must be a finite number"),
+    # YAML 1.1 reads 1e3 as text; the message says how to write it
+    "exponent without a point": (
+        lambda d: _set(d, 0, "valid", ["1e3", 900]),
+        r"found '1e3' \(YAML reads 1e3 as text: write it with a point and a signed exponent, 1.0e\+3\)",
+    ),
     "unknown key": (lambda d: _set(d, 0, "gain", 3), r"'zone1_temp_degc': unknown keys \['gain'\]"),
     "wrong schema": (lambda d: d.update(schema="catalog/0"), r"'schema' must be 'boiler_ctrl.catalog/1'"),
     "no controllables": (
