@@ -36,7 +36,7 @@ from boiler_ctrl.audit.identity import Announcements, check_continuation, load_i
 from boiler_ctrl.audit.lineage import DecisionSpan
 from boiler_ctrl.audit.plant_side import PlantSide
 from boiler_ctrl.audit.replay import PredictorStates, Replay
-from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, AuditReport, Node
+from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, REACH_AFTER_TICKS, AuditReport, Node
 from boiler_ctrl.audit.scan import (
     Attachment,
     FileEnd,
@@ -93,14 +93,18 @@ class _Steps:
             self.kpis.add(values)
 
     def _disruption(self, tick: Tick, gap: FrameGap | None) -> None:
-        """Where messages may be lost: the recording's first ticks (every node matching its peers
+        """Where messages may be lost: the recording's first tick (every node matching its peers
         for the first time), where the recorder went on in another file after a crash or a write
         failure cut the one before (its restart is named where the file ends; a file closed
         properly loses nothing), or where the predictor saw frames the recording lacks."""
         latest, report = self.latest, self.report
         if report.last_tick_ns is None:
+            # a message lost at the first tick alone (a forger deletes no first commands); timing
+            # for the usual reach
             for node in Node:
-                report.disrupted(node, None, tick.stamp_ns)
+                report.disrupted(
+                    node, None, tick.stamp_ns, reach_after_ticks=REACH_AFTER_TICKS if node is Node.START else 0
+                )
         report.last_tick_ns = tick.stamp_ns if report.last_tick_ns is None else max(report.last_tick_ns, tick.stamp_ns)
         if tick.frame is None:
             return

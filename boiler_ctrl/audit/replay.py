@@ -63,6 +63,8 @@ INPUT_DERIVED = frozenset({ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME, Reason
 # the replay's compensator after each of this many recent ticks: what a restarted predictor's
 # announced state (saved every state_every_ticks) is checked against
 STATES_KEPT = 64
+FRAMES_UNSEEN = "the predictor saw frames the recording lacks"
+STATE_UNCHECKED = "the predictor started from a compensator state the recording cannot vouch for"
 
 
 class PredictorStates:
@@ -81,15 +83,16 @@ class PredictorStates:
 
 class Resync:
     """Where the replay cannot follow the predictor exactly (the predictor saw frames the
-    recording lacks): which parts of a prediction it derives exactly again, as each windowed
+    recording lacks, or started from a state the recording cannot vouch for: one restored at the
+    start, or one the replay does not hold): which parts of a prediction it derives exactly again, as each windowed
     state of its own observer comes to hold only what both saw since. The compensation and the
     error spread once the compensator took a whole window of errors without a reset; the
     margins once the margin window then took a whole window of compensated errors; the rolling
     windows once they took a whole window of values. Until then only the model part of each
     prediction is compared (the frames and the model alone give it)."""
 
-    def __init__(self, observer: Observer, stamp_ns: int) -> None:
-        self.observer, self.since_ns = observer, stamp_ns
+    def __init__(self, observer: Observer, stamp_ns: int, why: str) -> None:
+        self.observer, self.since_ns, self.why = observer, stamp_ns, why
         compensator, limits = observer.compensator, observer.limits
         self.resets, self.updates = compensator.resets, compensator.updates
         self.values = limits.values_seen
@@ -118,9 +121,8 @@ class Resync:
             for part in parts
         )
         return (
-            f"predictions from {iso_from_ns(self.since_ns)} to {until} re-derived in part, the predictor having seen "
-            f"frames the recording lacks: the model part throughout; {exact} (once the replay's windows held only "
-            "recorded frames)"
+            f"predictions from {iso_from_ns(self.since_ns)} to {until} re-derived in part ({self.why}): the model "
+            f"part throughout; {exact} (once the replay's windows held only recorded frames)"
         )
 
     @property
@@ -213,7 +215,7 @@ class Replay:
             # began without knowing what this instance restored
             self._instance = instance
             if self.predictors.states.get(instance or "") is not None:
-                self._inexact(tick)
+                self._inexact(tick, STATE_UNCHECKED)
             return
         if instance is not None and not self.predictors.announced(instance):
             if instance not in self._unannounced:
@@ -227,8 +229,7 @@ class Replay:
         state = self.predictors.states.get(instance) if instance is not None else None
         compensator = self._compensator(state, tick)
         restarted = self.observer is not None
-        if restarted and state is not None and compensator is not None:
-            self._check_announced(instance, state, compensator, tick)
+        vouched = restarted and state is not None and self._check_announced(instance, state, compensator, tick)
         if restarted:
             self.report.restarted(
                 f"predictor restarted ({instance})"
@@ -241,15 +242,18 @@ class Replay:
         self._pending_offset = None
         self._instance = instance
         self._exact(tick)
-        # exact from the start when no tick the new instance may have seen lacks its prediction
+        # exact from the start when no tick the new instance may have seen lacks its prediction,
+        # and its state (if any) is one the replay held
         if restarted and not self._last_seen_predicted:
-            self._inexact(tick)
+            self._inexact(tick, FRAMES_UNSEEN)
+        elif compensator is not None and not vouched:
+            self._inexact(tick, STATE_UNCHECKED)
 
-    def _inexact(self, tick: Tick) -> None:
-        """From this tick the predictor's windows hold frames the replay has not seen."""
+    def _inexact(self, tick: Tick, why: str) -> None:
+        """From this tick the predictor's windows hold what the replay has not seen (``why``)."""
         assert self.observer is not None
         self._exact(tick)
-        self._resync = Resync(self.observer, tick.stamp_ns)
+        self._resync = Resync(self.observer, tick.stamp_ns, why)
 
     def _exact(self, tick: Tick) -> None:
         """The replay follows the predictor exactly again (from the next tick): the gap says
@@ -271,28 +275,44 @@ class Replay:
             self._resync = None
 
     def _check_announced(
-        self, instance: str | None, state: dict[str, Any], announced: ErrorCompensator, tick: Tick
-    ) -> None:
-        """A restarted predictor's restored state must be what the instance before it held at
+        self, instance: str | None, state: dict[str, Any], announced: ErrorCompensator | None, tick: Tick
+    ) -> bool:
+        """Whether a restarted predictor's restored state is what the instance before it held at
         the tick the state names (it saves every few ticks): the errors the replay derived from
-        the recorded frames. A state the replay cannot vouch for (older than the ticks it keeps,
-        or from ticks it followed in part) is a gap; one that differs fails: the compensation the
-        run acted on would be the announcer's, not the plant's."""
+        the recorded frames. One that differs, or names a tick inside those the replay holds that
+        no predictor saw, or one after its restart, fails: the compensation the run acted on would
+        be the announcer's, not the plant's. One the replay cannot vouch for (older than the
+        ticks it keeps, or from ticks it followed in part) is a gap, and the replay then derives
+        the predictions in part until its own windows refilled."""
         last = state.get("last_stamp_ns")
         last_ns = last if isinstance(last, int) else None
-        held = dict(self._held).get(last_ns) if last_ns is not None else None
+        kept = dict(self._held)
+        held = kept.get(last_ns) if last_ns is not None else None
         where = f"predictor {instance!r} at {tick.where}"
+        if announced is None:
+            return False  # the state itself was refused (a failure already)
+        if last_ns is not None and (
+            last_ns > tick.stamp_ns or (kept and min(kept) < last_ns < max(kept) and held is None)
+        ):
+            self.report.failures.append(
+                f"{where} announced a compensator state ending at {last_ns}, which is no tick the predictor before "
+                "it saw"
+            )
+            return False
         if last_ns is None or held is None:
             self.report.gaps.append(
                 f"{where} announced a compensator state ending at {last!r} that the replay cannot check (not among "
                 f"the last {STATES_KEPT} ticks it followed exactly)"
             )
-        elif announced.held.shape != held.shape or not _close(announced.held, held, PREDICTION_TOL):
+            return False
+        if announced.held.shape != held.shape or not _close(announced.held, held, PREDICTION_TOL):
             self.report.failures.append(
                 f"{where} announced a compensator state of {announced.filled} errors ending at "
                 f"{iso_from_ns(last_ns)} that is not what the predictor held then ({held.shape[0]} errors the "
                 "recorded frames give)"
             )
+            return False
+        return True
 
     def _compensator(self, state: dict[str, Any] | None, tick: Tick) -> ErrorCompensator | None:
         if state is None:
@@ -323,7 +343,7 @@ class Replay:
         )
         if gap is not None and gap.unseen:
             # frames the predictor saw and the recording lost: the replay cannot follow them
-            self._inexact(tick)
+            self._inexact(tick, FRAMES_UNSEEN)
         elif self._resync is not None:
             self._resync.advance(tick.stamp_ns)
             if self._resync.done:

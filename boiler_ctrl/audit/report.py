@@ -30,6 +30,7 @@ class Node(enum.Enum):
     PREDICTOR = "predictor"
     OPTIMIZER = "optimizer"
     SETPOINT = "setpoint"
+    START = "the graph's start"  # every node matching its peers: timing for a few ticks, no loss after the first
 
 
 # what each tick message's loss can be, besides the recorder's
@@ -38,7 +39,7 @@ LOST_PREDICTION = frozenset({Node.RECORDER, Node.PREDICTOR})
 LOST_SOLUTION = frozenset({Node.RECORDER, Node.OPTIMIZER})
 LOST_DECISION = frozenset({Node.RECORDER, Node.SETPOINT})
 # what is timing, not a lost message (a hold where the gate would publish, a command that missed
-# its DCS scan): any node's restart moves when messages arrive
+# its DCS scan): any node's restart, and the graph's start, move when messages arrive
 ANY_NODE = frozenset(Node)
 
 
@@ -127,8 +128,9 @@ class AuditReport:
     pending: list[Pending] = field(default_factory=list, repr=False)
     pending_more: int = 0  # pending findings beyond FINDINGS_KEPT: only counted
     tick_ns: float = 0.0  # the catalog's tick: how far a disruption reaches
-    # plant time (ns) from the last frame before each disruption to the first after it, and whose
-    disruptions: list[tuple[int, int, Node]] = field(default_factory=list, repr=False)
+    # plant time (ns) from the last frame before each disruption to the first after it, whose, and
+    # how many ticks after it it reaches
+    disruptions: list[tuple[int, int, Node, int]] = field(default_factory=list, repr=False)
     last_tick_ns: int | None = None  # the latest frame the audit saw (a cut ending reaches back from it)
     cut_files: set[int] = field(default_factory=set, repr=False)  # files of the run a crash or a write failure cut
 
@@ -143,22 +145,25 @@ class AuditReport:
         self.restarts.append(what)
         self.disrupted(node, before_ns, after_ns)
 
-    def disrupted(self, node: Node, before_ns: int | None, after_ns: int) -> None:
+    def disrupted(
+        self, node: Node, before_ns: int | None, after_ns: int, reach_after_ticks: int = REACH_AFTER_TICKS
+    ) -> None:
         """``node``'s messages may be lost between these frames (a restart, a recorder that lost
-        its tick)."""
-        self.disruptions.append((after_ns if before_ns is None else before_ns, after_ns, node))
+        its tick) and ``reach_after_ticks`` after them."""
+        self.disruptions.append((after_ns if before_ns is None else before_ns, after_ns, node, reach_after_ticks))
 
     def explained(self, stamp_ns: int, by: frozenset[Node]) -> bool:
         """A disruption of one of ``by`` reaches the frame of ``stamp_ns``: from
         :data:`REACH_BEFORE_TICKS` before it to :data:`REACH_AFTER_TICKS` after it, or the end of a
         recording that was cut (the recorder's). Anywhere else, or by another node, nothing
         explains a lost or late message, however often the graph restarted."""
-        before_ns, after_ns = REACH_BEFORE_TICKS * self.tick_ns, REACH_AFTER_TICKS * self.tick_ns
+        before_ns = REACH_BEFORE_TICKS * self.tick_ns
         cut_end = not self.complete and self.last_tick_ns is not None and stamp_ns >= self.last_tick_ns - before_ns
         if cut_end and Node.RECORDER in by:
             return True
         return any(
-            node in by and start - before_ns <= stamp_ns <= end + after_ns for start, end, node in self.disruptions
+            node in by and start - before_ns <= stamp_ns <= end + reach * self.tick_ns
+            for start, end, node, reach in self.disruptions
         )
 
     def unexplained(

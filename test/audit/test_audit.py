@@ -132,6 +132,12 @@ def test_a_solution_lost_beside_a_restart_is_a_gap_and_anywhere_else_a_failure(g
     far = audit_run(split(genuine, tmp_path / "far", 60, drop(topics.SOLUTION, lambda n: n == 100)))
     assert far.verdict == "FAILED"
     assert any("its solution is not in the recording" in f for f in far.failures), far.failures
+    # the first tick is every node's start (its messages may race the recorder's matching); the
+    # ticks after it are not: a forger deletes no first commands
+    first = audit_run(rewrite(genuine, tmp_path / "first", drop(topics.SOLUTION, lambda n: n == 0)))
+    assert not [f for f in first.failures if "solution" in f], first.failures[:3]
+    second = audit_run(rewrite(genuine, tmp_path / "second", drop(topics.SOLUTION, lambda n: n == 2)))
+    assert any("has no solution" in f for f in second.failures), second.failures[:3]
     # a file closed properly loses nothing: a continuation after it explains no loss
     clean = audit_run(split(genuine, tmp_path / "clean", 60, drop(topics.SOLUTION, lambda n: n == 60), cut=False))
     assert any("its solution is not in the recording" in f for f in clean.failures), clean.failures

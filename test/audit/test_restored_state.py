@@ -74,7 +74,10 @@ def test_a_restored_state_is_announced_and_the_replay_starts_from_it(earlier, tm
     assert announced and announced[-1] == restored
     assert _first_compensation(run) > 0.0  # the first prediction was compensated with the restored errors
     report = audit_run(run)
-    assert report.verdict == "VERIFIED", (report.failures[:5], report.gaps[:3])
+    # the recording alone cannot vouch for a state from before it: its compensation is compared
+    # again once the replay's window holds only recorded errors, and the span is named
+    assert report.verdict == "VERIFIED_WITH_GAPS", (report.failures[:5], report.gaps[:3])
+    assert any("cannot vouch for" in g for g in report.gaps), report.gaps
 
 
 def test_a_state_that_ends_later_than_the_run_is_refused(earlier, tmp_path):
