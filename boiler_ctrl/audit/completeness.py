@@ -15,9 +15,11 @@
   back (the order the messages came in); when ``metadata.yaml`` exists its
   message counts, in all and per topic, are what the files hold.
 
-Where the frames skip ticks is listed. A finding is a gap when nodes restarted or the recording
-was cut (messages are lost there by nature), and a failure otherwise. Everything is checked as
-the recording is read: a few numbers per topic and per file are kept, never the messages.
+Where the frames skip ticks is listed. A lost message is a gap where a disruption of a node that
+could lose it reaches (``AuditReport.explained``: a restart, a recorder that went on after a cut
+file, the recording's first tick or its cut end; messages are lost there by nature), and a
+failure anywhere else. Everything is checked as the recording is read: a few numbers per topic
+and per file are kept, never the messages.
 """
 
 from __future__ import annotations
@@ -249,7 +251,7 @@ class Completeness:
         want = None if expected is None else expected + (1 if published else 0)
         if want is not None and count != want:
             what = f"heartbeat {count} at {tick.where}, {want} expected: a command is missing, extra or out of order"
-            if tick.decision_file != self.heartbeat_file and count > want:
+            if tick.decision_file != self.heartbeat_file and self.heartbeat_file in report.cut_files and count > want:
                 report.gaps.append(f"completeness: {what} (lost while the recorder restarted)")
             else:
                 report.failures.append(f"completeness: {what}")
