@@ -172,6 +172,7 @@ class Replay:
         self._last_seen_predicted = True  # the last tick the predictor saw has its prediction recorded
         self._resync: Resync | None = None  # None: the replay follows the predictor exactly
         self._held: deque[tuple[int, np.ndarray]] = deque(maxlen=STATES_KEPT)  # (stamp, errors) while exact
+        self._frame_stamps: deque[int] = deque(maxlen=2 * STATES_KEPT)  # of every recent frame, seen or not
         # this tick's: the replay's observation, and the input of stage 2 from the recorded prediction
         self._observation: Observation | None = None
         self._input: TickInput | None = None
@@ -181,6 +182,7 @@ class Replay:
         and whether the unit ran (what the KPIs are computed over)."""
         self._observation, self._input, values, running = None, None, None, False
         if tick.frame is not None:
+            self._frame_stamps.append(tick.stamp_ns)
             if tick.seen_by_predictor:
                 values = self._frame(tick, gap)
                 observation = self._observation
@@ -291,9 +293,9 @@ class Replay:
         where = f"predictor {instance!r} at {tick.where}"
         if announced is None:
             return False  # the state itself was refused (a failure already)
-        if last_ns is not None and (
-            last_ns > tick.stamp_ns or (kept and min(kept) < last_ns < max(kept) and held is None)
-        ):
+        # (a tick whose prediction and solution the recorder both lost is no tick the replay held)
+        no_frame = held is None and last_ns not in self._frame_stamps
+        if last_ns is not None and (last_ns > tick.stamp_ns or (kept and min(kept) < last_ns < max(kept) and no_frame)):
             self.report.failures.append(
                 f"{where} announced a compensator state ending at {last_ns}, which is no tick the predictor before "
                 "it saw"
