@@ -140,7 +140,9 @@ class FrameAssembler:
         self.values[index], self.value_scan_ns[index], self.seen[index] = value, scan_ns, True
 
     def _first_message(self, now_ns: int) -> None:
-        if self.first_message_ns is None:
+        # 0: sim time before the first /clock (a tag can race it): the start-up timeout is plant
+        # time, and starts with the first edge
+        if self.first_message_ns is None and now_ns > 0:
             self.first_message_ns = now_ns
 
     def _close(self, reason: str, now_ns: int) -> list[AssembledFrame]:
@@ -148,8 +150,8 @@ class FrameAssembler:
         stamp, fresh = self.scan_ns, self.in_scan.copy()
         self.scan_ns = None
         self.in_scan[:] = False
-        assert stamp is not None and self.first_message_ns is not None
-        started = now_ns - self.first_message_ns >= self.startup_timeout_ns
+        assert stamp is not None
+        started = self.first_message_ns is not None and now_ns - self.first_message_ns >= self.startup_timeout_ns
         if not (self.seen.all() or started):
             self.dropped_at_startup += 1
             return []

@@ -41,6 +41,17 @@ def test_joining_mid_scan_gives_no_frame_until_a_whole_scan_came():
     assert a.dropped_at_startup == 1
 
 
+def test_tags_before_the_first_clock_start_no_start_up_timeout():
+    """Under sim time the node's clock reads 0 until the first /clock; tags that race it (DDS
+    keeps no order across topics, more so on a busy machine) must not start the start-up timeout
+    at plant time 0, which made the first partial scan go out with tags never received."""
+    a = clocked(startup_timeout_s=1_000.0)
+    assert a.on_tag(2, 2.0, 0, 0.0) == []  # before any clock edge: sim time still 0
+    assert scan(a, 0, [3]) == []  # joined mid-scan: tags 0 and 1 of scan 0 never came
+    frames = scan(a, 1, [0, 1, 2, 3])
+    assert len(frames) == 1 and frames[0].stamp_ns == T0 + TICK and frames[0].complete, frames
+
+
 def test_a_tag_that_stops_is_stale_with_its_age_and_its_last_value():
     a = clocked()
     scan(a, 0, [0, 1, 2, 3])
