@@ -86,7 +86,7 @@ def _warn_of_weak_targets(models: Path, mode: str) -> None:
         model = load_model(models)
     except BoilerCtrlError:
         return  # the run itself says what is wrong with the file
-    losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
+    losers = model.no_better_than_persistence
     if losers:
         print(
             f"boiler-ctrl run: warning: mode {mode} on a model no better than persistence on its test rows for "

@@ -292,7 +292,7 @@ def train_and_save(
     elapsed_s = time.perf_counter() - started
     print(format_fit_table(model))
     print(format_rows(model.training["rows"], resampled_from))
-    losers = [name for name, fit in zip(model.targets, model.fits, strict=True) if not fit.beats_persistence]
+    losers = model.no_better_than_persistence
     if losers:
         print(
             f"WARNING: not better than persistence (next value = current value) on the test rows: "

@@ -155,6 +155,11 @@ class LinearModelSet:
         self.intercepts.setflags(write=False)
 
     @property
+    def no_better_than_persistence(self) -> tuple[str, ...]:
+        """The targets whose fit did not beat persistence on its test rows."""
+        return tuple(name for name, fit in zip(self.targets, self.fits, strict=True) if not fit.beats_persistence)
+
+    @property
     def parent_sha256(self) -> str:
         """The model this one was re-identified from (``train --previous``); "" when none."""
         region = self.training.get("region", {})
