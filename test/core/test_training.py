@@ -10,6 +10,7 @@ from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
 from boiler_ctrl.core.training import (
+    BLAS_THREADS,
     C_RANGE,
     DEFAULT_C,
     EPSILON_MAX,
@@ -63,6 +64,32 @@ def test_a_known_linear_plant_is_recovered(small_catalog):
     ts = training_set(history, small_catalog, model.layout)
     residual = ts.y - model.predict(ts.x)
     assert np.abs(residual).mean() < 0.01 * ts.y.std()
+
+
+def test_every_fit_of_training_runs_on_one_blas_thread(small_catalog, monkeypatch):  # type: ignore[no-untyped-def]
+    """Beside other work on 2 cores, OpenBLAS's second thread waited for a core another process
+    held and training took 2-6x as long (`bench training`): every fit ``train_models`` makes runs
+    with ``BLAS_THREADS``, and the limit ends with it."""
+    from threadpoolctl import threadpool_info
+
+    from boiler_ctrl.core import svr
+
+    def blas_threads() -> set[int]:
+        return {int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"}
+
+    seen: list[set[int]] = []
+    fit = svr.SvrProblem.fit
+
+    def watched(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        seen.append(blas_threads())
+        return fit(self, *args, **kwargs)
+
+    monkeypatch.setattr(svr.SvrProblem, "fit", watched)
+    before = blas_threads()
+    history, _ = _known_linear_plant(small_catalog, n=600)
+    train_models(history, small_catalog, DataType.C, source="synthetic", lags_grid=(0,))
+    assert len(seen) >= 2 and all(threads == {BLAS_THREADS} for threads in seen), seen  # the search and the final fit
+    assert blas_threads() == before
 
 
 def test_svr_weights_are_in_engineering_units():
