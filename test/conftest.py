@@ -15,10 +15,16 @@ from typing import Any
 import pytest
 import yaml
 
+from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
+
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(os.getpid() % 100 + 1))
-
-from boiler_ctrl.core.catalog import Catalog, catalog_from_document, load_catalog
+# pytest-xdist runs the suite in worker processes (gw0, gw1, ...): each gets a domain of its own, so
+# that one worker's nodes are never another's participants (the graph tests name every stranger).
+# Fast DDS maps a domain to UDP ports only up to 232.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+if _WORKER.startswith("gw"):
+    os.environ["ROS_DOMAIN_ID"] = str((int(os.environ["ROS_DOMAIN_ID"]) + int(_WORKER[2:])) % 232 + 1)
 
 LEFTOVER_GRACE_S = 15.0  # a test's child processes get this long to exit after it
 
