@@ -100,9 +100,11 @@ solver:
 # limits beyond the model's validity region meanwhile. Test moves keep to bounds, move limits and
 # sums, are dropped where they would push a predicted output past its limit, and are recorded
 # (Solution.test_move) so the audit re-derives them. Train on history plus such recordings, and
-# the validity region covers where the tests went.
+# the validity region covers where the tests went. A full move limit, not half: the gains are
+# learned from these moves against the plant's own noise, and at 0.5 the identified controller
+# was worse than the one before it on some histories (bench control --history-seeds, README).
 identification:
-  amplitude_moves: 0.5
+  amplitude_moves: 1.0
   switch_probability: 0.1
   reach_moves: 5.0
   seed: 1

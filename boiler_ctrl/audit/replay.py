@@ -466,6 +466,8 @@ class Replay:
                 )
             return
         test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
+        if test_move.size and (beyond := self._beyond_design(test_move)):
+            report.differ(tick.stamp_ns, beyond)
         # mode IDENTIFY: the same recorded test move on the re-solved tick
         ours = self.solver.solve(tick_input, test_move=test_move if test_move.size else None)
         builder = self.identify_builder if test_move.size else self.builder
@@ -501,6 +503,22 @@ class Replay:
                 )
             elif not str(msg.reason).startswith(recorded_code.text):
                 report.differ(tick.stamp_ns, f"solution reason {msg.reason!r} is not the prose of {recorded_code.name}")
+
+    def _beyond_design(self, move: np.ndarray) -> str:
+        """Why a recorded test move is not one the identification design draws ("" when it is):
+        a command passed off as a test move would otherwise be re-derived as the solution plus it."""
+        catalog, config = self.setup.catalog, self.setup.config
+        if move.shape != config.move_limits.shape or not np.isfinite(move).all():
+            return f"recorded test move of {move.size} values, not {config.move_limits.size} finite ones"
+        largest = self.solver.identification.sequence.largest_moves(config.move_limits)
+        j = int(np.argmax(np.abs(move) / largest))
+        if abs(move[j]) > largest[j] * (1 + 1e-9):
+            return (
+                f"recorded test move of {catalog.controllables[j]} is {abs(move[j]) / config.move_limits[j]:.3g} "
+                f"move limits; the design (identification.amplitude_moves "
+                f"{config.identification.amplitude_moves:g}) draws at most {largest[j] / config.move_limits[j]:.3g}"
+            )
+        return ""
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder

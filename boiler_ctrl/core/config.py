@@ -122,7 +122,7 @@ class StepTestDesign:
     slow processes; 0.5 is PRBS-like); ``reach_moves``: how far beyond the validity region the
     solution may go meanwhile, in move limits; ``seed``: the sequence's seed (recorded)."""
 
-    amplitude_moves: float = 0.5
+    amplitude_moves: float = 1.0  # a full move limit (bench control: 0.5 identified worse gains)
     switch_probability: float = 0.1
     reach_moves: float = 5.0
     seed: int = 1

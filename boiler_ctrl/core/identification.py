@@ -49,6 +49,17 @@ class GbnSequence:
         self._fixed = [g.name in fixed_sum_groups for g in catalog.groups.values() if g.role is Role.CONTROLLABLE]
         self._state = self._rng.choice([-1.0, 1.0], len(catalog.controllables) + len(self._groups))
 
+    def largest_moves(self, max_move: np.ndarray) -> np.ndarray:
+        """The largest test move the design draws per controllable, in units: the amplitude for a
+        channel alone or in a group with a common mode (half its own sign, half the group's), up to
+        2 (1 - 1/n) amplitudes in a zero-sum group of n (its mean taken out). A larger recorded
+        move is not a test move."""
+        largest = np.ones(max_move.size)
+        for idx, fixed in zip(self._groups, self._fixed, strict=True):
+            if fixed:
+                largest[idx] = 2.0 * (1.0 - 1.0 / idx.size)
+        return np.asarray(largest * self.signal.amplitude_moves * max_move)
+
     def next_move(self, max_move: np.ndarray) -> np.ndarray:
         """The next tick's test move (controllables,) in units: individual and common-mode parts;
         zero-sum within each group whose sum is fixed (a master demand)."""

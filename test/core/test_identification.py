@@ -39,7 +39,10 @@ def test_gbn_moves_are_bounded_keep_fixed_sums_and_switch_as_designed(plant):
     feeders = [catalog.controllables.index(m) for m in catalog.groups["coal_feeders"].members]
     dampers = [catalog.controllables.index(m) for m in catalog.groups["air_throttles"].members]
     np.testing.assert_allclose(moves[:, feeders].sum(axis=1), 0.0, atol=1e-9)  # the master's total is kept
-    assert np.all(np.abs(moves) <= signal.amplitude_moves * config.move_limits * 2 + 1e-12)
+    largest = sequence.largest_moves(config.move_limits)  # what the audit holds a recorded move to
+    assert np.all(np.abs(moves) <= largest + 1e-12)
+    np.testing.assert_allclose(np.abs(moves[:, dampers]).max(axis=0), largest[dampers])  # reached, not loose
+    assert np.all(largest <= signal.amplitude_moves * config.move_limits * 2)
     assert np.abs(moves[:, dampers].sum(axis=1)).max() > 0  # total air is tested too (common mode)
     flips = np.mean(np.sign(moves[1:, dampers[0]]) != np.sign(moves[:-1, dampers[0]]))
     assert 0.05 < flips < 0.35  # mean hold of a few ticks: a GBN, not white noise
