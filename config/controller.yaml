@@ -103,6 +103,9 @@ solver:
 # the validity region covers where the tests went. A full move limit, not half: the gains are
 # learned from these moves against the plant's own noise, and at 0.5 the identified controller
 # was worse than the one before it on some histories (bench control --history-seeds, README).
+# A group whose sum the master sets (the feeders) takes its mean out, so one feeder's move reaches
+# up to 2 (1 - 1/n) amplitudes; the solution plus the move is then held to the move limits, and
+# the recorded test move is the designed one (the audit draws the same sequence from the seed).
 identification:
   amplitude_moves: 1.0
   switch_probability: 0.1

@@ -25,6 +25,7 @@ what the replay's compensator held at the tick the state names.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from typing import Any
 
@@ -45,7 +46,8 @@ from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.compensator import ErrorCompensator, restored_compensator
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.gate import Mode
+from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.margins import recorded_context
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPBuilder, TickProblem, objective_value
@@ -63,6 +65,7 @@ INPUT_DERIVED = frozenset({ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME, Reason
 # the replay's compensator after each of this many recent ticks: what a restarted predictor's
 # announced state (saved every state_every_ticks) is checked against
 STATES_KEPT = 64
+SKIPPED_DRAWS = 8  # test moves of solutions the recording may have lost, looked past
 FRAMES_UNSEEN = "the predictor saw frames the recording lacks"
 STATE_UNCHECKED = "the predictor started from a compensator state the recording cannot vouch for"
 
@@ -165,6 +168,12 @@ class Replay:
         self._pending_offset: np.ndarray | None = None
         self._instance: str | None = None  # the predictor instance of the last recorded prediction
         self._optimizer: str | None = None
+        # the test moves each optimizer instance draws, from the design's seed (mode IDENTIFY)
+        self._draws = self.solver.identification.fresh_sequence()
+        self._draws_of: str | None = None
+        self._move_ns = 0  # the tick of the last recorded test move of that instance
+        self._holds_since_move = 0  # its solutions since then without a move (no draw)
+        self._last_mode: int | None = None  # of the last recorded decision
         # the frames the last recorded prediction and solution answered (where a restart begins)
         self._predicted_ns: int | None = None
         self._solved_ns: int | None = None
@@ -450,6 +459,17 @@ class Replay:
         if self._optimizer is not None and instance != self._optimizer:
             report.restarted(f"optimizer restarted ({instance})", Node.OPTIMIZER, self._solved_ns, tick.stamp_ns)
         self._optimizer = instance
+        test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
+        # every recorded move is checked, and takes its draw, whether or not this tick can be re-derived
+        if test_move.size:
+            if beyond := self._beyond_design(test_move):
+                report.differ(tick.stamp_ns, beyond)
+                return  # nothing to re-solve with: a move that cannot be superimposed
+            if off := self._off_sequence(instance, test_move, tick) or self._outside_identify(tick):
+                report.differ(tick.stamp_ns, off)
+        elif tick.solution is not None and self._draws_of == instance:
+            self._holds_since_move += 1
+        self._last_mode = getattr(tick.decision, "mode", self._last_mode)
         tick_input = self._input
         if tick_input is None:
             if msg.accepted and tick.prediction is None:
@@ -465,9 +485,6 @@ class Replay:
                     difference=True,
                 )
             return
-        test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
-        if test_move.size and (beyond := self._beyond_design(test_move)):
-            report.differ(tick.stamp_ns, beyond)
         # mode IDENTIFY: the same recorded test move on the re-solved tick
         ours = self.solver.solve(tick_input, test_move=test_move if test_move.size else None)
         builder = self.identify_builder if test_move.size else self.builder
@@ -519,6 +536,43 @@ class Replay:
                 f"{config.identification.amplitude_moves:g}) draws at most {largest[j] / config.move_limits[j]:.3g}"
             )
         return ""
+
+    def _off_sequence(self, instance: str, move: np.ndarray, tick: Tick) -> str:
+        """Why a recorded test move is not the optimizer's next draw ("" when it is). Each optimizer
+        instance draws one move per tick it solves in mode IDENTIFY, from the design's seed, and
+        each such solution carries its move; a move within the design's size but of the forger's
+        choosing (a damper pushed one way every tick) is a command no controller drew. A draw is
+        looked past only for a tick whose solution the recording lacks (a finding of its own), so
+        a forger cannot pick among the next draws."""
+        max_move = self.setup.config.move_limits
+        if instance != self._draws_of:
+            self._draws, self._draws_of = self.solver.identification.fresh_sequence(), instance
+            lost = 0
+        else:
+            ticks = round((tick.stamp_ns - self._move_ns) / (self.setup.catalog.tick_s * NS_PER_S))
+            lost = max(0, ticks - 1 - self._holds_since_move)
+        self._move_ns, self._holds_since_move = tick.stamp_ns, 0
+        for skipped in range(lost + 1):
+            trial = copy.deepcopy(self._draws)
+            for _ in range(skipped + 1):
+                drawn = trial.next_move(max_move)
+            if np.allclose(drawn, move, rtol=0.0, atol=1e-9 * float(max_move.min())):
+                self._draws = trial
+                return ""
+        self._draws.next_move(max_move)  # the forged tick took a draw: the genuine ones after it still match
+        return (
+            f"recorded test move is not the next one the design's sequence draws (identification.seed "
+            f"{self.setup.config.identification.seed}; {lost} solutions lost since the last move)"
+        )
+
+    def _outside_identify(self, tick: Tick) -> str:
+        """A test move on a tick of another mode ("" in IDENTIFY): the optimizer draws only in mode
+        IDENTIFY, as the setpoint announced it (its decision of this tick or of the one before, the
+        announcement reaching the optimizer a tick late at a switch)."""
+        modes = {int(m) for m in (getattr(tick.decision, "mode", None), self._last_mode) if m is not None}
+        if not modes or Mode.IDENTIFY in modes:
+            return ""
+        return f"a test move on a tick in mode {Mode(min(modes)).name}: the optimizer draws them only in IDENTIFY"
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder

@@ -41,12 +41,11 @@ class GbnSequence:
     def __init__(self, catalog: Catalog, signal: StepTestDesign, fixed_sum_groups: set[str]) -> None:
         self.signal = signal
         self._rng = np.random.default_rng(signal.seed)
-        self._groups = [
-            np.array([catalog.controllables.index(m) for m in g.members])
-            for g in catalog.groups.values()
-            if g.role is Role.CONTROLLABLE
-        ]
-        self._fixed = [g.name in fixed_sum_groups for g in catalog.groups.values() if g.role is Role.CONTROLLABLE]
+        # by name, not in the catalog's order: a recording's catalog (sorted JSON) and the YAML the
+        # run read list groups in different orders, and the audit must draw the same sequence
+        groups = sorted((g for g in catalog.groups.values() if g.role is Role.CONTROLLABLE), key=lambda g: g.name)
+        self._groups = [np.array([catalog.controllables.index(m) for m in g.members]) for g in groups]
+        self._fixed = [g.name in fixed_sum_groups for g in groups]
         self._state = self._rng.choice([-1.0, 1.0], len(catalog.controllables) + len(self._groups))
 
     def largest_moves(self, max_move: np.ndarray) -> np.ndarray:
@@ -149,10 +148,15 @@ class IdentificationSolver:
         self, catalog: Catalog, config: ControllerConfig, gain: np.ndarray, validity: ValidityRegion | None
     ) -> None:
         self.controller = identification_controller(catalog, config, gain, validity)
-        fixed = {row.group for row in self.controller.builder.sum_rows if row.equals_signal}
-        self.sequence = GbnSequence(catalog, config.identification, fixed)
+        self.catalog, self.design = catalog, config.identification
+        self.sequence = self.fresh_sequence()
         self.max_move = config.move_limits
         self.dropped = 0  # ticks whose test move was dropped
+
+    def fresh_sequence(self) -> GbnSequence:
+        """The design's sequence from its seed, as a newly started optimizer draws it."""
+        fixed = {row.group for row in self.controller.builder.sum_rows if row.equals_signal}
+        return GbnSequence(self.catalog, self.design, fixed)
 
     def solve(self, problem: TickProblem, move: np.ndarray | None = None) -> QPSolution:
         """The tick's solution with the sequence's next test move, or with ``move`` (a recorded

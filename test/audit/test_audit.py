@@ -262,3 +262,22 @@ def test_metadata_offers_each_topics_qos_as_rosbag2_writes_it(genuine):
         durability = {topics.relative(c.topic): c.ext.offered_qos_profiles[0].durability for c in reader.connections}
     assert durability[topics.MODE] is QosDurability.TRANSIENT_LOCAL
     assert durability[topics.SETPOINT] is QosDurability.VOLATILE
+
+
+def test_a_test_move_on_a_tick_in_mode_on_fails(genuine, model_file, tmp_path):  # type: ignore[no-untyped-def]
+    """The replay re-solves a tick with a recorded test move as mode IDENTIFY does: in a run in
+    mode ON even the design's own first draw is a command passed off as a test move."""
+    from boiler_ctrl.core.identification import IdentificationSolver
+    from boiler_ctrl.core.setup import load_setup
+
+    setup = load_setup(model_file)
+    identification = IdentificationSolver(setup.catalog, setup.config, setup.gain, setup.validity)
+    draw = identification.fresh_sequence().next_move(setup.config.move_limits)
+
+    def with_draw(msg) -> None:  # type: ignore[no-untyped-def]
+        msg.test_move = draw
+
+    forged = rewrite(genuine, tmp_path / "run", edit(topics.SOLUTION, 40, with_draw))
+    report = audit_run(forged)
+    assert report.exit_code == EXIT_FAILED
+    assert any("a test move on a tick in mode ON" in f for f in report.failures), report.failures[:5]

@@ -54,3 +54,28 @@ def test_a_recorded_test_move_larger_than_the_design_draws_fails(model_file, ide
     report = audit_run(forged)
     assert report.exit_code == EXIT_FAILED
     assert any("recorded test move of air_throttle_05_pct is" in f and "the design" in f for f in report.failures)
+
+
+def test_a_recorded_test_move_the_sequence_did_not_draw_fails(identify_run, tmp_path):
+    """Within the design's size but of a forger's choosing (a damper pushed the other way): not the
+    move the optimizer's sequence drew from the design's seed, so a failure, named; the genuine
+    ticks after it still match their draws."""
+
+    def flipped(move: np.ndarray) -> None:
+        j = int(np.argmax(np.abs(move)))  # a channel that moved (a damper's common-mode half can cancel its own)
+        move[j] = -move[j]
+
+    forged = rewrite(identify_run, tmp_path / "run", edit(topics.SOLUTION, 40, values(flipped, "test_move")))
+    report = audit_run(forged)
+    assert report.exit_code == EXIT_FAILED
+    off = [f for f in report.failures if "is not the next one the design's sequence draws" in f]
+    assert len(off) == 1, report.failures[:5]
+
+
+def test_a_recorded_test_move_of_the_wrong_length_fails_without_a_crash(identify_run, tmp_path):
+    def shortened(msg) -> None:  # type: ignore[no-untyped-def]
+        msg.test_move = np.asarray(msg.test_move, dtype=float)[:-1]
+
+    report = audit_run(rewrite(identify_run, tmp_path / "run", edit(topics.SOLUTION, 40, shortened)))
+    assert report.exit_code == EXIT_FAILED
+    assert any("recorded test move of 27 values, not 28 finite ones" in f for f in report.failures)
