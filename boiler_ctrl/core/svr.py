@@ -24,11 +24,17 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as la
+from threadpoolctl import threadpool_limits
 
 RELAX = 1.6  # over-relaxation
 CHECK_EVERY = 10
 BALANCE_EVERY = 50
 RHO_STEPS_PER_DECADE = 4
+# One BLAS thread for the fits. ADMM's products are of moderate size; with more threads than free
+# cores, OpenBLAS's threads wait for cores other work holds: beside one other busy process on 2
+# cores, the 65-day twin history trained in 51.4 s with two threads and 27.1 s with one, a 1,846-row
+# x 99-signal export in 63.3 s and 11.3 s (`bench training`). A plant's machine is never idle.
+BLAS_THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -100,6 +106,18 @@ class SvrProblem:
         ``c[j]``, ``eps[j]`` in units of the standardised target) to a certified relative duality
         gap of ``tol``, or ``max_iter`` iterations (the gap reached is in the result). ``start``
         (p + 1, columns) is a first guess of the coefficients, e.g. a fit on fewer rows."""
+        with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+            return self._fit(c, eps, targets, tol, max_iter, start)
+
+    def _fit(
+        self,
+        c: np.ndarray,
+        eps: np.ndarray,
+        targets: np.ndarray | None,
+        tol: float,
+        max_iter: int,
+        start: np.ndarray | None,
+    ) -> SvrFit:
         targets = np.arange(self.y.shape[1]) if targets is None else np.asarray(targets, dtype=int)
         m = targets.size
         c = np.broadcast_to(np.asarray(c, dtype=float), (m,)).copy()

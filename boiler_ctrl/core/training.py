@@ -15,7 +15,6 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from boiler_ctrl.core.catalog import Catalog, Role
 from boiler_ctrl.core.compensator import compensated_errors
@@ -48,11 +47,6 @@ C_RANGE = (1e-4, 1e3)  # the grid grows by decades inside this where the best C 
 EPSILON_MAX = 1.0  # standard deviations of the target
 GROWTH_ROUNDS = 4
 COMPENSATION_GRID = (0, 1, 2, 5, 10, 20, 50)  # S tried per target; 0: uncompensated
-# One BLAS thread for the fits. ADMM's products are of moderate size; with more threads than free
-# cores, OpenBLAS's threads wait for cores other work holds: beside one other busy process on 2
-# cores, the 65-day twin history trained in 51.4 s with two threads and 27.1 s with one, a 1,846-row
-# x 99-signal export in 63.3 s and 11.3 s (`bench training`). A plant's machine is never idle.
-BLAS_THREADS = 1
 SPLIT = (0.70, 0.15, 0.15)  # training, validation, test: consecutive blocks in time within each source
 VERDICT_TEXT = {
     "test": "the last block of each source: rows neither the fit nor the choice of lags, C, epsilon and S touched",
@@ -505,24 +499,7 @@ def train_models(
     split each source in time into training, validation and test blocks (``SPLIT``), search and
     choose on the first two, give the verdict on the third, then refit on every row with the
     choice (the model written; its verdict is that of the same procedure on the rows before the
-    test block). The fits run on one BLAS thread (``BLAS_THREADS``)."""
-    with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
-        return _train_models(
-            history, catalog, data_type, source, lags_grid, source_starts_ns, progress, resampled_from, input_policy
-        )
-
-
-def _train_models(
-    history: PlantHistory,
-    catalog: Catalog,
-    data_type: DataType,
-    source: str,
-    lags_grid: Sequence[int],
-    source_starts_ns: Sequence[int],
-    progress: Callable[[int], None] | None,
-    resampled_from: dict[str, Any] | None,
-    input_policy: InputPolicy | None,
-) -> tuple[LinearModelSet, SearchResult]:
+    test block)."""
     stretches: tuple[BadStretch, ...] = ()
     if input_policy is not None:
         screened = screen(history, catalog, input_policy)

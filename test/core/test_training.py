@@ -10,7 +10,6 @@ from boiler_ctrl.core.features import DataType, FeatureLayout, training_set
 from boiler_ctrl.core.history import NS_PER_S, PlantHistory
 from boiler_ctrl.core.predictor import AffineModel
 from boiler_ctrl.core.training import (
-    BLAS_THREADS,
     C_RANGE,
     DEFAULT_C,
     EPSILON_MAX,
@@ -68,8 +67,8 @@ def test_a_known_linear_plant_is_recovered(small_catalog):
 
 def test_every_fit_of_training_runs_on_one_blas_thread(small_catalog, monkeypatch):  # type: ignore[no-untyped-def]
     """Beside other work on 2 cores, OpenBLAS's second thread waited for a core another process
-    held and training took 2-6x as long (`bench training`): every fit ``train_models`` makes runs
-    with ``BLAS_THREADS``, and the limit ends with it."""
+    held and training took 2-6x as long (`bench training`): the ADMM iterations of every fit
+    ``train_models`` makes run with ``svr.BLAS_THREADS``, and the limit ends with the fit."""
     from threadpoolctl import threadpool_info
 
     from boiler_ctrl.core import svr
@@ -78,17 +77,17 @@ def test_every_fit_of_training_runs_on_one_blas_thread(small_catalog, monkeypatc
         return {int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"}
 
     seen: list[set[int]] = []
-    fit = svr.SvrProblem.fit
+    check = svr.SvrProblem._check  # called inside the iterations
 
     def watched(self, *args, **kwargs):  # type: ignore[no-untyped-def]
         seen.append(blas_threads())
-        return fit(self, *args, **kwargs)
+        return check(self, *args, **kwargs)
 
-    monkeypatch.setattr(svr.SvrProblem, "fit", watched)
+    monkeypatch.setattr(svr.SvrProblem, "_check", watched)
     before = blas_threads()
     history, _ = _known_linear_plant(small_catalog, n=600)
     train_models(history, small_catalog, DataType.C, source="synthetic", lags_grid=(0,))
-    assert len(seen) >= 2 and all(threads == {BLAS_THREADS} for threads in seen), seen  # the search and the final fit
+    assert len(seen) >= 2 and all(threads == {svr.BLAS_THREADS} for threads in seen), seen[:5]
     assert blas_threads() == before
 
 
