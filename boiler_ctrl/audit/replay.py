@@ -65,7 +65,6 @@ INPUT_DERIVED = frozenset({ReasonCode.NO_PREDICTION, ReasonCode.NO_FRAME, Reason
 # the replay's compensator after each of this many recent ticks: what a restarted predictor's
 # announced state (saved every state_every_ticks) is checked against
 STATES_KEPT = 64
-SKIPPED_DRAWS = 8  # test moves of solutions the recording may have lost, looked past
 FRAMES_UNSEEN = "the predictor saw frames the recording lacks"
 STATE_UNCHECKED = "the predictor started from a compensator state the recording cannot vouch for"
 
@@ -467,7 +466,7 @@ class Replay:
                 return  # nothing to re-solve with: a move that cannot be superimposed
             if off := self._off_sequence(instance, test_move, tick) or self._outside_identify(tick):
                 report.differ(tick.stamp_ns, off)
-        elif tick.solution is not None and self._draws_of == instance:
+        elif self._draws_of == instance:  # a hold: no draw
             self._holds_since_move += 1
         self._last_mode = getattr(tick.decision, "mode", self._last_mode)
         tick_input = self._input
