@@ -15,7 +15,6 @@ from typing import Any
 import pytest
 import yaml
 from boiler_ctrl_msgs.msg import RecorderState, SetpointCommand
-from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.srv import GetParameters
@@ -25,11 +24,13 @@ from boiler_ctrl.audit import EXIT_VERIFIED, audit_run
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
+from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.paths import config_dir
 from boiler_ctrl.nodes.common import TICK_QOS
 from boiler_ctrl.nodes.convert import stamp_ns
 from boiler_ctrl.nodes.options import CONTROLLER_NODES, load_params_file, node_fqn, parameters_from_file
 from boiler_ctrl.nodes.parameters import NODE_PARAMETERS, check_parameters, parameter_table
+from boiler_ctrl.twin.plant import TwinParams
 from boiler_ctrl.twin.simulate import ticks_for_days
 from test.nodes import launch_standins as ls
 from test.nodes.ros_processes import Caller, NodeProcess
@@ -151,18 +152,14 @@ def test_what_the_launch_file_describes_runs_under_a_namespace(launch_file, mode
     caller = Caller("launch_standin")
     decisions: list[SetpointCommand] = []
     caller.node.create_subscription(SetpointCommand, f"/unit3/{topics.DECISION}", decisions.append, TICK_QOS)
-    last_frame_ns, recorded_ns = [-1], [-1]  # the last frame the twin sent; the newest decided one on disk
-
-    def on_diagnostics(msg: DiagnosticArray) -> None:
-        for status in msg.status:
-            values = {v.key: v.value for v in status.values}
-            if status.name == "/unit3/plant_sim" and values.get("frames") == str(ticks):
-                last_frame_ns[0] = stamp_ns(msg.header.stamp)
+    # the twin's last frame (start_day 0), known beforehand: the twin's one diagnostics message that
+    # said so was lost once to a subscription matched late on a busy machine, and the test waited on
+    last_frame_ns = TwinParams().start_ns + (ticks - 1) * round(load_catalog().tick_s * NS_PER_S)
+    recorded_ns = [-1]  # the newest decided frame on disk
 
     def on_recorded(msg: RecorderState) -> None:
         recorded_ns[0] = max(recorded_ns[0], stamp_ns(msg.decided_stamp))
 
-    caller.node.create_subscription(DiagnosticArray, f"/unit3/{topics.DIAGNOSTICS}", on_diagnostics, TICK_QOS)
     caller.node.create_subscription(RecorderState, f"/unit3/{topics.RECORDED}", on_recorded, TICK_QOS)
     names = {action: name for name, action in launched.nodes.items()}
 
@@ -184,7 +181,7 @@ def test_what_the_launch_file_describes_runs_under_a_namespace(launch_file, mode
         assert got == {"state_every_ticks": 7, "model": str(model_file), "use_sim_time": True}
         got = _read_back(caller, node_fqn("unit3", "setpoint"), ["mode", "autostart"], procs["setpoint"])
         assert got == {"mode": "ADVISORY", "autostart": False}
-        caller.spin_until(lambda: 0 <= last_frame_ns[0] <= recorded_ns[0], "the last frame decided and recorded")
+        caller.spin_until(lambda: recorded_ns[0] >= last_frame_ns, "the last frame decided and recorded")
         assert decisions, "no decision reached a subscriber of /unit3/controller/decision"
         assert all(d.mode == SetpointCommand.MODE_ADVISORY and not d.values for d in decisions)
     finally:
