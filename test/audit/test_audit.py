@@ -231,11 +231,18 @@ def test_a_huge_file_behind_a_valid_magic_is_refused_in_bounded_memory(genuine, 
         stream.seek(0, os.SEEK_END)
         stream.write(struct.pack("<BQ", 0x09, size))  # an attachment record of 1.5 GB
         stream.truncate(size + stream.tell())
-    proc = subprocess.Popen([sys.executable, "-m", "boiler_ctrl.commands.cli", "audit", str(run)])
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
+    # Linux counts a child's peak RSS from before its exec, when it is still a copy of its parent: a
+    # test worker of 330 MB made the audit look that large. So the audit is a grandchild, started
+    # by a small Python that reports its child's peak.
+    starter = (
+        "import resource, subprocess, sys; code = subprocess.call(sys.argv[1:]); "
+        "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); sys.exit(code)"
+    )
+    audit = [sys.executable, "-m", "boiler_ctrl.commands.cli", "audit", str(run)]
+    proc = subprocess.run([sys.executable, "-c", starter, *audit], stdout=subprocess.PIPE, text=True, check=False)
     assert proc.returncode == EXIT_FAILED
-    assert usage.ru_maxrss * 1024 < RSS_LIMIT_BYTES, f"peak RSS {usage.ru_maxrss / 1024:.0f} MB"
+    peak_kb = int(proc.stdout.split()[-1])
+    assert peak_kb * 1024 < RSS_LIMIT_BYTES, f"peak RSS {peak_kb / 1024:.0f} MB"
 
 
 # --- rosbag2 conventions (issue #23, row 8) -----------------------------------------------------
