@@ -17,7 +17,7 @@ lint: setup
 	$(VENV)/bin/mypy $(CORE)
 
 unit: setup
-	$(PY) -m pytest -q -n 2 --dist loadscope --durations=25 test
+	$(PY) -m pytest -q --durations=25 test
 
 test: lint unit
 
