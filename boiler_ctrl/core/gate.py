@@ -81,7 +81,8 @@ class GateInput:
     """One solution to decide, with what the gate checks it against.
 
     ``u_now``: the controllables in the frame the solution answers (None: no frame seen yet);
-    ``latest_frame_ns``: the newest frame seen; ``readback``: the freshest the DCS reported, when
+    ``latest_frame_ns``: the newest frame seen (``u_now`` is that frame's: a solution answering a
+    newer one is refused, for the frame it was computed from has not arrived); ``readback``: the freshest the DCS reported, when
     it reports them apart from the frames; ``input_state``: how good the
     frame behind the solution was (a shed input puts the gate in HOLD, a good one resumes it;
     ``reason`` then says why)."""
@@ -191,6 +192,12 @@ class SetpointGate:
             return refuse(ReasonCode.LATE_PLANT_MOVED_ON, f"the scan of {iso_from_ns(readback.stamp_ns)}")
         if tick.u_now is None:
             return refuse(ReasonCode.NO_FRAME_SEEN)
+        if tick.answers_ns > tick.latest_frame_ns:
+            # the solution overtook its frame: ``u_now`` is an older frame's, and a move checked
+            # from there is checked from where the plant no longer is
+            return refuse(
+                ReasonCode.NO_FRAME_SEEN, f"the frame of {iso_from_ns(tick.answers_ns)} it answers has not arrived"
+            )
         if not tick.accepted:
             return refuse(ReasonCode.FALLBACK, tick.reason)
         values = np.asarray(tick.values, dtype=float)

@@ -1,7 +1,8 @@
 """Setpoint node (managed): the final gate before the DCS, with its heartbeat, mode and watchdog.
 
 Transport around the tick's third stage (``core.gate.SetpointGate``): each Solution, with the
-latest frame's controllables and the DCS's freshest read-back, becomes a gate input; the
+controllables of the frame it answers and the DCS's freshest read-back, becomes a gate input (a
+solution that overtook its frame on the network waits for it, ``FRAME_WAIT_S`` at most); the
 decision goes out on /controller/decision every tick, and as a signed command
 (``core.command_auth``) on /controller/setpoint in the commanding modes (ON, IDENTIFY) only. The
 mode is announced on /controller/mode on every change and can be requested on
@@ -61,10 +62,20 @@ from boiler_ctrl.nodes.common import (
     run,
     setup_of_params,
 )
-from boiler_ctrl.nodes.convert import decision_to_msg, msg_to_frame, msg_to_gate_input, msg_to_readback, time_msg
+from boiler_ctrl.nodes.convert import (
+    decision_to_msg,
+    msg_to_frame,
+    msg_to_gate_input,
+    msg_to_readback,
+    stamp_ns,
+    time_msg,
+)
 
 WATCH_PERIOD_S = 0.25  # wall: how often frames' silence and the watchdog are looked at
 REPEAT_S = 5.0  # wall: a cause in force is said again on /diagnostics this often while no ticks come
+# wall: how long a solution that overtook its frame (two topics deliver in any order) waits for it;
+# without it the gate refuses, for the move would be checked from an older frame
+FRAME_WAIT_S = 2.0
 WARN_ONLY = frozenset({ReasonCode.NO_FRAMES, ReasonCode.RECORDER_NOT_READY})  # the rest are ERROR
 
 
@@ -90,6 +101,7 @@ class SetpointNode(LifecycleNode):
         self.ticks, self.commands = self._served_before()
         self.decisions = 0  # published on /controller/decision by this instance
         self.latest_decided_ns = -1
+        self.waiting: tuple[Solution, float] | None = None  # a solution ahead of its frame, wall deadline
         self.board = HealthBoard()
         self.path_report: CommandPath | None = None
         self.sent: dict[int, np.ndarray] = {}  # answers stamp -> values, until the bridge says what became of it
@@ -163,6 +175,7 @@ class SetpointNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.active = False
+        self.waiting = None  # deactivated: nothing more is commanded, nothing waits
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -182,7 +195,7 @@ class SetpointNode(LifecycleNode):
     def settled(self) -> bool:
         """True when the latest frame has its decision: what a clean stop waits for, once the
         source has stopped."""
-        return self.latest_decided_ns >= self.latest_frame_ns
+        return self.waiting is None and self.latest_decided_ns >= self.latest_frame_ns
 
     # --- what is observed around the ticks ----------------------------------------------------
     def _need_key(self) -> None:
@@ -209,6 +222,8 @@ class SetpointNode(LifecycleNode):
             self.board.report("plant", self.follow.frame(frame.stamp_ns, self.u_now))
         self.board.report("frames", None)
         self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
+        if self.waiting is not None and stamp_ns(self.waiting[0].source_stamp) <= self.latest_frame_ns:
+            self._decide_waiting()  # its frame (or a newer one: then it is late) has come
 
     def on_readback(self, msg: PlantFrame) -> None:
         try:
@@ -259,6 +274,8 @@ class SetpointNode(LifecycleNode):
         """Frames' silence (HOLD) and the solution watchdog (ERROR), on the wall clock."""
         if not self.active or self.gate is None:
             return
+        if self.waiting is not None and time.monotonic() > self.waiting[1]:
+            self._decide_waiting()  # its frame did not come: refused, said and recorded
         ros, wall = now_ns(self), time.monotonic_ns()
         silent = self.frames.no_frames(ros, wall)
         cause = None
@@ -326,6 +343,21 @@ class SetpointNode(LifecycleNode):
         self.frames.solution(now_ns(self))
         if not self.active or self.gate is None:
             return
+        self._decide_waiting()  # a newer solution came: the one before is decided on what arrived
+        if stamp_ns(msg.source_stamp) > self.latest_frame_ns:
+            self.waiting = (msg, time.monotonic() + FRAME_WAIT_S)
+            return
+        self._decide(msg)
+
+    def _decide_waiting(self) -> None:
+        if self.waiting is not None:
+            msg, self.waiting = self.waiting[0], None
+            self._decide(msg)
+
+    def _decide(self, msg: Solution) -> None:
+        """One solution to a decision, against the newest frame seen (the gate refuses it unless
+        that is the frame it answers)."""
+        assert self.gate is not None
         catalog = self.setup.catalog
         tick = msg_to_gate_input(catalog, msg, self.latest_frame_ns, self.u_now, self.readback)
         if self.expect_recorder and not self.recording and self.board.cause("recorder") is None:

@@ -60,6 +60,17 @@ def test_late_or_rejected_solutions_are_refused_with_their_code(catalog):
     assert gate.decide(_tick(u, 8, None)).code is ReasonCode.NO_FRAME_SEEN
 
 
+def test_a_solution_for_a_frame_not_yet_seen_is_not_checked_against_an_older_one(catalog):
+    """The solution crossed its frame on the way (two topics): the controllables the gate holds
+    are an older frame's, so a move that is inside its limit from the frame it answers would be
+    judged from the wrong place."""
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    decision = gate.decide(_tick(u, 9, u, latest=8))
+    assert not decision.publish and decision.code is ReasonCode.NO_FRAME_SEEN
+    assert "has not arrived" in decision.reason and gate.heartbeat == 0
+
+
 def test_hold_is_entered_not_requested_and_resumes(catalog):
     gate = _gate(catalog)
     accepted, message = gate.request_mode(Mode.HOLD)
