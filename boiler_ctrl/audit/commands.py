@@ -8,6 +8,7 @@ published nothing must say why."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -15,9 +16,10 @@ import numpy as np
 from boiler_ctrl.audit.report import ANY_NODE, LOST_FRAME, LOST_SOLUTION, AuditReport
 from boiler_ctrl.audit.series import Decimated
 from boiler_ctrl.audit.ticks import Tick
-from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, SetpointGate
+from boiler_ctrl.core.command_check import FrameCheck
+from boiler_ctrl.core.gate import COMMANDING, Mode, SetpointGate, solution_input
 from boiler_ctrl.core.history import iso_from_ns
-from boiler_ctrl.core.qp import QPBuilder, TickProblem
+from boiler_ctrl.core.qp import QPBuilder
 from boiler_ctrl.core.reasons import LATE, OBSERVED_HOLDS, ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.validation import InputState
@@ -29,9 +31,9 @@ class CommandCheck:
     def __init__(
         self, report: AuditReport, setup: ControllerSetup, builder: QPBuilder, identify_builder: QPBuilder | None = None
     ) -> None:
-        self.report, self.setup, self.builder = report, setup, builder
+        self.report, self.setup = report, setup
         # mode IDENTIFY commands within the widened region: checked against that one
-        self.identify_builder = identify_builder or builder
+        self.frame_check = FrameCheck(setup, builder, identify_builder or builder)
         self.gate = SetpointGate(setup.limits, setup.catalog.tick_s, Mode.ON)
         self.last_mode: int | None = None
         self.hold_known = False  # the audit's gate saw the shed tick of the HOLD in force (its detail)
@@ -68,18 +70,14 @@ class CommandCheck:
             return
         self.gate.mode = Mode(msg.mode)
         sent_before = self.gate.last_command
-        expected = self.gate.decide(
-            GateInput(
-                tick.stamp_ns,
-                np.asarray(solution.values),
-                bool(solution.accepted),
-                code_of(getattr(solution, "reason_code", 0)),
-                solution.reason,
-                tick.stamp_ns,
-                answered[self.setup.u_cols],
-                input_state=InputState(int(solution.input_state)),
-            )
+        tick_input = solution_input(
+            self.setup.catalog.controllables, solution, tick.stamp_ns, tick.stamp_ns, answered[self.setup.u_cols]
         )
+        if tick_input.accepted:
+            tick_input = replace(
+                tick_input, frame_check=self.frame_check.why(tick_input.values, answered, int(msg.mode))
+            )
+        expected = self.gate.decide(tick_input)
         # the gate's last command is the one the recording says went out
         self.gate.last_command = (tick.stamp_ns, np.asarray(msg.values, dtype=float)) if published else sent_before
         # a HOLD's detail is the reason of the tick that shed: known once the audit has seen it
@@ -161,7 +159,6 @@ def check_command(
     too, and equal to its solution. A command whose frame or solution was lost beside a restart or
     a cut is a gap (it cannot be fully checked), anywhere else a failure."""
     setup = check.setup
-    builder = check.identify_builder if msg.mode == Mode.IDENTIFY else check.builder
     values = np.asarray(msg.values, dtype=float)
     if msg.mode not in COMMANDING:
         report.failures.append(
@@ -181,8 +178,7 @@ def check_command(
         return
     # the limits depend on the frame alone (current values, the signals sums follow), not on the
     # prediction, so a command is checked in full even when its prediction is not in the recording
-    problem = TickProblem.limits_only(setup, frame)
-    why = builder.verify(values, problem, builder.bounds(problem))
+    why = check.frame_check.why(values, frame, int(msg.mode))
     if why and not bounds:
         report.failures.append(f"command at {iso_from_ns(source)}: outside limits: {why}")
         report.commands_outside_limits += 1

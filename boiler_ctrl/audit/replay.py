@@ -54,7 +54,7 @@ from boiler_ctrl.core.qp import QPBuilder, TickProblem, objective_value
 from boiler_ctrl.core.reasons import SOLVER_GAVE_UP, ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.tick import NO_TIME_LIMIT_S, Observation, Observer, ReceivedFrame, TickInput, TickSolver
-from boiler_ctrl.core.validation import InputState
+from boiler_ctrl.core.validation import InputState, received_input_state
 
 # solver statuses of a recorded fallback that a replay may well solve (recordings without codes)
 SOLVER_GAVE_UP_STATUS = ("max_iter", "time_limit", "solver_error")
@@ -416,7 +416,10 @@ class Replay:
             recorded = AffinePrediction(
                 tick.stamp_ns, self.setup.gain, recorded_offset, compensation, spread, u_now, limits
             )
-            self._input = TickInput(tick.stamp_ns, frame, recorded, InputState(int(msg.input_state)))
+            state, problem = received_input_state(msg.input_state)
+            if problem:
+                self.report.failures.append(f"tick {tick.where}: prediction {problem}")
+            self._input = TickInput(tick.stamp_ns, frame, recorded, state)
 
     def _compare_prediction(self, tick: Tick, ours: AffinePrediction, recorded_offset: np.ndarray) -> None:
         compensation = np.asarray(tick.prediction.compensation)

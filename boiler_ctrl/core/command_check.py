@@ -36,15 +36,38 @@ class Check:
         return self.code is ReasonCode.FORWARDED
 
 
-class LastHopCheck:
-    def __init__(self, setup: ControllerSetup, hold_ticks: int) -> None:
+class FrameCheck:
+    """The QP's final check of a command against the frame it answers: bounds, move limits and
+    sums (configured, and the model's identified range; with mode IDENTIFY's widened region for a
+    command of that mode). The limits depend on the frame alone, so the setpoint node, the bridge
+    and the audit check a command in full without its prediction."""
+
+    def __init__(self, setup: ControllerSetup, builder: QPBuilder, identify_builder: QPBuilder) -> None:
+        self.setup, self.builder, self.identify_builder = setup, builder, identify_builder
+
+    @classmethod
+    def of(cls, setup: ControllerSetup) -> FrameCheck:
         catalog, config = setup.catalog, setup.config
-        self.setup = setup
-        self.gate = SetpointGate(setup.limits, catalog.tick_s, Mode.ON, hold_ticks)
-        self.builder = QPBuilder(catalog, config, setup.gain, setup.validity)
         reach = config.identification.reach_moves * config.move_limits
         region = widened(setup.validity, catalog, reach) if setup.validity is not None else None
-        self.identify_builder = QPBuilder(catalog, config, setup.gain, region)
+        return cls(
+            setup,
+            QPBuilder(catalog, config, setup.gain, setup.validity),
+            QPBuilder(catalog, config, setup.gain, region),
+        )
+
+    def why(self, values: np.ndarray, frame: np.ndarray, mode: int) -> str:
+        """'' when ``values`` pass against ``frame`` (catalog order); else what fails."""
+        builder = self.identify_builder if mode == Mode.IDENTIFY else self.builder
+        problem = TickProblem.limits_only(self.setup, frame)
+        return builder.verify(np.asarray(values, dtype=float), problem, builder.bounds(problem))
+
+
+class LastHopCheck:
+    def __init__(self, setup: ControllerSetup, hold_ticks: int) -> None:
+        self.setup = setup
+        self.gate = SetpointGate(setup.limits, setup.catalog.tick_s, Mode.ON, hold_ticks)
+        self.frame_check = FrameCheck.of(setup)
         self.frames: OrderedDict[int, np.ndarray] = OrderedDict()
         self.latest_frame_ns = -1
         self.readback: Readback | None = None
@@ -73,9 +96,7 @@ class LastHopCheck:
             if answers_ns < self.latest_frame_ns:
                 return Check(ReasonCode.BRIDGE_LATE, "it answers a scan older than the latest frame")
             return Check(ReasonCode.BRIDGE_NO_SCAN, "no frame of that scan was published")
-        builder = self.identify_builder if mode == Mode.IDENTIFY else self.builder
-        problem = TickProblem.limits_only(self.setup, frame)
-        why = builder.verify(values, problem, builder.bounds(problem))
+        why = self.frame_check.why(values, frame, mode)
         if why:
             return Check(ReasonCode.BRIDGE_LIMITS, why)
         decision = self.gate.decide(

@@ -23,15 +23,16 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from boiler_ctrl.core.assembly import TagQuality
 from boiler_ctrl.core.health import Health, HoldCause
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
-from boiler_ctrl.core.reasons import ReasonCode, reason_text
+from boiler_ctrl.core.reasons import ReasonCode, code_of, reason_text
 from boiler_ctrl.core.setup import ControllableLimits
-from boiler_ctrl.core.validation import InputState
+from boiler_ctrl.core.validation import InputState, received_input_state
 
 HOLD_TICKS = 2  # how long a DCS keeps applying a command without a new one (its heartbeat timeout)
 
@@ -82,10 +83,12 @@ class GateInput:
 
     ``u_now``: the controllables in the frame the solution answers (None: no frame seen yet);
     ``latest_frame_ns``: the newest frame seen (``u_now`` is that frame's: a solution answering a
-    newer one is refused, for the frame it was computed from has not arrived); ``readback``: the freshest the DCS reported, when
-    it reports them apart from the frames; ``input_state``: how good the
-    frame behind the solution was (a shed input puts the gate in HOLD, a good one resumes it;
-    ``reason`` then says why)."""
+    newer one is refused, for the frame it was computed from has not arrived); ``readback``: the
+    freshest the DCS reported, when it reports them apart from the frames; ``input_state``: how
+    good the frame behind the solution was (a shed input puts the gate in HOLD, a good one
+    resumes it; ``reason`` then says why); ``frame_check``: the caller's verdict of
+    ``core.command_check.FrameCheck`` on the values (sums need the whole frame, which the gate
+    does not hold), so that a solution that keeps to bounds and moves but breaks a sum is refused."""
 
     answers_ns: int
     values: np.ndarray
@@ -96,6 +99,40 @@ class GateInput:
     u_now: np.ndarray | None
     readback: Readback | None = None
     input_state: InputState = InputState.GOOD
+    frame_check: str = ""  # what FrameCheck found against the frame answered; '' nothing
+
+
+def solution_input(
+    controllables: tuple[str, ...],
+    solution: Any,
+    answers_ns: int,
+    latest_frame_ns: int,
+    u_now: np.ndarray | None,
+    readback: Readback | None = None,
+) -> GateInput:
+    """A Solution message (or a recorded one: the same fields) as the gate decides it, the same
+    for the setpoint node and the audit. One whose names are not the controllables, or whose
+    input state is no known one, is a fallback (never commanded): a forged message must not
+    raise inside a callback."""
+    names_ok = tuple(solution.names) == controllables and len(solution.values) == len(solution.names)
+    values = np.asarray(solution.values, dtype=float) if names_ok else np.full(len(controllables), np.nan)
+    state, state_problem = received_input_state(solution.input_state)
+    accepted, code, reason = bool(solution.accepted), code_of(getattr(solution, "reason_code", 0)), solution.reason
+    if not names_ok:
+        accepted, code, reason = False, ReasonCode.NAMES_DIFFER, ReasonCode.NAMES_DIFFER.text
+    elif state_problem:
+        accepted, reason = False, state_problem
+    return GateInput(
+        answers_ns=answers_ns,
+        values=values,
+        accepted=accepted,
+        code=code,
+        reason=reason,
+        latest_frame_ns=latest_frame_ns,
+        u_now=u_now,
+        readback=readback,
+        input_state=state,
+    )
 
 
 class SetpointGate:
@@ -201,7 +238,11 @@ class SetpointGate:
         if not tick.accepted:
             return refuse(ReasonCode.FALLBACK, tick.reason)
         values = np.asarray(tick.values, dtype=float)
-        problem = self.limits.violation(values, tick.u_now) or self._check_plant(values, tick.answers_ns, readback)
+        problem = (
+            self.limits.violation(values, tick.u_now)
+            or tick.frame_check
+            or self._check_plant(values, tick.answers_ns, readback)
+        )
         if problem:
             return refuse(ReasonCode.FINAL_CHECK_FAILED, problem)
         if self.mode is Mode.ADVISORY:

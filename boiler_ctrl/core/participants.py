@@ -4,7 +4,9 @@ has, and nodes that take the names of the graph's own.
 DDS Security is not available in the pinned Jazzy wheels, so anyone on the domain can publish on
 any topic. The graph knows its own participants: each topic of the command path has exactly one
 writer, a node of the graph in the graph's namespace (``controller/setpoint``: the setpoint node;
-every ``dcs/out/*`` topic, the frames, the read-back and the bridge's report: the DCS bridge).
+every ``dcs/out/*`` topic, the frames, the read-back and the bridge's report: the DCS bridge). The
+setpoint node watches what its decisions rest on: ``controller/solution`` (the optimizer) and
+``plant/frame`` (the graph's one source: the twin, a replay or the bridge).
 Any other writer is foreign; a second writer with the expected node's name, or a second node
 with the name of one of the graph's nodes, is an impostor. The DCS side's own writers are on
 ``dcs/in/*`` (and /clock), which the graph reads and does not watch.
@@ -48,17 +50,19 @@ class Finding:
         return f"{self.topic}: {self.participant} publishes there"
 
 
-def foreign_writers(topic: str, writers: Iterable[str], expected: str) -> list[Finding]:
-    """``writers`` (full node names, one per publisher) of ``topic``, where only one publisher of
-    ``expected`` may be."""
-    found, own = [], 0
+def foreign_writers(topic: str, writers: Iterable[str], expected: str | Collection[str]) -> list[Finding]:
+    """``writers`` (full node names, one per publisher) of ``topic``, where only one publisher
+    may be, of ``expected`` (or of one of several names: the frames' source is one of the graph's
+    sources)."""
+    allowed = {expected} if isinstance(expected, str) else set(expected)
+    found, own = [], []
     for writer in writers:
-        if writer != expected:
+        if writer not in allowed:
             found.append(Finding(ReasonCode.FOREIGN_PUBLISHER, topic, writer))
         else:
-            own += 1
-    if own > 1:
-        found.append(Finding(ReasonCode.DUPLICATE_NODE, topic, expected))
+            own.append(writer)
+    if len(own) > 1:
+        found.append(Finding(ReasonCode.DUPLICATE_NODE, topic, own[-1]))
     return found
 
 

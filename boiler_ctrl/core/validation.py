@@ -31,6 +31,15 @@ class InputState(enum.IntEnum):
     SHED = 2  # critical input bad for too long: HOLD
 
 
+def received_input_state(value: object) -> tuple[InputState, str]:
+    """A received ``input_state`` and '', or, for a value that is none (a forged message's: it must
+    not raise inside a callback), DEGRADED (neither sheds nor resumes) and what is wrong."""
+    try:
+        return InputState(int(value)), ""  # type: ignore[call-overload]
+    except (TypeError, ValueError):
+        return InputState.DEGRADED, f"input state {value!r} is none of {[s.value for s in InputState]}"
+
+
 @dataclass(frozen=True)
 class ValidatedFrame:
     values: np.ndarray  # catalog order, non-critical bad signals replaced by their last good value

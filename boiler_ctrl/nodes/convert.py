@@ -10,16 +10,16 @@ from builtin_interfaces.msg import Time
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import DataError
-from boiler_ctrl.core.gate import Decision, GateInput, Readback
+from boiler_ctrl.core.gate import Decision, GateInput, Readback, solution_input
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.core.margins import recorded_context
 from boiler_ctrl.core.names import name_list
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
 from boiler_ctrl.core.qp import QPSolution
-from boiler_ctrl.core.reasons import ReasonCode, code_of
+from boiler_ctrl.core.reasons import code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.tick import Observation, ReceivedFrame, TickInput
-from boiler_ctrl.core.validation import InputState
+from boiler_ctrl.core.validation import InputState, received_input_state
 
 
 def time_msg(stamp_ns: int) -> Time:
@@ -135,7 +135,9 @@ def msg_to_tick_input(setup: ControllerSetup, msg: Prediction, frame: np.ndarray
     """A prediction and the values of the frame it answers (None: not received), as the
     optimizer's stage takes them. Raises DataError for a prediction of another catalog."""
     catalog, u_cols = setup.catalog, setup.u_cols
-    source, state = stamp_ns(msg.source_stamp), InputState(int(msg.input_state))
+    source, (state, problem) = stamp_ns(msg.source_stamp), received_input_state(msg.input_state)
+    if problem:
+        raise DataError(f"prediction {problem}")
     if not msg.valid:
         return TickInput(source, frame, None, state, code_of(getattr(msg, "reason_code", 0)), msg.reason)
     n_y, n_u = len(catalog.targets), len(catalog.controllables)
@@ -184,22 +186,8 @@ def solution_to_msg(
 def msg_to_gate_input(
     catalog: Catalog, msg: Solution, latest_frame_ns: int, u_now: np.ndarray | None, readback: Readback | None
 ) -> GateInput:
-    """A solution as the gate decides it; one whose names are not the catalog's controllables is
-    a fallback (it is never commanded)."""
-    names_ok = tuple(msg.names) == catalog.controllables and len(msg.values) == len(msg.names)
-    values = np.asarray(msg.values, dtype=float) if names_ok else np.full(len(catalog.controllables), np.nan)
-    code = code_of(getattr(msg, "reason_code", 0)) if names_ok else ReasonCode.NAMES_DIFFER
-    return GateInput(
-        answers_ns=stamp_ns(msg.source_stamp),
-        values=values,
-        accepted=bool(msg.accepted) and names_ok,
-        code=code,
-        reason=msg.reason if names_ok else ReasonCode.NAMES_DIFFER.text,
-        latest_frame_ns=latest_frame_ns,
-        u_now=u_now,
-        readback=readback,
-        input_state=InputState(int(msg.input_state)),
-    )
+    """A solution as the gate decides it (``core.gate.solution_input``)."""
+    return solution_input(catalog.controllables, msg, stamp_ns(msg.source_stamp), latest_frame_ns, u_now, readback)
 
 
 def decision_to_msg(catalog: Catalog, decision: Decision, source_ns: int, now_ns: int) -> SetpointCommand:

@@ -25,7 +25,7 @@ from boiler_ctrl.core.qp import QPSolution
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.tick import TickSolver
-from boiler_ctrl.core.validation import InputState
+from boiler_ctrl.core.validation import received_input_state
 from boiler_ctrl.nodes.common import (
     OK,
     STATE_QOS,
@@ -86,7 +86,7 @@ class OptimizerNode(Node):
             while len(self.waiting) > FRAMES_KEPT:
                 self.waiting.popitem(last=False)
             return
-        state = InputState(int(msg.input_state))
+        state, _ = received_input_state(msg.input_state)  # none known: DEGRADED, and refused below
         try:
             tick = msg_to_tick_input(self.setup, msg, frame)
         except BoilerCtrlError as err:

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.command_auth import CommandFields, CommandSigner
+from boiler_ctrl.core.command_check import FrameCheck
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
@@ -76,6 +78,13 @@ REPEAT_S = 5.0  # wall: a cause in force is said again on /diagnostics this ofte
 # wall: how long a solution that overtook its frame (two topics deliver in any order) waits for it;
 # without it the gate refuses, for the move would be checked from an older frame
 FRAME_WAIT_S = 2.0
+# solutions that may wait at once, each for a frame at most this many ticks ahead of the newest
+# seen; any other is decided at once (and refused): a participant that floods the topic with
+# future stamps cannot fill the node with waiting solutions or hold a clean stop
+WAITING_KEPT = 2
+WAIT_AHEAD_TICKS = 2
+# the one writer of each topic the decision rests on: any other participant there holds the gate
+FRAME_WRITERS = ("plant_sim", "sensor_replay", "dcs_bridge")
 WARN_ONLY = frozenset({ReasonCode.NO_FRAMES, ReasonCode.RECORDER_NOT_READY})  # the rest are ERROR
 
 
@@ -96,12 +105,13 @@ class SetpointNode(LifecycleNode):
         self.active = False
         self.latest_frame_ns = -1
         self.u_now: np.ndarray | None = None
+        self.frame_values: np.ndarray | None = None  # the newest frame, catalog order (its sums' signals)
         self.readback: Readback | None = None
         self.published_mode: tuple[Mode, tuple[ReasonCode, ...]] | None = None
         self.ticks, self.commands = self._served_before()
         self.decisions = 0  # published on /controller/decision by this instance
         self.latest_decided_ns = -1
-        self.waiting: tuple[Solution, float] | None = None  # a solution ahead of its frame, wall deadline
+        self.waiting: dict[int, tuple[Solution, float]] = {}  # answers stamp -> solution ahead of its frame, deadline
         self.board = HealthBoard()
         self.path_report: CommandPath | None = None
         self.sent: dict[int, np.ndarray] = {}  # answers stamp -> values, until the bridge says what became of it
@@ -144,6 +154,7 @@ class SetpointNode(LifecycleNode):
         self.frames = FrameWatch(catalog.tick_s, sim_time, params["frames_wait_s"])
         self.follow = PlantFollowWatch.of(setup)
         self.gate = SetpointGate(setup.limits, catalog.tick_s, mode, self.hold_ticks)
+        self.frame_check = FrameCheck.of(setup)
         self.command_pub = self.create_lifecycle_publisher(SetpointCommand, topics.SETPOINT, TICK_QOS)
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
@@ -174,8 +185,8 @@ class SetpointNode(LifecycleNode):
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._decide_waiting(everything=True)  # each refused (its frame has not come), said and recorded
         self.active = False
-        self.waiting = None  # deactivated: nothing more is commanded, nothing waits
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -195,7 +206,7 @@ class SetpointNode(LifecycleNode):
     def settled(self) -> bool:
         """True when the latest frame has its decision: what a clean stop waits for, once the
         source has stopped."""
-        return self.waiting is None and self.latest_decided_ns >= self.latest_frame_ns
+        return not self.waiting and self.latest_decided_ns >= self.latest_frame_ns
 
     # --- what is observed around the ticks ----------------------------------------------------
     def _need_key(self) -> None:
@@ -219,11 +230,11 @@ class SetpointNode(LifecycleNode):
         if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
             self.latest_frame_ns = frame.stamp_ns
             self.u_now = frame.values[self.setup.u_cols]
+            self.frame_values = frame.values
             self.board.report("plant", self.follow.frame(frame.stamp_ns, self.u_now))
         self.board.report("frames", None)
         self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
-        if self.waiting is not None and stamp_ns(self.waiting[0].source_stamp) <= self.latest_frame_ns:
-            self._decide_waiting()  # its frame (or a newer one: then it is late) has come
+        self._decide_waiting()  # those whose frame (or a newer one: then they are late) has come
 
     def on_readback(self, msg: PlantFrame) -> None:
         try:
@@ -270,12 +281,20 @@ class SetpointNode(LifecycleNode):
             )
         return None
 
+    def _writers(self) -> HoldCause | None:
+        """Anyone but the optimizer writing solutions, or but the graph's one source writing frames."""
+        namespace, found = self.get_namespace(), []
+        for topic, names in ((topics.SOLUTION, ("optimizer",)), (topics.PLANT_FRAME, FRAME_WRITERS)):
+            full = self.resolve_topic_name(topic)
+            writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(full)]
+            found += foreign_writers(full, writers, [full_name(namespace, n) for n in names])
+        return cause_of(found)
+
     def on_watch(self) -> None:
         """Frames' silence (HOLD) and the solution watchdog (ERROR), on the wall clock."""
         if not self.active or self.gate is None:
             return
-        if self.waiting is not None and time.monotonic() > self.waiting[1]:
-            self._decide_waiting()  # its frame did not come: refused, said and recorded
+        self._decide_waiting(expired=time.monotonic())  # frames that did not come: refused, said and recorded
         ros, wall = now_ns(self), time.monotonic_ns()
         silent = self.frames.no_frames(ros, wall)
         cause = None
@@ -343,23 +362,49 @@ class SetpointNode(LifecycleNode):
         self.frames.solution(now_ns(self))
         if not self.active or self.gate is None:
             return
-        self._decide_waiting()  # a newer solution came: the one before is decided on what arrived
-        if stamp_ns(msg.source_stamp) > self.latest_frame_ns:
-            self.waiting = (msg, time.monotonic() + FRAME_WAIT_S)
+        answers = stamp_ns(msg.source_stamp)
+        tick_ns = round(self.setup.catalog.tick_s * 1e9)
+        ahead = answers > self.latest_frame_ns
+        near = self.latest_frame_ns < 0 or answers <= self.latest_frame_ns + WAIT_AHEAD_TICKS * tick_ns
+        if ahead and near and answers not in self.waiting:
+            self.waiting[answers] = (msg, time.monotonic() + FRAME_WAIT_S)
+            while len(self.waiting) > WAITING_KEPT:
+                self._decide_one(min(self.waiting))  # the oldest waits no longer
             return
+        # its frame is here, or it answers a stamp that already waits, or one too far ahead: at once
         self._decide(msg)
 
-    def _decide_waiting(self) -> None:
-        if self.waiting is not None:
-            msg, self.waiting = self.waiting[0], None
-            self._decide(msg)
+    def _decide_waiting(self, *, expired: float | None = None, everything: bool = False) -> None:
+        """Decide, oldest first, the waiting solutions whose frame (or a newer one) has come, those
+        past their deadline (``expired``: now, monotonic), or all."""
+        for answers in sorted(self.waiting):
+            deadline = self.waiting[answers][1]
+            if everything or answers <= self.latest_frame_ns or (expired is not None and expired > deadline):
+                self._decide_one(answers)
+
+    def _decide_one(self, answers: int) -> None:
+        msg, _ = self.waiting.pop(answers)
+        self._decide(msg)
 
     def _decide(self, msg: Solution) -> None:
         """One solution to a decision, against the newest frame seen (the gate refuses it unless
-        that is the frame it answers)."""
+        that is the frame it answers). Nothing a message holds may raise out of a callback: an
+        exception here publishes nothing, and says so."""
+        try:
+            self._decide_unguarded(msg)
+        except Exception as err:
+            text = f"solution at {stamp_ns(msg.source_stamp)} not decided: {type(err).__name__}: {err}"
+            self.get_logger().error(text)
+            self.diag_pub.publish(diagnostics(self, ERROR, text, now_ns(self)))
+
+    def _decide_unguarded(self, msg: Solution) -> None:
         assert self.gate is not None
         catalog = self.setup.catalog
+        self.board.report("writers", self._writers())
         tick = msg_to_gate_input(catalog, msg, self.latest_frame_ns, self.u_now, self.readback)
+        if tick.accepted and tick.answers_ns == self.latest_frame_ns and self.frame_values is not None:
+            mode = self.gate.resume_mode if self.gate.mode is Mode.HOLD else self.gate.mode
+            tick = replace(tick, frame_check=self.frame_check.why(tick.values, self.frame_values, int(mode)))
         if self.expect_recorder and not self.recording and self.board.cause("recorder") is None:
             self.board.report("recorder", HoldCause(ReasonCode.RECORDER_NOT_READY))  # nothing unrecorded goes out
         if self.expect_bridge:
@@ -383,7 +428,8 @@ class SetpointNode(LifecycleNode):
                 self.follow.commanded(tick.answers_ns, decision.values)
         self.decision_pub.publish(out)
         self.decisions += 1
-        self.latest_decided_ns = max(self.latest_decided_ns, tick.answers_ns)
+        if tick.answers_ns <= self.latest_frame_ns:  # a stamp ahead of every frame settles nothing
+            self.latest_decided_ns = max(self.latest_decided_ns, tick.answers_ns)
         self._publish_diagnostics(decision.publish, decision.reason, decision.heartbeat, msg, now)
         self.ticks += 1
         if self.ticks % 10 == 0:

@@ -141,3 +141,25 @@ def test_an_observed_cause_in_advisory_changes_no_mode(catalog):
     gate.follow_health(Health((HoldCause(ReasonCode.NO_FRAMES, "no frame for 10 s"),)))
     u = _inside(catalog)
     assert gate.mode is Mode.ADVISORY and gate.decide(_tick(u, 1, u)).code is ReasonCode.ADVISORY
+
+
+def test_a_solution_that_breaks_what_the_frame_check_found_is_refused(catalog):
+    """The sums need the whole frame: the caller's FrameCheck verdict refuses like a bound."""
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    decision = gate.decide(_tick(u, 1, u, frame_check="sum of coal_feeders = 130 outside [123, 123]"))
+    assert decision.code is ReasonCode.FINAL_CHECK_FAILED and "coal_feeders" in decision.reason
+
+
+def test_a_message_with_other_names_or_an_unknown_input_state_is_a_fallback(catalog):
+    from types import SimpleNamespace
+
+    from boiler_ctrl.core.gate import solution_input
+
+    u = _inside(catalog)
+    good = dict(names=list(catalog.controllables), values=list(u), accepted=True, reason_code=200, reason="optimum")
+    for fields, words in (({"names": ["x"] * len(u)}, "names differ"), ({"input_state": 99}, "input state 99")):
+        message = SimpleNamespace(**{**good, "input_state": 0, **fields})
+        tick = solution_input(catalog.controllables, message, 5, 5, u)
+        decision = _gate(catalog).decide(tick)
+        assert not decision.publish and decision.code is ReasonCode.FALLBACK and words in decision.reason

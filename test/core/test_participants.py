@@ -22,6 +22,16 @@ def test_a_second_writer_or_node_with_a_graph_node_s_name_is_an_impostor():
     assert "a second node named /u/setpoint" in dup[0].text
 
 
+def test_a_topic_with_one_of_several_writers_takes_one_and_only_one():
+    """The frames come from the graph's one source, whichever it is: two sources are one too many."""
+    sources = ["/u/plant_sim", "/u/sensor_replay", "/u/dcs_bridge"]
+    assert foreign_writers("/u/plant/frame", ["/u/sensor_replay"], sources) == []
+    two = foreign_writers("/u/plant/frame", ["/u/plant_sim", "/u/dcs_bridge"], sources)
+    assert [(f.code, f.participant) for f in two] == [(ReasonCode.DUPLICATE_NODE, "/u/dcs_bridge")]
+    stranger = foreign_writers("/u/plant/frame", ["/u/plant_sim", "/v/plant_sim"], sources)
+    assert [(f.code, f.participant) for f in stranger] == [(ReasonCode.FOREIGN_PUBLISHER, "/v/plant_sim")]
+
+
 def test_an_occupied_namespace_and_where_the_tags_went():
     nodes = [("setpoint", "/unit2"), ("dcs_bridge", "/unit2"), ("dcs_sim", "/unit2"), ("setpoint", "/")]
     assert occupied(nodes, "/unit2") == ["/unit2/dcs_bridge", "/unit2/setpoint"]

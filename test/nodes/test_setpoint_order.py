@@ -1,5 +1,6 @@
 """The setpoint node decides a solution against the frame it answers, in whatever order the two
-topics deliver them. Its callbacks are called directly, so the order is the test's, not the network's."""
+topics deliver them, and no message makes it command what the frame does not allow, wait without
+end or raise. Its callbacks are called directly, so the order is the test's, not the network's."""
 
 from __future__ import annotations
 
@@ -16,12 +17,50 @@ from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.core.validation import InputState
 from boiler_ctrl.nodes.convert import frame_to_msg, solution_to_msg
+from boiler_ctrl.twin.simulate import simulate_history
 
-START_NS = 1_767_225_600 * NS_PER_S
+
+class Harness:
+    """A setpoint node in mode ON, frames of the twin under base control, and what it decides."""
+
+    def __init__(self, node: Any, setup: ControllerSetup) -> None:
+        self.node, self.setup = node, setup
+        catalog = setup.catalog
+        self.tick_ns = round(catalog.tick_s * NS_PER_S)
+        history = simulate_history(catalog, 0.2, seed=5)
+        self.stamps, self.values = history.stamps_ns, history.values
+        self.u_cols = np.asarray(setup.u_cols)
+        self.limit = catalog.max_move_per_tick
+        self.throttle = catalog.controllables.index("air_throttle_01_pct")
+        self.demand = catalog.index["coal_demand_tph"]
+        self.feeders = catalog.columns(catalog.group("coal_feeders").members)
+        self.decisions: list[Any] = []
+        node.decision_pub.publish = self.decisions.append  # what the node decides, as it leaves it
+
+    def frame(self, i: int, u: np.ndarray | None = None) -> None:
+        """Frame ``i`` (with controllables ``u``); its master demand is what the feeders add up to,
+        so that holding them is a command the sums allow."""
+        values = self.values[i].copy()
+        if u is not None:
+            values[self.u_cols] = u
+        values[self.demand] = values[self.feeders].sum()
+        self.node.on_frame(frame_to_msg(self.setup.catalog, int(self.stamps[i]), i, values))
+
+    def u(self, i: int) -> np.ndarray:
+        return np.array(self.values[i][self.u_cols], dtype=float)
+
+    def solution(self, i: int, values: np.ndarray, input_state: int = InputState.GOOD) -> None:
+        solution = QPSolution(values, True, SolveStatus.SOLVED, "solved", 0.0, 10, 0.001, ReasonCode.OPTIMUM, "optimum")
+        msg = solution_to_msg(self.setup.catalog, solution, int(self.stamps[i]), 0, InputState.GOOD)
+        msg.input_state = input_state
+        self.node.on_solution(msg)
+
+    def codes(self) -> list[ReasonCode]:
+        return [ReasonCode(d.reason_code) for d in self.decisions]
 
 
 @pytest.fixture
-def setpoint(model_file: Any) -> Iterator[tuple[Any, ControllerSetup, list[Any]]]:
+def harness(model_file: Any) -> Iterator[Harness]:
     import rclpy
     from rclpy.parameter import Parameter
 
@@ -32,10 +71,8 @@ def setpoint(model_file: Any) -> Iterator[tuple[Any, ControllerSetup, list[Any]]
     node = SetpointNode(setup, Ed25519PrivateKey.generate(), parameter_overrides=[Parameter("mode", value="ON")])
     node.trigger_configure()
     node.trigger_activate()
-    decisions: list[Any] = []
-    node.decision_pub.publish = decisions.append  # what the node decides, as it leaves the node
     try:
-        yield node, setup, decisions
+        yield Harness(node, setup)
     finally:
         node.trigger_deactivate()
         node.trigger_cleanup()
@@ -43,47 +80,112 @@ def setpoint(model_file: Any) -> Iterator[tuple[Any, ControllerSetup, list[Any]]
         rclpy.try_shutdown()
 
 
-def _frame(setup: ControllerSetup, stamp: int, u: np.ndarray) -> Any:
-    catalog = setup.catalog
-    values = np.array((catalog.valid_min + catalog.valid_max) / 2, dtype=float)
-    values[list(setup.u_cols)] = u
-    return frame_to_msg(catalog, stamp, stamp // NS_PER_S, values)
-
-
-def _solution(setup: ControllerSetup, stamp: int, values: np.ndarray) -> Any:
-    solution = QPSolution(values, True, SolveStatus.SOLVED, "solved", 0.0, 10, 0.001, ReasonCode.OPTIMUM, "optimum")
-    return solution_to_msg(setup.catalog, solution, stamp, stamp, InputState.GOOD)
-
-
-def test_a_solution_that_overtakes_its_frame_is_decided_from_that_frame(setpoint):
-    node, setup, decisions = setpoint
-    catalog, tick_ns = setup.catalog, round(setup.catalog.tick_s * NS_PER_S)
-    u0 = (catalog.controllable_lower + catalog.controllable_upper) / 2
-    node.on_frame(_frame(setup, START_NS, u0))
-    node.on_solution(_solution(setup, START_NS, u0))
-    assert [d.reason_code for d in decisions] == [ReasonCode.COMMANDED]
-    # the plant moved feeder 1 by 0.9 of a move limit on its own, and the optimizer moves it
+def test_a_solution_that_overtakes_its_frame_is_decided_from_that_frame(harness):
+    h = harness
+    h.frame(0)
+    h.solution(0, h.u(0))
+    assert h.codes() == [ReasonCode.COMMANDED]
+    # the plant moved a damper by 0.9 of its move limit on its own, and the optimizer moves it
     # another 0.9 from there: 1.8 from the frame before, 0.9 from the frame it answers
-    u1 = u0.copy()
-    u1[0] += 0.9 * catalog.max_move_per_tick[0]
+    u1 = h.u(0)
+    u1[h.throttle] += 0.9 * h.limit[h.throttle]
     u2 = u1.copy()
-    u2[0] += 0.9 * catalog.max_move_per_tick[0]
-    node.on_solution(_solution(setup, START_NS + tick_ns, u2))  # before its frame
-    assert len(decisions) == 1  # it waits for the frame it answers
-    node.on_frame(_frame(setup, START_NS + tick_ns, u1))
-    assert [d.reason_code for d in decisions] == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
-    assert decisions[-1].values[0] == pytest.approx(u2[0])
+    u2[h.throttle] += 0.9 * h.limit[h.throttle]
+    h.solution(1, u2)  # before its frame
+    assert len(h.decisions) == 1  # it waits for the frame it answers
+    h.frame(1, u1)
+    assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
+    assert h.decisions[-1].values[h.throttle] == pytest.approx(u2[h.throttle])
 
 
-def test_a_solution_whose_frame_never_comes_is_refused_when_the_next_one_arrives(setpoint):
-    node, setup, decisions = setpoint
-    catalog, tick_ns = setup.catalog, round(setup.catalog.tick_s * NS_PER_S)
-    u0 = (catalog.controllable_lower + catalog.controllable_upper) / 2
-    node.on_frame(_frame(setup, START_NS, u0))
-    node.on_solution(_solution(setup, START_NS + tick_ns, u0))
-    node.on_solution(_solution(setup, START_NS + 2 * tick_ns, u0))
-    assert [d.reason_code for d in decisions] == [ReasonCode.NO_FRAME_SEEN]
-    assert not decisions[0].values and "has not arrived" in decisions[0].reason
-    node.on_frame(_frame(setup, START_NS + 2 * tick_ns, u0))
-    assert [d.reason_code for d in decisions] == [ReasonCode.NO_FRAME_SEEN, ReasonCode.COMMANDED]
-    assert node.settled()
+def test_a_solution_whose_frame_never_comes_is_refused_when_it_is_deactivated(harness):
+    h = harness
+    h.frame(0)
+    h.solution(1, h.u(0))
+    assert h.decisions == [] and not h.node.settled()
+    h.node.trigger_deactivate()  # nothing waiting is lost without a word
+    assert h.codes() == [ReasonCode.NO_FRAME_SEEN]
+    assert not h.decisions[0].values and "has not arrived" in h.decisions[0].reason
+    h.node.trigger_activate()
+
+
+def test_another_solution_does_not_push_a_waiting_one_out(harness):
+    """A second solution for the same scan, or for an older one, is decided on its own; the one
+    that waits still gets its frame."""
+    h = harness
+    h.frame(0)
+    h.solution(1, h.u(1))
+    h.solution(1, h.u(1))  # the same scan again (a copy, or a forgery): at once, not in its place
+    h.solution(0, h.u(0))  # an older scan: decided at once on the frame it answers
+    assert h.codes() == [ReasonCode.NO_FRAME_SEEN, ReasonCode.COMMANDED]
+    h.frame(1)
+    assert h.codes()[-1] is ReasonCode.COMMANDED and len(h.decisions) == 3
+    assert h.node.settled()
+
+
+def test_a_stamp_far_ahead_is_refused_at_once_and_settles_nothing(harness):
+    h = harness
+    h.frame(0)
+    h.solution(0, h.u(0))
+    msg_stamp = int(h.stamps[0]) + 10**6 * h.tick_ns  # years ahead
+    solution = QPSolution(h.u(0), True, SolveStatus.SOLVED, "solved", 0.0, 1, 0.0, ReasonCode.OPTIMUM, "optimum")
+    h.node.on_solution(solution_to_msg(h.setup.catalog, solution, msg_stamp, 0, InputState.GOOD))
+    assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.NO_FRAME_SEEN]  # no wait for it
+    h.frame(1)
+    assert not h.node.settled()  # frame 1 has no decision, whatever the stamp far ahead says
+    h.solution(1, h.u(1))
+    assert h.node.settled()
+
+
+def test_an_input_state_that_is_none_is_a_fallback_not_an_exception(harness):
+    h = harness
+    h.frame(0)
+    h.solution(0, h.u(0), input_state=99)
+    assert h.codes() == [ReasonCode.FALLBACK] and "input state 99" in h.decisions[0].reason
+    h.frame(1)
+    h.solution(1, h.u(1))
+    assert h.codes()[-1] is ReasonCode.COMMANDED
+
+
+def test_a_solution_that_breaks_a_sum_of_its_frame_is_never_commanded(harness):
+    """Inside bounds and move limits, but the feeders no longer add up to the master's demand:
+    without a bridge the setpoint node is the last hop, and checks the sums as the bridge would."""
+    h = harness
+    h.frame(0)
+    u = h.u(0)
+    u[0] += 0.5 * h.limit[0]  # feeder 1 alone: the total moves off the demand
+    h.solution(0, u)
+    assert h.codes() == [ReasonCode.FINAL_CHECK_FAILED]
+    assert "sum of coal_feeders" in h.decisions[0].reason
+
+
+def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
+    """Solutions and frames are not signed: anyone else writing them is seen, named, and holds
+    the gate while there; it resumes when they are gone."""
+    import time
+
+    from boiler_ctrl_msgs.msg import PlantFrame, Solution
+    from rclpy.node import Node
+
+    from boiler_ctrl.core import topics
+
+    h = harness
+    for message, topic in ((Solution, topics.SOLUTION), (PlantFrame, topics.PLANT_FRAME)):
+        stranger = Node("stranger", context=h.node.context)
+        publisher = stranger.create_publisher(message, topic, 10)
+        deadline = time.monotonic() + 30
+        while h.node.count_publishers(topic) < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        i = len(h.decisions)
+        h.frame(i)
+        h.solution(i, h.u(i))
+        held = h.decisions[-1]
+        assert ReasonCode(held.reason_code) is ReasonCode.FOREIGN_PUBLISHER and not held.values
+        assert "/stranger publishes there" in held.reason and topic in held.reason
+        stranger.destroy_publisher(publisher)
+        stranger.destroy_node()
+        while h.node.count_publishers(topic) > 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        h.frame(i + 1)
+        h.solution(i + 1, h.u(i + 1))
+        assert h.codes()[-1] is ReasonCode.COMMANDED
