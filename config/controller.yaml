@@ -103,11 +103,15 @@ solver:
 # the validity region covers where the tests went. A full move limit, not half: the gains are
 # learned from these moves against the plant's own noise, and at 0.5 the identified controller
 # was worse than the one before it on some histories (bench control --history-seeds, README).
+# A flip every 3 ticks or so, not every 10: the QP uses the model's gain of the next tick's
+# controllables, which the fit can tell apart from the lagged ones only on ticks where a channel
+# moved; at 0.1 the worst O2 side difference over five histories was 0.73 of the yardstick, at 0.3
+# 0.88, at 0.5 (white) 0.81 on the two worst histories (README).
 # A group whose sum the master sets (the feeders) takes its mean out, so one feeder's move reaches
 # up to 2 (1 - 1/n) amplitudes; the solution plus the move is then held to the move limits, and
 # the recorded test move is the designed one (the audit draws the same sequence from the seed).
 identification:
   amplitude_moves: 1.0
-  switch_probability: 0.1
+  switch_probability: 0.3
   reach_moves: 5.0
   seed: 1

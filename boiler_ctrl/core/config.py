@@ -123,7 +123,7 @@ class StepTestDesign:
     solution may go meanwhile, in move limits; ``seed``: the sequence's seed (recorded)."""
 
     amplitude_moves: float = 1.0  # a full move limit (bench control: 0.5 identified worse gains)
-    switch_probability: float = 0.1
+    switch_probability: float = 0.3  # bench control --history-seeds: 0.1 and 0.5 identified worse
     reach_moves: float = 5.0
     seed: int = 1
 
