@@ -34,7 +34,7 @@ from boiler_ctrl.core.training import train_models
 from boiler_ctrl.io.historian_csv import TIMESTAMP_COLUMN, CsvFormat
 from boiler_ctrl.io.source import load_history
 
-TRAIN_TARGET_S, PREDICT_TARGET_S = 60.0, 1e-3
+TRAIN_TARGET_S, PREDICT_TARGET_S = 30.0, 1e-3  # issue 21: under 30 s on 2 cores; one prediction < 1 ms
 BIG_CSV_NAME = "big_export.csv"
 READ_FACTOR, READ_OVERHEAD_BYTES = 3, 300 * 10**6  # the target: peak RSS < 3x the numbers + 300 MB
 BIG_CSV_TWIN_DAYS = 7.0  # of the twin, repeated with the clock running on
@@ -72,7 +72,7 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
         "rows_accounting": model.training["rows"],
         "predict": predict,
         "targets": {
-            "train_under_60s": train_s < TRAIN_TARGET_S,
+            "train_under_30s": train_s < TRAIN_TARGET_S,
             "predict_p99_under_1ms": predict["p99_s"] < PREDICT_TARGET_S,
         },
         "machine": machine_info(),
@@ -80,8 +80,9 @@ def run(history: PlantHistory, catalog: Catalog, out: Path) -> dict[str, Any]:
     markdown = (
         f"# Training and prediction benchmark\n\n{len(history)} rows, type C, lags searched, chosen {search.lags}\n\n"
         "| measure | value | target |\n|---|---|---|\n"
-        f"| training, search included | {train_s:.1f} s | < 60 s |\n"
-        f"| one prediction + compensator update, median / p99 | {predict['median_s'] * 1e6:.0f} / {predict['p99_s'] * 1e6:.0f} us | < 1 ms |\n"
+        f"| training, search included | {train_s:.1f} s | < {TRAIN_TARGET_S:.0f} s: {_met(train_s < TRAIN_TARGET_S)} |\n"
+        f"| one prediction + compensator update, median / p99 | {predict['median_s'] * 1e6:.0f} / "
+        f"{predict['p99_s'] * 1e6:.0f} us | p99 < 1 ms: {_met(predict['p99_s'] < PREDICT_TARGET_S)} |\n"
         f"\nVerdict on {search.verdict_rows} test rows ({search.verdict_on}); persistence and ridge on the same rows.\n"
         "\n| target | S | validation MSE | test MSE (as run) | persistence MSE | ridge MSE | certified duality gap |\n"
         "|---|---|---|---|---|---|---|\n"
@@ -150,7 +151,7 @@ def run_big_csv(
         + "".join(
             f"| {route.replace('_', ' ')} | {r['read_s']:.1f} s | {r['baseline_rss_bytes'] * mb:.0f} MB | "
             f"{r['peak_rss_bytes'] * mb:.0f} MB | {target * mb:.0f} MB: "
-            f"{'met' if r['peak_rss_bytes'] < target else 'NOT met'} |\n"
+            f"{_met(r['peak_rss_bytes'] < target)} |\n"
             for route, r in reads.items()
         )
         + "\n`run --processes` reads the file once more, in the sensor-replay node's own process.\n"
@@ -246,3 +247,8 @@ def _peak_rss_bytes() -> int:
 
 if __name__ == "__main__":  # the child of run_big_csv: ROUTE CSV CATALOG READING_JSON
     print(json.dumps(read_as(sys.argv[1], sys.argv[2], sys.argv[3], json.loads(sys.argv[4]))))
+
+
+def _met(ok: bool) -> str:
+    """A target's word in the tables: a miss stands out (a benchmark reports, it does not fail)."""
+    return "met" if ok else "**NOT met**"
