@@ -20,8 +20,9 @@ objective:
   level:
     # heat is bought with NOx (a hotter furnace makes more of it): at these weights 10 degC more
     # costs about 0.5 and the NOx it makes (about +7 %, 22 mg/Nm3 on the twin) about 2.2, so the
-    # controller keeps mean NOx at or below base control's (bench control, 3 seeds) and takes its
-    # gains from balance and lower O2
+    # identified controller keeps mean NOx at or below base control's (on 14 of 15 runs of bench
+    # control --history-seeds; a weight of 1.5 on all 15, at a cost in balance: README) and takes
+    # its gains from balance and lower O2
     - {group: zone_temperatures, direction: maximize, weight: 0.5, scale_per_unit: 10.0}
     - {group: flue_o2, direction: minimize, weight: 1.0, scale_per_unit: 0.1}
     - {group: flue_nox, direction: minimize, weight: 1.0, scale_per_unit: 10.0}    # mg/Nm3

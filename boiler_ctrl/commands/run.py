@@ -45,7 +45,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--mode",
         choices=["OFF", "ADVISORY", "ON", "IDENTIFY"],
         default="ADVISORY",
-        help="mode at start (default ADVISORY: solutions shown, nothing commanded; switch with /controller/set_mode)",
+        help="mode at start (default ADVISORY: each solution decided and recorded, nothing commanded; switch with /controller/set_mode)",
     )
     run.add_argument("--catalog", type=Path, help="signal catalog YAML (default: the catalog inside the model file)")
     run.add_argument("--config", type=Path, help="controller YAML (default: config/controller.yaml)")

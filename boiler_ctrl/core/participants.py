@@ -28,8 +28,14 @@ from boiler_ctrl.core.reasons import ReasonCode
 GRAPH_NODES = ("predictor", "optimizer", "setpoint", "recorder", "dcs_bridge", "plant_sim", "sensor_replay")
 
 
+UNKNOWN_NAME = "_NODE_NAME_UNKNOWN_"  # what the graph API lists for a participant whose node it has not yet discovered
+
+
 def full_name(namespace: str, name: str) -> str:
-    """``/unit2/setpoint`` (``/setpoint`` in the root namespace)."""
+    """``/unit2/setpoint`` (``/setpoint`` in the root namespace); a writer whose node name has not
+    been discovered yet is said to be one, not as the graph API's placeholder."""
+    if name == UNKNOWN_NAME:
+        return "a participant whose node name is not yet known"
     return f"{namespace.rstrip('/')}/{name}"
 
 

@@ -428,12 +428,14 @@ class SetpointNode(LifecycleNode):
                 self.follow.commanded(tick.answers_ns, decision.values)
         self.decision_pub.publish(out)
         self.decisions += 1
-        if tick.answers_ns <= self.latest_frame_ns:  # a stamp ahead of every frame settles nothing
-            self.latest_decided_ns = max(self.latest_decided_ns, tick.answers_ns)
         self._publish_diagnostics(decision.publish, decision.reason, decision.heartbeat, msg, now)
-        self.ticks += 1
-        if self.ticks % 10 == 0:
-            self._write_stats()
+        # a tick served is a frame decided for the first time: a copy, a late answer or a stamp ahead
+        # of every frame (a forger's) settles nothing, and must not end a run of --ticks N early
+        if self.latest_decided_ns < tick.answers_ns <= self.latest_frame_ns:
+            self.latest_decided_ns = tick.answers_ns
+            self.ticks += 1
+            if self.ticks % 10 == 0:
+                self._write_stats()
 
     def _sign(self, msg: SetpointCommand) -> bool:
         """Sign a command (sequence and signature into ``msg``); False without a key."""

@@ -40,3 +40,10 @@ def test_an_occupied_namespace_and_where_the_tags_went():
     wanted = [f"/unit2/dcs/in/s{i}" for i in range(4)]
     published = [f"/unit_2/dcs/in/s{i}" for i in range(4)] + ["/unit_2/clock", "/other/dcs/in/s0"]
     assert elsewhere(published, wanted) == ["/unit_2/dcs"]
+
+
+def test_a_writer_not_yet_discovered_is_said_to_be_one():
+    from boiler_ctrl.core.participants import UNKNOWN_NAME, full_name
+
+    assert full_name("_NODE_NAMESPACE_UNKNOWN_", UNKNOWN_NAME) == "a participant whose node name is not yet known"
+    assert full_name("/", "setpoint") == "/setpoint"

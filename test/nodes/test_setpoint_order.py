@@ -120,7 +120,7 @@ def test_another_solution_does_not_push_a_waiting_one_out(harness):
     assert h.codes() == [ReasonCode.NO_FRAME_SEEN, ReasonCode.COMMANDED]
     h.frame(1)
     assert h.codes()[-1] is ReasonCode.COMMANDED and len(h.decisions) == 3
-    assert h.node.settled()
+    assert h.node.settled() and h.node.ticks == 2  # the copy decided, no tick served by it
 
 
 def test_a_stamp_far_ahead_is_refused_at_once_and_settles_nothing(harness):
@@ -135,6 +135,7 @@ def test_a_stamp_far_ahead_is_refused_at_once_and_settles_nothing(harness):
     assert not h.node.settled()  # frame 1 has no decision, whatever the stamp far ahead says
     h.solution(1, h.u(1))
     assert h.node.settled()
+    assert h.node.ticks == 2  # frames decided: the stamp far ahead served no tick (nor ends a --ticks run)
 
 
 def test_an_input_state_that_is_none_is_a_fallback_not_an_exception(harness):
