@@ -48,6 +48,9 @@ class CommandCheck:
 
     def _decision(self, tick: Tick, answered: np.ndarray | None) -> None:
         msg, report = tick.decision, self.report
+        if int(msg.mode) not in {int(m) for m in Mode}:
+            report.failures.append(f"tick {tick.where}: a decision in mode {int(msg.mode)}, which is no mode")
+            return
         if self.last_mode is not None and msg.mode != self.last_mode:
             # with the decision's reason: a HOLD for another participant names it
             why = f" ({msg.reason})" if msg.reason else ""
@@ -162,7 +165,7 @@ def check_command(
     values = np.asarray(msg.values, dtype=float)
     if msg.mode not in COMMANDING:
         report.failures.append(
-            f"command at {iso_from_ns(source)}: published in mode {Mode(msg.mode).name}, only ON or IDENTIFY may command"
+            f"command at {iso_from_ns(source)}: published in mode {_mode_name(int(msg.mode))}, only ON or IDENTIFY may command"
         )
     if tuple(msg.names) != setup.catalog.controllables or values.shape != (len(setup.catalog.controllables),):
         report.failures.append(
@@ -189,3 +192,8 @@ def check_command(
         )
     elif not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")
+
+
+def _mode_name(value: int) -> str:
+    """A recorded mode in words; a number that is none (a forged message's) as itself."""
+    return Mode(value).name if value in {int(m) for m in Mode} else str(value)

@@ -167,6 +167,7 @@ class Replay:
         self._pending_offset: np.ndarray | None = None
         self._instance: str | None = None  # the predictor instance of the last recorded prediction
         self._optimizer: str | None = None
+        self._retired: set[str] = set()  # optimizer instances another took over from
         # the test moves each optimizer instance draws, from the design's seed (mode IDENTIFY)
         self._draws = self.solver.identification.fresh_sequence()
         self._draws_of: str | None = None
@@ -459,7 +460,16 @@ class Replay:
         msg, report = tick.solution, self.report
         instance = str(msg.header.frame_id)
         if self._optimizer is not None and instance != self._optimizer:
-            report.restarted(f"optimizer restarted ({instance})", Node.OPTIMIZER, self._solved_ns, tick.stamp_ns)
+            if instance in self._retired:
+                # a restart makes a new instance, which never gives way to an old one again: two
+                # writers of solutions at once (a forger on the topic, or a second optimizer)
+                report.failures.append(
+                    f"tick {tick.where}: solution of optimizer instance {instance!r} again, after "
+                    f"{self._optimizer!r} took over: two writers of solutions at once"
+                )
+            else:
+                report.restarted(f"optimizer restarted ({instance})", Node.OPTIMIZER, self._solved_ns, tick.stamp_ns)
+            self._retired.add(self._optimizer)
         self._optimizer = instance
         test_move = np.asarray(getattr(msg, "test_move", ()), dtype=float)  # none before the field existed
         # every recorded move is checked, and takes its draw, whether or not this tick can be re-derived
@@ -574,7 +584,9 @@ class Replay:
         modes = {int(m) for m in (getattr(tick.decision, "mode", None), self._last_mode) if m is not None}
         if not modes or Mode.IDENTIFY in modes:
             return ""
-        return f"a test move on a tick in mode {Mode(min(modes)).name}: the optimizer draws them only in IDENTIFY"
+        mode = min(modes)
+        name = Mode(mode).name if mode in {int(m) for m in Mode} else str(mode)
+        return f"a test move on a tick in mode {name}: the optimizer draws them only in IDENTIFY"
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder

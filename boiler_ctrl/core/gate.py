@@ -237,6 +237,11 @@ class SetpointGate:
             )
         if not tick.accepted:
             return refuse(ReasonCode.FALLBACK, tick.reason)
+        if not np.isfinite(np.asarray(tick.u_now, dtype=float)).all():
+            # a move is checked from where the plant is: a frame without that (a forged one's NaN)
+            # would check no move at all (NaN constrains nothing, as in a read-back's missing tag)
+            missing = [n for n, v in zip(self.limits.names, tick.u_now, strict=False) if not np.isfinite(v)]
+            return refuse(ReasonCode.FINAL_CHECK_FAILED, f"the frame answered has no value of {', '.join(missing)}")
         values = np.asarray(tick.values, dtype=float)
         problem = (
             self.limits.violation(values, tick.u_now)
@@ -247,6 +252,9 @@ class SetpointGate:
             return refuse(ReasonCode.FINAL_CHECK_FAILED, problem)
         if self.mode is Mode.ADVISORY:
             return refuse(ReasonCode.ADVISORY)
+        if self.last_command is not None and tick.answers_ns <= self.last_command[0]:
+            # one command per scan: a second solution for it is a copy or another writer's
+            return refuse(ReasonCode.ALREADY_COMMANDED, f"at {iso_from_ns(self.last_command[0])}")
         self.heartbeat += 1
         self.last_command = (tick.answers_ns, values.copy())
         return Decision(True, values.copy(), self.mode, ReasonCode.COMMANDED, tick.reason or "optimum", self.heartbeat)

@@ -56,10 +56,15 @@ class Finding:
         return f"{self.topic}: {self.participant} publishes there"
 
 
-def foreign_writers(topic: str, writers: Iterable[str], expected: str | Collection[str]) -> list[Finding]:
+def foreign_writers(
+    topic: str, writers: Iterable[str], expected: str | Collection[str], *, restarts_linger: bool = False
+) -> list[Finding]:
     """``writers`` (full node names, one per publisher) of ``topic``, where only one publisher
     may be, of ``expected`` (or of one of several names: the frames' source is one of the graph's
-    sources)."""
+    sources). With ``restarts_linger``, a second publisher of the same expected name is taken for
+    a restarted node whose killed predecessor the graph still lists (for its DDS lease, about 20 s
+    of wall time: at a fast replay, the rest of the run), not for an impostor; two different
+    expected names (two sources) still are one too many."""
     allowed = {expected} if isinstance(expected, str) else set(expected)
     found, own = [], []
     for writer in writers:
@@ -67,7 +72,7 @@ def foreign_writers(topic: str, writers: Iterable[str], expected: str | Collecti
             found.append(Finding(ReasonCode.FOREIGN_PUBLISHER, topic, writer))
         else:
             own.append(writer)
-    if len(own) > 1:
+    if len(set(own)) > 1 or (len(own) > 1 and not restarts_linger):
         found.append(Finding(ReasonCode.DUPLICATE_NODE, topic, own[-1]))
     return found
 

@@ -49,6 +49,7 @@ class ReasonCode(enum.IntEnum):
     FINAL_CHECK_FAILED = 307
     NO_FRAME_SEEN = 308
     NAMES_DIFFER = 309
+    ALREADY_COMMANDED = 310
 
     ACTIVATED = 400
     OPERATOR_REQUEST = 401
@@ -112,6 +113,7 @@ _TEXT = {
     ReasonCode.FINAL_CHECK_FAILED: "final check failed",
     ReasonCode.NO_FRAME_SEEN: "no frame seen yet",
     ReasonCode.NAMES_DIFFER: "solution names differ from the catalog's controllables",
+    ReasonCode.ALREADY_COMMANDED: "a command for this scan (or a later one) went out already",
     ReasonCode.ACTIVATED: "at activation",
     ReasonCode.OPERATOR_REQUEST: "requested by an operator",
     ReasonCode.INPUTS_GOOD: "inputs good again",

@@ -48,7 +48,7 @@ from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
 from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name
-from boiler_ctrl.core.reasons import ReasonCode
+from boiler_ctrl.core.reasons import ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.io.command_keys import HOW_TO_MAKE
 from boiler_ctrl.io.signing import load_private_key
@@ -159,19 +159,22 @@ class SetpointNode(LifecycleNode):
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        guard = self._guard
         self.subs = [
-            self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS),
-            self.create_subscription(Solution, topics.SOLUTION, self.on_solution, TICK_QOS),
-            self.create_subscription(PlantFrame, topics.READBACK, self.on_readback, TICK_QOS),
+            self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self.on_frame), TICK_QOS),
+            self.create_subscription(Solution, topics.SOLUTION, guard(self.on_solution), TICK_QOS),
+            self.create_subscription(PlantFrame, topics.READBACK, guard(self.on_readback), TICK_QOS),
         ]
         if self.expect_recorder:
-            self.subs.append(self.create_subscription(RecorderState, topics.RECORDED, self.on_recorded, STATE_QOS))
+            self.subs.append(
+                self.create_subscription(RecorderState, topics.RECORDED, guard(self.on_recorded), STATE_QOS)
+            )
         if self.expect_bridge:
-            self.subs.append(self.create_subscription(CommandPath, topics.COMMAND_PATH, self.on_path, TICK_QOS))
+            self.subs.append(self.create_subscription(CommandPath, topics.COMMAND_PATH, guard(self.on_path), TICK_QOS))
         self.mode_srv = self.create_service(SetMode, topics.SET_MODE, self.on_set_mode)
         # wall time: under sim time the plant clock stands still when nothing publishes it
         self.watch_timer = self.create_timer(
-            WATCH_PERIOD_S, self.on_watch, clock=Clock(clock_type=ClockType.STEADY_TIME)
+            WATCH_PERIOD_S, guard(self.on_watch), clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         self.last_watchdog_s = 0.0
         return TransitionCallbackReturn.SUCCESS
@@ -257,7 +260,7 @@ class SetpointNode(LifecycleNode):
     def on_path(self, msg: CommandPath) -> None:
         """The bridge's word: who else is on the command path, and what became of a command."""
         self.path_report = msg
-        cause = None if msg.clean else HoldCause(ReasonCode(int(msg.reason_code)), msg.reason)
+        cause = None if msg.clean else HoldCause(code_of(msg.reason_code), msg.reason)
         self.board.report("path", cause)
         answered = int(msg.command_stamp.sec) * 10**9 + int(msg.command_stamp.nanosec)
         values = self.sent.pop(answered, None)
@@ -287,7 +290,10 @@ class SetpointNode(LifecycleNode):
         for topic, names in ((topics.SOLUTION, ("optimizer",)), (topics.PLANT_FRAME, FRAME_WRITERS)):
             full = self.resolve_topic_name(topic)
             writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(full)]
-            found += foreign_writers(full, writers, [full_name(namespace, n) for n in names])
+            # a killed optimizer or source stays listed beside its restarted successor for its lease:
+            # holding for that would hold a fast replay to its end (the bridge, which watches the
+            # command path, does hold for it)
+            found += foreign_writers(full, writers, [full_name(namespace, n) for n in names], restarts_linger=True)
         return cause_of(found)
 
     def on_watch(self) -> None:
@@ -385,6 +391,20 @@ class SetpointNode(LifecycleNode):
     def _decide_one(self, answers: int) -> None:
         msg, _ = self.waiting.pop(answers)
         self._decide(msg)
+
+    def _guard(self, callback: Any) -> Any:
+        """``callback`` for the executor: nothing a message holds may raise out of it (the executor
+        would die with every node in it); an exception publishes nothing, and is said."""
+
+        def guarded(*args: Any) -> None:
+            try:
+                callback(*args)
+            except Exception as err:
+                text = f"{callback.__name__} failed: {type(err).__name__}: {err}"
+                self.get_logger().error(text)
+                self.diag_pub.publish(diagnostics(self, ERROR, text, now_ns(self)))
+
+        return guarded
 
     def _decide(self, msg: Solution) -> None:
         """One solution to a decision, against the newest frame seen (the gate refuses it unless

@@ -94,6 +94,11 @@ TAMPERING = [
         says="no restart is recorded",
     ),
     Tamper(
+        "a solution of another optimizer instance between two of the genuine one",
+        edit(topics.SOLUTION, 40, lambda m: setattr(m.header, "frame_id", "optimizer pid 1 started 0")),
+        says="two writers of solutions at once",
+    ),
+    Tamper(
         "a decision's reason text changed, its code kept",
         edit(topics.DECISION, 40, lambda m: setattr(m, "reason", m.reason + "; approved by the shift lead")),
         says="decision reason recorded",

@@ -163,3 +163,25 @@ def test_a_message_with_other_names_or_an_unknown_input_state_is_a_fallback(cata
         tick = solution_input(catalog.controllables, message, 5, 5, u)
         decision = _gate(catalog).decide(tick)
         assert not decision.publish and decision.code is ReasonCode.FALLBACK and words in decision.reason
+
+
+def test_a_frame_without_a_controllable_s_value_checks_no_move_so_nothing_goes_out(catalog):
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    blind = u.copy()
+    blind[13] = np.nan
+    jump = u.copy()
+    jump[13] = catalog.controllable_upper[13]  # many move limits from where the plant is
+    decision = gate.decide(_tick(jump, 1, blind))
+    assert not decision.publish and decision.code is ReasonCode.FINAL_CHECK_FAILED
+    assert "air_throttle_02_pct" in decision.reason
+
+
+def test_one_command_per_scan(catalog):
+    """A second solution for a scan already commanded (a copy, or another writer's) is refused."""
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    assert gate.decide(_tick(u, 5, u)).publish
+    again = gate.decide(_tick(u, 5, u))
+    assert not again.publish and again.code is ReasonCode.ALREADY_COMMANDED and gate.heartbeat == 1
+    assert gate.decide(_tick(u, 6, u)).publish
