@@ -47,3 +47,14 @@ def test_a_writer_not_yet_discovered_is_said_to_be_one():
 
     assert full_name("_NODE_NAMESPACE_UNKNOWN_", UNKNOWN_NAME) == "a participant whose node name is not yet known"
     assert full_name("/", "setpoint") == "/setpoint"
+
+
+def test_a_restarted_node_s_lingering_predecessor_is_not_a_second_writer_where_restarts_linger():
+    twice = ["/u/optimizer", "/u/optimizer"]
+    assert foreign_writers("/u/controller/solution", twice, "/u/optimizer", restarts_linger=True) == []
+    assert [f.code for f in foreign_writers("/u/controller/solution", twice, "/u/optimizer")] == [
+        ReasonCode.DUPLICATE_NODE
+    ]
+    sources = ["/u/plant_sim", "/u/dcs_bridge"]
+    two = foreign_writers("/u/plant/frame", sources, sources, restarts_linger=True)
+    assert [f.code for f in two] == [ReasonCode.DUPLICATE_NODE]  # two sources are still one too many
