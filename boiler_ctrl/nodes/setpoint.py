@@ -408,14 +408,9 @@ class SetpointNode(LifecycleNode):
 
     def _decide(self, msg: Solution) -> None:
         """One solution to a decision, against the newest frame seen (the gate refuses it unless
-        that is the frame it answers). Nothing a message holds may raise out of a callback: an
-        exception here publishes nothing, and says so."""
-        try:
-            self._decide_unguarded(msg)
-        except Exception as err:
-            text = f"solution at {stamp_ns(msg.source_stamp)} not decided: {type(err).__name__}: {err}"
-            self.get_logger().error(text)
-            self.diag_pub.publish(diagnostics(self, ERROR, text, now_ns(self)))
+        that is the frame it answers); guarded on its own, so that one bad message among those
+        waiting does not keep the others from their decisions."""
+        self._guard(self._decide_unguarded)(msg)
 
     def _decide_unguarded(self, msg: Solution) -> None:
         assert self.gate is not None
