@@ -17,7 +17,7 @@ from boiler_ctrl.audit.report import ANY_NODE, LOST_FRAME, LOST_SOLUTION, AuditR
 from boiler_ctrl.audit.series import Decimated
 from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.command_check import FrameCheck
-from boiler_ctrl.core.gate import COMMANDING, Mode, SetpointGate, solution_input
+from boiler_ctrl.core.gate import COMMANDING, Mode, SetpointGate, mode_name, solution_input
 from boiler_ctrl.core.history import iso_from_ns
 from boiler_ctrl.core.qp import QPBuilder
 from boiler_ctrl.core.reasons import LATE, OBSERVED_HOLDS, ReasonCode, code_of
@@ -48,7 +48,7 @@ class CommandCheck:
 
     def _decision(self, tick: Tick, answered: np.ndarray | None) -> None:
         msg, report = tick.decision, self.report
-        if int(msg.mode) not in {int(m) for m in Mode}:
+        if int(msg.mode) not in Mode._value2member_map_:
             report.failures.append(f"tick {tick.where}: a decision in mode {int(msg.mode)}, which is no mode")
             return
         if self.last_mode is not None and msg.mode != self.last_mode:
@@ -165,7 +165,7 @@ def check_command(
     values = np.asarray(msg.values, dtype=float)
     if msg.mode not in COMMANDING:
         report.failures.append(
-            f"command at {iso_from_ns(source)}: published in mode {_mode_name(int(msg.mode))}, only ON or IDENTIFY may command"
+            f"command at {iso_from_ns(source)}: published in mode {mode_name(int(msg.mode))}, only ON or IDENTIFY may command"
         )
     if tuple(msg.names) != setup.catalog.controllables or values.shape != (len(setup.catalog.controllables),):
         report.failures.append(
@@ -192,8 +192,3 @@ def check_command(
         )
     elif not np.array_equal(np.asarray(solution.values, dtype=float), values):
         report.failures.append(f"command at {iso_from_ns(source)}: differs from the solution it answers")
-
-
-def _mode_name(value: int) -> str:
-    """A recorded mode in words; a number that is none (a forged message's) as itself."""
-    return Mode(value).name if value in {int(m) for m in Mode} else str(value)

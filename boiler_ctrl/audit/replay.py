@@ -46,7 +46,7 @@ from boiler_ctrl.audit.ticks import Tick
 from boiler_ctrl.core.compensator import ErrorCompensator, restored_compensator
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.features import usable_mask
-from boiler_ctrl.core.gate import Mode
+from boiler_ctrl.core.gate import Mode, mode_name
 from boiler_ctrl.core.history import NS_PER_S, iso_from_ns
 from boiler_ctrl.core.margins import recorded_context
 from boiler_ctrl.core.predictor import AffinePrediction, spread_from
@@ -584,9 +584,7 @@ class Replay:
         modes = {int(m) for m in (getattr(tick.decision, "mode", None), self._last_mode) if m is not None}
         if not modes or Mode.IDENTIFY in modes:
             return ""
-        mode = min(modes)
-        name = Mode(mode).name if mode in {int(m) for m in Mode} else str(mode)
-        return f"a test move on a tick in mode {name}: the optimizer draws them only in IDENTIFY"
+        return f"a test move on a tick in mode {mode_name(min(modes))}: the optimizer draws them only in IDENTIFY"
 
     def _compare_solution(
         self, tick: Tick, problem: TickProblem, values: np.ndarray, objective: float, builder: QPBuilder

@@ -50,6 +50,11 @@ class Mode(enum.IntEnum):
 COMMANDING = (Mode.ON, Mode.IDENTIFY)  # the modes in which commands go to the DCS
 
 
+def mode_name(value: int) -> str:
+    """A recorded mode in words; a number that is no mode (a forged message's) as itself."""
+    return Mode(value).name if value in Mode._value2member_map_ else str(value)
+
+
 @dataclass(frozen=True)
 class Decision:
     publish: bool

@@ -94,6 +94,9 @@ TAMPERING = [
         says="no restart is recorded",
     ),
     Tamper(
+        "a decision in a mode that is none", edit(topics.DECISION, 40, lambda m: setattr(m, "mode", 99)), says="no mode"
+    ),
+    Tamper(
         "a solution of another optimizer instance between two of the genuine one",
         edit(topics.SOLUTION, 40, lambda m: setattr(m.header, "frame_id", "optimizer pid 1 started 0")),
         says="two writers of solutions at once",
