@@ -150,6 +150,7 @@ class SetpointNode(LifecycleNode):
         setup, catalog = self.setup, self.setup.catalog
         self.signer = CommandSigner(key) if key is not None else None
         self.watchdog_s = watchdog_s(params["watchdog_s"], catalog.tick_s)
+        self.tick_ns = round(catalog.tick_s * 1e9)
         sim_time = bool(self.get_parameter("use_sim_time").value)
         self.frames = FrameWatch(catalog.tick_s, sim_time, params["frames_wait_s"])
         self.follow = PlantFollowWatch.of(setup)
@@ -278,7 +279,7 @@ class SetpointNode(LifecycleNode):
             return cause_of(foreign_writers(report_topic, writers, full_name(self.get_namespace(), "dcs_bridge")))
         report = self.path_report
         scan = -1 if report is None else int(report.scan_stamp.sec) * 10**9 + int(report.scan_stamp.nanosec)
-        if scan < answers_ns - round(self.setup.catalog.tick_s * 1e9):
+        if scan < answers_ns - self.tick_ns:
             return HoldCause(
                 ReasonCode.COMMAND_PATH_UNVERIFIED, f"no word from the DCS bridge on {report_topic} for this scan"
             )
@@ -369,9 +370,8 @@ class SetpointNode(LifecycleNode):
         if not self.active or self.gate is None:
             return
         answers = stamp_ns(msg.source_stamp)
-        tick_ns = round(self.setup.catalog.tick_s * 1e9)
         ahead = answers > self.latest_frame_ns
-        near = self.latest_frame_ns < 0 or answers <= self.latest_frame_ns + WAIT_AHEAD_TICKS * tick_ns
+        near = self.latest_frame_ns < 0 or answers <= self.latest_frame_ns + WAIT_AHEAD_TICKS * self.tick_ns
         if ahead and near and answers not in self.waiting:
             self.waiting[answers] = (msg, time.monotonic() + FRAME_WAIT_S)
             while len(self.waiting) > WAITING_KEPT:
@@ -435,9 +435,7 @@ class SetpointNode(LifecycleNode):
             self.commands += 1
             assert decision.values is not None
             if self.expect_bridge:
-                self.sent = {
-                    s: v for s, v in self.sent.items() if s >= tick.answers_ns - 4 * round(catalog.tick_s * 1e9)
-                }
+                self.sent = {s: v for s, v in self.sent.items() if s >= tick.answers_ns - 4 * self.tick_ns}
                 self.sent[tick.answers_ns] = decision.values
             else:
                 self.follow.commanded(tick.answers_ns, decision.values)
