@@ -9,7 +9,8 @@ the steps that look at messages as it is read, and each tick, once its messages 
    restarts of the recorder and how the recording ended;
 2. ``identity``: catalog, configuration and model from the attachments, each checked against what
    the running controller announced on /controller/run_info; ``signatures``: with the public key,
-   the signed chain over every message;
+   the signed chain over every message; ``links``: every prediction and solution signed with the
+   key the predictor announced (a forger's is named and kept out of the ticks);
 3. and 4. ``replay``: the recorded frames through a fresh predictor (re-derive predictions), each
    recorded prediction through a fresh OSQP controller (re-solve);
 5. ``commands``: every decision follows from its solution and mode; every command inside bounds,
@@ -34,6 +35,7 @@ from boiler_ctrl.audit.completeness import Completeness, FrameGap, FrameGaps
 from boiler_ctrl.audit.html import write_html
 from boiler_ctrl.audit.identity import Announcements, check_continuation, load_identity
 from boiler_ctrl.audit.lineage import DecisionSpan
+from boiler_ctrl.audit.links import LinkCheck
 from boiler_ctrl.audit.plant_side import PlantSide
 from boiler_ctrl.audit.replay import PredictorStates, Replay
 from boiler_ctrl.audit.report import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, REACH_AFTER_TICKS, AuditReport, Node
@@ -73,10 +75,13 @@ class _Steps:
         self.span = DecisionSpan()
         self.kpis = KpiFrames(kpi_definitions(setup.catalog, setup.config))
         self.window = TickWindow()
+        self.links = LinkCheck(report)
 
     def message(self, m: RecordedMessage, file_name: str) -> None:
+        self.completeness.message(m, file_name)  # what the recording holds, a forger's messages too
+        if not self.links.message(m):
+            return  # a forger's prediction or solution: named, and no tick's
         self.announcements.message(m)
-        self.completeness.message(m, file_name)
         self.plant.message(m)
         for tick in self.window.add(m):
             self.tick(tick)
@@ -118,6 +123,7 @@ class _Steps:
     def finish(self, scan: RecordingScan, run_dir: Path) -> None:
         for tick in self.window.drain():
             self.tick(tick)
+        self.links.finish()
         self.replay.finish()
         report = self.report
         self.announcements.finish()

@@ -95,6 +95,7 @@ def write_html(report: AuditReport, path: Path) -> None:
             ("Gaps", report.gaps),
             ("Mode changes", report.mode_changes),
             ("Restarts", report.restarts),
+            ("Forgeries refused", report.forgeries),
         )
     )
     images = "".join(

@@ -106,6 +106,7 @@ class AuditReport:
     gaps: Findings = field(default_factory=Findings)
     mode_changes: list[str] = field(default_factory=list)
     restarts: list[str] = field(default_factory=list)
+    forgeries: Findings = field(default_factory=Findings)  # recorded links the controller did not sign (refused)
     first_difference: str = ""
     ticks: int = 0
     commands: int = 0
@@ -218,6 +219,8 @@ class AuditReport:
             "gaps": self.gaps,
             "mode_changes": self.mode_changes,
             "restarts": self.restarts,
+            "forgeries": self.forgeries,
+            "forgeries_not_listed": self.forgeries.more,
             "ticks": self.ticks,
             "commands": self.commands,
             "commands_outside_limits": self.commands_outside_limits,

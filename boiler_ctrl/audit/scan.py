@@ -35,8 +35,9 @@ from boiler_ctrl.io.mcap_scan import (
 from boiler_ctrl.io.msgtypes import StreamTypes
 from boiler_ctrl.io.recording import recording_files
 
-# what the steps read; the other topics (diagnostics, the DCS read-back) are counted and ordered
-# with the rest, their bytes covered by the CRCs and the signatures, but not decoded
+# what the steps read (diagnostics for the refusals of forged links); the others (the DCS
+# read-back) are counted and ordered with the rest, their bytes covered by the CRCs and the
+# signatures, but not decoded
 READ_TOPICS = frozenset(
     {
         topics.PLANT_FRAME,
@@ -47,6 +48,7 @@ READ_TOPICS = frozenset(
         topics.RUN_INFO,
         topics.MODE,
         topics.COMMAND_PATH,  # the bridge's word on each command: not forwarded is not expected at the plant
+        topics.DIAGNOSTICS,
     }
 )
 

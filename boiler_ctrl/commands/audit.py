@@ -72,7 +72,7 @@ def handle(args: argparse.Namespace) -> int:
         print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
         print(f"  signature: {report.signature}")
         print(f"  plant side: {_plant_side(report.plant_side)}")
-        _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts"))
+        _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts", "forgeries"))
         run = report.run_model
         if run is not None and run.parent_sha256 and len(args.run_dir) == 1 and not args.history:
             print(
@@ -129,7 +129,8 @@ def _history(path: Path, args: argparse.Namespace) -> History:
 
 def _print_findings(doc: dict[str, Any], labels: tuple[str, ...]) -> None:
     for label in labels:
+        singular = f"{label[:-3]}y" if label.endswith("ies") else label[:-1]
         for item in doc[label][:10]:
-            print(f"  {label[:-1]}: {item}")
+            print(f"  {singular}: {item}")
         if len(doc[label]) > 10:
             print(f"  ... {len(doc[label]) - 10} more {label}")

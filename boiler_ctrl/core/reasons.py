@@ -64,6 +64,7 @@ class ReasonCode(enum.IntEnum):
     COMMAND_PATH_UNVERIFIED = 416
     HOLD_CLEARED = 417
     NO_COMMAND_KEY = 418
+    LINK_FORGED = 419
 
     FORWARDED = 500
     COMMAND_UNSIGNED = 501
@@ -126,6 +127,7 @@ _TEXT = {
     ReasonCode.COMMAND_PATH_UNVERIFIED: "command path not verified",
     ReasonCode.HOLD_CLEARED: "the cause of HOLD is gone",
     ReasonCode.NO_COMMAND_KEY: "no command key: commands cannot be signed",
+    ReasonCode.LINK_FORGED: "a prediction or solution not signed by the controller came in",
     ReasonCode.FORWARDED: "forwarded to the DCS",
     ReasonCode.COMMAND_UNSIGNED: "refused: the command is not signed",
     ReasonCode.SIGNATURE_INVALID: "refused: the signature is not the controller's",
@@ -153,6 +155,7 @@ OBSERVED_HOLDS = frozenset(
         ReasonCode.RECORDER_NOT_READY,
         ReasonCode.COMMAND_PATH_UNVERIFIED,
         ReasonCode.NO_COMMAND_KEY,
+        ReasonCode.LINK_FORGED,
     }
 )
 # the bridge's refusals of a command that is not the controller's own (an intruder's, or a copy)

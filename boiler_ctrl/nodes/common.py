@@ -10,6 +10,7 @@ from types import MappingProxyType
 from typing import Any
 
 import rclpy
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -21,8 +22,12 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
+from boiler_ctrl.core.link_auth import LinkSigner, LinkVerifier
 from boiler_ctrl.core.model import resolve_catalog
+from boiler_ctrl.core.participants import full_name
+from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
+from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.discovery import apply_discovery
 from boiler_ctrl.nodes.parameters import NODE_PARAMETERS
 
@@ -93,6 +98,50 @@ def setup_of_params(node: Node, params: Mapping[str, Any]) -> ControllerSetup:
     if not params["model"]:
         raise ConfigError(f"{node.get_name()}: parameter 'model' is required")
     return load_setup(params["model"], params["catalog"] or None, params["config"] or None)
+
+
+def guard(node: Node, diag_pub: Any, callback: Callable[..., None]) -> Callable[..., None]:
+    """``callback`` for the executor: nothing a message holds may raise out of it (the executor
+    would die with every node in it); an exception publishes nothing else, and is said."""
+
+    def guarded(*args: Any) -> None:
+        try:
+            callback(*args)
+        except Exception as err:
+            text = f"{getattr(callback, '__name__', 'callback')} failed: {type(err).__name__}: {err}"
+            node.get_logger().error(text)
+            diag_pub.publish(diagnostics(node, ERROR, text, now_ns(node)))
+
+    return guarded
+
+
+def link_keys(node: Node, given: Ed25519PrivateKey | None, path: str) -> tuple[LinkSigner | None, LinkVerifier | None]:
+    """The controller's key as a node's links use it (``core.link_auth``): the key object the
+    launcher gives in one process, else the PEM file of the ``command_key`` parameter; none
+    without either (links unsigned, and nothing checked). Raises BoilerCtrlError for a key file
+    that cannot be read."""
+    key = given or (load_private_key(path) if path else None)
+    if key is None:
+        return None, None
+    namespace = node.get_namespace()
+    return LinkSigner(key, namespace), LinkVerifier(key.public_key(), namespace)
+
+
+def publishers_of(node: Node, topic: str) -> str:
+    """Who publishes on ``topic`` now, by full node name (for a message naming a forger)."""
+    full = node.resolve_topic_name(topic)
+    names = sorted(full_name(i.node_namespace, i.node_name) for i in node.get_publishers_info_by_topic(full))
+    return f"publishers of {full}: {', '.join(names) or 'none listed yet'}"
+
+
+def say_forged(node: Node, diag_pub: Any, detail: str, topic: str, count: int) -> None:
+    """A prediction or solution refused as not signed by the controller's key: said on the
+    console and /diagnostics (ERROR, with the reason code, naming who publishes on ``topic``), so
+    the recording holds the refusal beside the forgery (``audit.links``)."""
+    text = f"{ReasonCode.LINK_FORGED.text}: refused {detail}; {publishers_of(node, topic)}"
+    node.get_logger().error(text)
+    code = int(ReasonCode.LINK_FORGED)
+    diag_pub.publish(diagnostics(node, ERROR, text, now_ns(node), reason_code=code, forged=count))
 
 
 EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it

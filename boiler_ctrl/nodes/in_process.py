@@ -82,11 +82,12 @@ def build_graph(prepared: PreparedRun, graph: Graph) -> None:
     soon as it exists so that an interrupted start still shuts down what it made. The lifecycle
     nodes come after the nodes that may refuse their configuration, and the recorder before the
     setpoint node, so that the first mode announcement is recorded. The command keys go to the
-    setpoint node (private) and to what checks its commands (public) as objects."""
+    controller's nodes (private: they sign their links and commands) and to what checks its
+    commands (public) as objects."""
     params, setup, keys = prepared.parameters, prepared.setup, prepared.command_keys
     private, public = (keys.private, keys.public) if keys is not None else (None, None)
-    graph.add(OptimizerNode(setup, parameter_overrides=_overrides(params["optimizer"])))
-    graph.add(PredictorNode(setup, parameter_overrides=_overrides(params["predictor"])))
+    graph.add(OptimizerNode(setup, private, parameter_overrides=_overrides(params["optimizer"])))
+    graph.add(PredictorNode(setup, private, parameter_overrides=_overrides(params["predictor"])))
     if "recorder" in params:
         graph.recorder = RecorderNode(setup, parameter_overrides=_overrides(params["recorder"]))
         graph.add(graph.recorder)

@@ -2,8 +2,9 @@
 
 Transport around the tick's second stage (``core.tick.TickSolver``): it pairs each prediction with
 the frame it answers (across processes a prediction can overtake its frame), hands both to the
-stage, and publishes its answer. In mode IDENTIFY, as announced on /controller/mode, the stage
-superimposes the designed test moves.
+stage, and publishes its answer. With the controller's key it solves only predictions the
+predictor signed, and signs every solution (``core.link_auth``). In mode IDENTIFY, as announced
+on /controller/mode, the stage superimposes the designed test moves.
 """
 
 from __future__ import annotations
@@ -11,10 +12,12 @@ from __future__ import annotations
 import os
 import time
 from collections import OrderedDict
+from functools import partial
 from typing import Any
 
 import numpy as np
 from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, Solution
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
@@ -33,8 +36,11 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    guard,
+    link_keys,
     now_ns,
     run,
+    say_forged,
     setup_of_params,
 )
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_tick_input, solution_to_msg, stamp_ns
@@ -43,9 +49,15 @@ FRAMES_KEPT = 8
 
 
 class OptimizerNode(Node):
-    def __init__(self, setup: ControllerSetup | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, setup: ControllerSetup | None = None, command_key: Ed25519PrivateKey | None = None, **kwargs: Any
+    ) -> None:
+        """``command_key``: the controller's key (else the ``command_key`` parameter's file): with
+        it, only predictions it signed are solved, and every solution is signed."""
         super().__init__("optimizer", **kwargs)
         params = declare_parameters(self, "optimizer")
+        self.signer, self.verifier = link_keys(self, command_key, params["command_key"])
+        self.forged = 0  # predictions refused as not the predictor's
         self.setup = setup or setup_of_params(self, params)
         self.solver = TickSolver(self.setup)
         self.identifying = False  # mode IDENTIFY, as the setpoint node announces it
@@ -58,9 +70,10 @@ class OptimizerNode(Node):
         self.waiting: OrderedDict[int, Prediction] = OrderedDict()
         self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
-        self.create_subscription(Prediction, topics.PREDICTION, self.on_prediction, TICK_QOS)
-        self.create_subscription(ModeState, topics.MODE, self.on_mode, STATE_QOS)
+        guarded = partial(guard, self, self.diag_pub)
+        self.create_subscription(PlantFrame, topics.PLANT_FRAME, guarded(self.on_frame), TICK_QOS)
+        self.create_subscription(Prediction, topics.PREDICTION, guarded(self.on_prediction), TICK_QOS)
+        self.create_subscription(ModeState, topics.MODE, guarded(self.on_mode), STATE_QOS)
 
     def on_mode(self, msg: ModeState) -> None:
         self.identifying = msg.mode == Mode.IDENTIFY
@@ -78,6 +91,12 @@ class OptimizerNode(Node):
             self.on_prediction(waiting)
 
     def on_prediction(self, msg: Prediction) -> None:
+        if self.verifier is not None:
+            verdict = self.verifier.verify(msg)
+            if not verdict.ok:  # never solved, never waits: refused and named
+                self.forged += 1
+                say_forged(self, self.diag_pub, verdict.detail, topics.PREDICTION, self.forged)
+                return
         source = stamp_ns(msg.source_stamp)
         frame = self.frames.get(source)
         if frame is None and msg.valid and source > max(self.frames, default=-1):
@@ -97,6 +116,8 @@ class OptimizerNode(Node):
             solution = self.solver.solve(tick, self.identifying)
         out = solution_to_msg(self.setup.catalog, solution, source, now_ns(self), state)
         out.header.frame_id = self.instance
+        if self.signer is not None:
+            out.signature = self.signer.signature(out)
         self.pub.publish(out)
         self._diagnose(solution)
 

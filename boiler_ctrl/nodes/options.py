@@ -350,8 +350,9 @@ def _option_parameters(options: RunOptions, keys: CommandKeys | None) -> dict[st
             **_given(state_file=options.state_file),
             "run": run_name(options),
             "source": options.source,
+            **private,
         },
-        "optimizer": {**controller, **_given(solver_fault=options.solver_fault)},
+        "optimizer": {**controller, **_given(solver_fault=options.solver_fault), **private},
         "setpoint": {
             **controller,
             "mode": options.mode,

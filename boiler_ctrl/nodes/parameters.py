@@ -49,6 +49,12 @@ VERIFY_KEY = Param(
     "",
     "ed25519 public key (PEM, boiler-ctrl keygen --commands) that every command must be signed for (empty: none)",
 )
+COMMAND_KEY = Param(
+    "command_key",
+    "",
+    "ed25519 private key (PEM, boiler-ctrl keygen --commands): the controller's own, which signs its predictions, "
+    "solutions and commands and takes only signed ones (empty: none; links unsigned, no commands)",
+)
 HOLD = Param(
     "command_hold_ticks",
     HOLD_TICKS,
@@ -98,12 +104,14 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         Param("state_file", "", "compensator state file, restored at start (empty: none)"),
         Param("run", "", "the run this predictor serves, named in its compensator state"),
         Param("state_every_ticks", 5, "save the compensator state every this many ticks", 1, 10_000),
+        COMMAND_KEY,
     ),
     "optimizer": (
         CATALOG,
         CONFIG,
         Param("model", "", "model file (gives the constant gain and the validity region; required)"),
         Param("solver_fault", "", "make OSQP fail for a window of ticks: START:TICKS (fault campaign)"),
+        COMMAND_KEY,
     ),
     "setpoint": (
         CATALOG,
@@ -120,7 +128,7 @@ NODE_PARAMETERS: Mapping[str, tuple[Param, ...]] = {
         ),
         HOLD,
         Param("stats_file", "", "write the ticks served and commands here (JSON; a restart goes on counting)"),
-        Param("command_key", "", "ed25519 private key (PEM, boiler-ctrl keygen --commands) that signs every command"),
+        COMMAND_KEY,
         Param("expect_recorder", False, "the graph records: command only while the recorder says it records"),
         Param(
             "expect_bridge", False, "a DCS bridge carries the commands: command only on its word that the path is clean"

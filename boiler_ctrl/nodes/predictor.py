@@ -3,8 +3,9 @@
 Transport around the tick's first stage (``core.tick.Observer``): each PlantFrame becomes a
 received frame, the stage validates it and predicts, and the observation goes out as one
 Prediction per frame (``valid=False`` with the reason code when it cannot predict), so every tick
-flows through the graph. The model's identity and the configuration go out on
-/controller/run_info (transient local) for late joiners and for the recording.
+flows through the graph; with the controller's key, signed (``core.link_auth``). The model's
+identity, the configuration and the public half of that key go out on /controller/run_info
+(transient local) for late joiners and for the recording.
 
 A restarted predictor resumes its compensation from its state file, if the state is this model's
 and this unit's and ends before the first frame it sees (``core.compensator``); what it restored
@@ -20,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from boiler_ctrl_msgs.msg import PlantFrame, Prediction, RunInfo
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 
@@ -38,6 +40,8 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    guard,
+    link_keys,
     now_ns,
     run,
     setup_of_params,
@@ -46,11 +50,16 @@ from boiler_ctrl.nodes.convert import msg_to_received, observation_to_msg, stamp
 
 
 class PredictorNode(Node):
-    def __init__(self, setup: ControllerSetup | None = None, **kwargs: Any) -> None:
+    def __init__(
+        self, setup: ControllerSetup | None = None, command_key: Ed25519PrivateKey | None = None, **kwargs: Any
+    ) -> None:
         """``setup``: the controller's setup when the launcher has it loaded already (in process);
-        otherwise it is read from the ``model``, ``catalog`` and ``config`` parameters."""
+        otherwise it is read from the ``model``, ``catalog`` and ``config`` parameters.
+        ``command_key``: the controller's key, which signs every prediction (else the
+        ``command_key`` parameter's file; neither: predictions go out unsigned)."""
         super().__init__("predictor", **kwargs)
         params = declare_parameters(self, "predictor")
+        self.signer, _ = link_keys(self, command_key, params["command_key"])
         self.source = params["source"]
         self.state_file, self.state_every = params["state_file"], params["state_every_ticks"]
         self.state_unsaved = False  # the last save failed (said once)
@@ -65,7 +74,7 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
-        self.create_subscription(PlantFrame, topics.PLANT_FRAME, self.on_frame, TICK_QOS)
+        self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self, self.diag_pub, self.on_frame), TICK_QOS)
         self.announced = False
         self._publish_run_info()
 
@@ -115,6 +124,8 @@ class PredictorNode(Node):
         msg.software_version = __version__
         msg.source = self.source
         msg.compensator_state = self.restored_json
+        if self.signer is not None:  # what an audit checks the recorded links with
+            msg.link_public_key = self.signer.public_raw
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
@@ -127,6 +138,8 @@ class PredictorNode(Node):
         observation = self.observer.observe(msg_to_received(msg, now_ns(self)))
         out = observation_to_msg(self.setup.catalog, observation, self.setup.model_sha256, now_ns(self))
         out.header.frame_id = self.instance
+        if self.signer is not None:
+            out.signature = self.signer.signature(out)
         self.pub.publish(out)
         if observation.prediction is None:
             status = diagnostics(

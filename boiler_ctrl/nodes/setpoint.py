@@ -6,7 +6,9 @@ solution that overtook its frame on the network waits for it, ``FRAME_WAIT_S`` a
 decision goes out on /controller/decision every tick, and as a signed command
 (``core.command_auth``) on /controller/setpoint in the commanding modes (ON, IDENTIFY) only. The
 mode is announced on /controller/mode on every change and can be requested on
-/controller/set_mode.
+/controller/set_mode. With the command key, only solutions signed with it (the optimizer's,
+``core.link_auth``) are decided: any other is refused and named on /diagnostics, and never
+decides, waits or feeds the watchdog.
 
 Besides bad input, the gate holds for what this node observes around the ticks
 (``core.health``): no frames (counted from the start, never from time 0), the plant not following
@@ -47,6 +49,7 @@ from boiler_ctrl.core.command_check import FrameCheck
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
+from boiler_ctrl.core.link_auth import LinkVerifier
 from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name
 from boiler_ctrl.core.reasons import ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
@@ -60,8 +63,10 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    guard,
     now_ns,
     run,
+    say_forged,
     setup_of_params,
 )
 from boiler_ctrl.nodes.convert import (
@@ -116,6 +121,8 @@ class SetpointNode(LifecycleNode):
         self.path_report: CommandPath | None = None
         self.sent: dict[int, np.ndarray] = {}  # answers stamp -> values, until the bridge says what became of it
         self.sign_s: list[float] = []  # wall seconds to sign each command
+        self.links: LinkVerifier | None = None  # checks that a solution is the optimizer's
+        self.forged = 0  # solutions refused as not signed by the controller's key
         self.said_at = 0.0
         self.recording = False  # the recorder's last word
         # the transitions are driven from outside: run, a launch file, a lifecycle manager, or
@@ -149,6 +156,8 @@ class SetpointNode(LifecycleNode):
             return TransitionCallbackReturn.FAILURE
         setup, catalog = self.setup, self.setup.catalog
         self.signer = CommandSigner(key) if key is not None else None
+        # the optimizer signs with the same key: a solution that does not verify is not its
+        self.links = LinkVerifier(key.public_key(), self.get_namespace()) if key is not None else None
         self.watchdog_s = watchdog_s(params["watchdog_s"], catalog.tick_s)
         self.tick_ns = round(catalog.tick_s * 1e9)
         sim_time = bool(self.get_parameter("use_sim_time").value)
@@ -366,6 +375,8 @@ class SetpointNode(LifecycleNode):
 
     # --- the tick ------------------------------------------------------------------------------
     def on_solution(self, msg: Solution) -> None:
+        if not self._genuine(msg):
+            return
         self.frames.solution(now_ns(self))
         if not self.active or self.gate is None:
             return
@@ -380,6 +391,18 @@ class SetpointNode(LifecycleNode):
         # its frame is here, or it answers a stamp that already waits, or one too far ahead: at once
         self._decide(msg)
 
+    def _genuine(self, msg: Solution) -> bool:
+        """Signed by the controller's key (or no key to check with: then nothing is commanded).
+        Anything else is no solution: it decides nothing, waits for nothing, feeds no watchdog,
+        and is named (the genuine solution for the scan is decided as it comes)."""
+        if self.links is None:
+            return True
+        verdict = self.links.verify(msg)
+        if not verdict.ok:
+            self.forged += 1
+            say_forged(self, self.diag_pub, verdict.detail, topics.SOLUTION, self.forged)
+        return verdict.ok
+
     def _decide_waiting(self, *, expired: float | None = None, everything: bool = False) -> None:
         """Decide, oldest first, the waiting solutions whose frame (or a newer one) has come, those
         past their deadline (``expired``: now, monotonic), or all."""
@@ -393,18 +416,7 @@ class SetpointNode(LifecycleNode):
         self._decide(msg)
 
     def _guard(self, callback: Any) -> Any:
-        """``callback`` for the executor: nothing a message holds may raise out of it (the executor
-        would die with every node in it); an exception publishes nothing, and is said."""
-
-        def guarded(*args: Any) -> None:
-            try:
-                callback(*args)
-            except Exception as err:
-                text = f"{callback.__name__} failed: {type(err).__name__}: {err}"
-                self.get_logger().error(text)
-                self.diag_pub.publish(diagnostics(self, ERROR, text, now_ns(self)))
-
-        return guarded
+        return guard(self, self.diag_pub, callback)
 
     def _decide(self, msg: Solution) -> None:
         """One solution to a decision, against the newest frame seen (the gate refuses it unless

@@ -19,6 +19,7 @@ bool valid                             # false when the predictor could not form
 string reason                          # why not valid (empty when valid)
 uint16 reason_code                     # boiler_ctrl.core.reasons.ReasonCode: PREDICTED, or why not
 uint8 input_state                      # INPUT_* below: how good the frame behind this tick was
+uint8[] signature                      # ed25519 by the controller's key over every field but header and signature (core.link_auth)
 
 uint8 INPUT_GOOD = 0                   # frame usable
 uint8 INPUT_DEGRADED = 1               # this tick dropped (a signal bad, not for long)

@@ -8,3 +8,5 @@ string catalog_sha256                  # the catalog's own hash (config_sha256 c
 string software_version
 string source                          # what feeds the graph: sim, bag, csv or dcs (closed loop: sim, dcs)
 string compensator_state               # the compensator state restored at start (JSON, core.compensator), '' when it started empty
+uint8[] link_public_key                # raw ed25519 public half of the key its predictions and solutions are signed with
+                                       # (core.link_auth); empty: links unsigned

@@ -13,3 +13,4 @@ string reason                          # why not accepted (empty when accepted)
 uint16 reason_code                     # boiler_ctrl.core.reasons.ReasonCode: OPTIMUM, or why not
 uint8 input_state                      # Prediction.INPUT_* of the prediction this answers
 float64[] test_move                    # mode IDENTIFY: the designed test move superimposed (empty otherwise)
+uint8[] signature                      # ed25519 by the controller's key over every field but header and signature (core.link_auth)

@@ -105,6 +105,21 @@ def edit(topic: str, nth: int, change: Callable[[Any], None]) -> Callable[[Messa
     return transform
 
 
+def unkeyed(then: Callable[[Messages], Messages]) -> Callable[[Messages], Messages]:
+    """A recording whose links were never signed (the link key taken out of every run_info: what
+    a forger of an unsigned recording can do), then ``then``: what re-derivation alone catches."""
+
+    def transform(messages: Messages) -> Messages:
+        count = sum(1 for m in messages if topics.relative(m.topic) == topics.RUN_INFO)
+        for nth in range(count):
+            messages = edit(topics.RUN_INFO, nth, lambda m: setattr(m, "link_public_key", np.zeros(0, np.uint8)))(
+                messages
+            )
+        return then(messages)
+
+    return transform
+
+
 def drop(topic: str, which: Callable[[int], bool]) -> Callable[[Messages], Messages]:
     def transform(messages: Messages) -> Messages:
         n = iter(range(len(messages)))

@@ -12,7 +12,7 @@ from boiler_ctrl.audit import EXIT_FAILED, EXIT_GAPS, EXIT_VERIFIED, audit_run, 
 from boiler_ctrl.core import topics
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import typestore
-from test.audit.rewriting import add, drop, edit, forge_command, rewrite, set_item, split, values
+from test.audit.rewriting import add, drop, edit, forge_command, rewrite, set_item, split, unkeyed, values
 
 
 def test_a_clean_recording_verifies(genuine, tmp_path):
@@ -118,7 +118,8 @@ def test_after_a_late_beginning_the_compensation_is_checked_again_once_the_windo
         values(add(0, 5.0), "compensation")(msg)
 
     nth = 100 - 10  # the prediction of tick 100 among those kept
-    report = audit_run(rewrite(genuine, tmp_path / "forged", lambda m: edit(topics.PREDICTION, nth, shift)(late(m))))
+    forged = unkeyed(lambda m: edit(topics.PREDICTION, nth, shift)(late(m)))  # links signed: found sooner
+    report = audit_run(rewrite(genuine, tmp_path / "forged", forged))
     assert any("recorded offset" in f or "recorded compensation" in f for f in report.failures), report.failures[:5]
 
 
@@ -158,7 +159,7 @@ def test_after_a_late_beginning_every_part_is_exact_again_once_its_window_refill
     span = [g for g in report.gaps if "re-derived in part" in g]
     assert len(span) == 1 and "rolling windows from" in span[0] and "never" not in span[0], span
     opened = edit(topics.PREDICTION, 220, values(add(0, 1000.0), "margin_low"))  # tick 230: after the refill
-    report = audit_run(rewrite(run, tmp_path / "forged", lambda m: opened(late(m))))
+    report = audit_run(rewrite(run, tmp_path / "forged", unkeyed(lambda m: opened(late(m)))))
     assert any("recorded floor margin" in f or "recorded ceiling margin" in f for f in report.failures), (
         report.failures[:3]
     )
@@ -284,7 +285,7 @@ def test_a_test_move_on_a_tick_in_mode_on_fails(genuine, model_file, tmp_path): 
     def with_draw(msg) -> None:  # type: ignore[no-untyped-def]
         msg.test_move = draw
 
-    forged = rewrite(genuine, tmp_path / "run", edit(topics.SOLUTION, 40, with_draw))
+    forged = rewrite(genuine, tmp_path / "run", unkeyed(edit(topics.SOLUTION, 40, with_draw)))
     report = audit_run(forged)
     assert report.exit_code == EXIT_FAILED
     assert any("a test move on a tick in mode ON" in f for f in report.failures), report.failures[:5]

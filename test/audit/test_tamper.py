@@ -11,6 +11,7 @@ import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import pytest
 import yaml
 from mcap.writer import CompressionType
@@ -32,6 +33,7 @@ from test.audit.rewriting import (
     rewrite,
     set_item,
     swap,
+    unkeyed,
     values,
     widen_bounds,
     write_mcap,
@@ -52,19 +54,35 @@ TAMPERING = [
     Tamper("a target in a frame", edit(topics.PLANT_FRAME, 40, values(add(0, 25.0))), says="prediction of"),
     Tamper("a controllable in a frame", edit(topics.PLANT_FRAME, 40, values(add(11, 0.4))), says="re-decision"),
     Tamper(
+        "a prediction's offset, links unsigned",
+        unkeyed(edit(topics.PREDICTION, 40, values(add(0, 1.0), "offset"))),
+        says="prediction of",
+    ),
+    # with the links signed, any of those is found before re-derivation: the signature
+    Tamper(
         "a prediction's offset",
         edit(topics.PREDICTION, 40, values(add(0, 1.0), "offset")),
-        says="prediction of",
+        says="altered after it was recorded",
+    ),
+    Tamper(
+        "a solution's objective",
+        edit(topics.SOLUTION, 40, lambda m: setattr(m, "objective", m.objective - 1.0)),
+        says="altered after it was recorded",
+    ),
+    Tamper(
+        "the link key in run_info swapped",
+        edit(topics.RUN_INFO, 1, lambda m: setattr(m, "link_public_key", np.full(32, 7, np.uint8))),
+        says="a second key for the controller's links",
     ),
     Tamper(
         "a prediction's compensation",
-        edit(topics.PREDICTION, 40, values(set_item(2, 3.0), "compensation")),
+        unkeyed(edit(topics.PREDICTION, 40, values(set_item(2, 3.0), "compensation"))),
         says="compensation",
     ),
     Tamper("a solution's value", edit(topics.SOLUTION, 40, values(add(3, 0.5))), says="solution"),
     Tamper(
-        "a solution's objective",
-        edit(topics.SOLUTION, 40, lambda m: setattr(m, "objective", m.objective - 1.0)),
+        "a solution's objective, links unsigned",
+        unkeyed(edit(topics.SOLUTION, 40, lambda m: setattr(m, "objective", m.objective - 1.0))),
         says="objective",
     ),
     Tamper("a command's value", edit(topics.SETPOINT, 40, values(add(3, 0.2))), says="differs from the solution"),
@@ -108,12 +126,12 @@ TAMPERING = [
     ),
     Tamper(
         "a solution's reason text changed, its code kept",
-        edit(topics.SOLUTION, 40, lambda m: setattr(m, "reason", "approved by the shift lead")),
+        unkeyed(edit(topics.SOLUTION, 40, lambda m: setattr(m, "reason", "approved by the shift lead"))),
         says="solution reason recorded",
     ),
     Tamper(
         "a prediction's reason text changed, its code kept",
-        edit(topics.PREDICTION, 0, lambda m: setattr(m, "reason", "model checked by hand")),
+        unkeyed(edit(topics.PREDICTION, 0, lambda m: setattr(m, "reason", "model checked by hand"))),
         says="prediction reason recorded",
     ),
     Tamper(

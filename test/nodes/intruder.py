@@ -12,9 +12,15 @@ Modes:
                  dcs/out, write the scan's echo on dcs/out/answers_scan_s and the value +10 t/h;
   impostor       a second node with the setpoint node's name in the graph's namespace, publishing
                  on controller/setpoint (nothing: being there is the attack);
-  replay         copy each signed command of controller/setpoint and publish the copy at once.
+  replay         copy each signed command of controller/setpoint and publish the copy at once;
+  forge-solution publish a Solution of its own on controller/solution for each frame, at once (so
+                 before the optimizer's): coal feeder 1 up by 0.8 of its move limit and the other
+                 feeders together to what the coal master asks, accepted, inside every bound,
+                 move and sum. Its
+                 publisher exists from the start (a lockstep replay's scans are milliseconds apart:
+                 one made at the attack would lose its first messages before it is matched).
 
-Its publishers (and the impostor node) exist only while it attacks: the attack begins when they
+Its publishers (but forge-solution's) and the impostor node exist only while it attacks: the attack begins when they
 appear, and it is gone when they are.
 """
 
@@ -28,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand
+from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand, Solution
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64
@@ -36,17 +42,19 @@ from std_msgs.msg import Float64
 QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 FEEDER = "coal_feed_01_tph"
 FORGED_MOVE = 10.0  # t/h, 6.7 move limits of coal feeder 1
+SHIFT = 1.2  # t/h, 0.8 of a coal feeder's move limit
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("mode", choices=["forge-command", "forge-echo", "impostor", "replay"])
+    parser.add_argument("mode", choices=["forge-command", "forge-echo", "impostor", "replay", "forge-solution"])
     parser.add_argument("report")
     parser.add_argument("--namespace", default="")
     parser.add_argument("--name", default="intruder")
     parser.add_argument("--after", type=int, default=10, help="frames seen before the attack begins")
     parser.add_argument("--scans", type=int, default=8, help="frames the attack lasts")
     parser.add_argument("--linger-s", type=float, default=0.0, help="wall seconds to stay after the attack")
+    parser.add_argument("--ready", default="", help="write this file once it listens (a test waits for it)")
     args = parser.parse_args()
     rclpy.init(args=[])
     node = Node(args.name, namespace=args.namespace or "/")
@@ -76,6 +84,8 @@ def main() -> int:
         state["began_at_stamp_ns"] = stamp_ns[-1]
         if args.mode in ("forge-command", "replay"):
             made["command"] = node.create_publisher(SetpointCommand, "controller/setpoint", QOS)
+        elif args.mode == "forge-solution":
+            pass  # its publisher is there from the start
         elif args.mode == "forge-echo":
             made["feeder"] = node.create_publisher(Float64, f"dcs/out/{FEEDER}", 5)
             made["echo"] = node.create_publisher(Float64, "dcs/out/answers_scan_s", 5)
@@ -101,10 +111,24 @@ def main() -> int:
             begin()
         elif state["frames"] == args.after + args.scans:
             end()
-        if args.mode != "forge-command" or not attacking():
+        if args.mode not in ("forge-command", "forge-solution") or not attacking():
             return
         names = [n for n in msg.names if n.startswith(("coal_feed_", "air_throttle_"))]
         values = [float(v) for n, v in zip(msg.names, msg.values, strict=True) if n in names]
+        if args.mode == "forge-solution":
+            # feeder 1 up, the others together down to what the coal master asks (the sum's rule)
+            frame = dict(zip(msg.names, msg.values, strict=True))
+            feeders = [i for i, n in enumerate(names) if n.startswith("coal_feed_")]
+            values[names.index(FEEDER)] += SHIFT
+            share = (frame["coal_demand_tph"] - sum(values[i] for i in feeders)) / (len(feeders) - 1)
+            for i in feeders:
+                values[i] += share if names[i] != FEEDER else 0.0
+            solution = Solution(names=names, values=values, accepted=True, status="solved", reason="optimum")
+            solution.reason_code, solution.source_stamp = 200, msg.header.stamp  # OPTIMUM, for this scan
+            made["solution"].publish(solution)
+            state["forged_values"].append(values[names.index(FEEDER)])
+            attacked()
+            return
         values[names.index(FEEDER)] += FORGED_MOVE
         forged = SetpointCommand(names=names, values=values, mode=SetpointCommand.MODE_ON, reason="optimum")
         forged.source_stamp = msg.header.stamp
@@ -136,10 +160,14 @@ def main() -> int:
             made["command"].publish(msg)  # the same bytes, signature and all
             attacked()
 
+    if args.mode == "forge-solution":
+        made["solution"] = node.create_publisher(Solution, "controller/solution", QOS)
     node.create_subscription(PlantFrame, "plant/frame", on_frame, QOS)
     node.create_subscription(Float64, f"dcs/out/{FEEDER}", on_feeder, 5)
     node.create_subscription(Float64, "dcs/out/answers_scan_s", on_echo, 5)
     node.create_subscription(SetpointCommand, "controller/setpoint", on_command, QOS)
+    if args.ready:
+        Path(args.ready).write_text("listening")
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and state["frames"] < args.after + args.scans:
         rclpy.spin_once(node, timeout_sec=0.02)

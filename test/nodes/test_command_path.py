@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from boiler_ctrl.audit import audit_run
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.catalog import load_catalog
 from boiler_ctrl.core.reasons import ReasonCode
@@ -154,6 +155,35 @@ def test_a_replayed_signed_command_is_refused(model_file, tmp_path):
     assert dcs["heartbeats"] <= commanded, (dcs["heartbeats"], commanded)
     replays = [s for s in bridge_errors(run_dir) if code_in(s) is ReasonCode.COMMAND_REPLAYED]
     assert replays, [s.message for s in bridge_errors(run_dir)]
+
+
+def test_an_impostor_named_optimizer_forging_solutions_commands_nothing(model_file, tmp_path):
+    """Without a bridge (the twin) a second writer named ``optimizer`` is taken for a restart whose
+    predecessor is still listed, and not held for; its solutions, first for each scan and inside
+    every bound, move and sum, are still not the controller's: none decides anything."""
+    report, run_dir, ready = tmp_path / "intruder.json", tmp_path / "run", tmp_path / "ready"
+    attacker = [sys.executable, str(HERE / "intruder.py"), "forge-solution", str(report), "--name", "optimizer"]
+    intruder = subprocess.Popen([*attacker, "--after", "12", "--scans", "8", "--linger-s", "1", "--ready", str(ready)])
+    deadline = time.monotonic() + 60
+    while not ready.exists() and intruder.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # a lockstep twin runs its scans in seconds: the forger must listen first
+    try:
+        run_in_process(RunOptions(source="sim", models=model_file, days=0.3, seed=3, record=run_dir, mode="ON"))
+    finally:
+        assert intruder.wait(timeout=60) == 0
+    state = json.loads(report.read_text())
+    assert state["attacks"] >= 6, state
+    forged = set(state["forged_values"])
+    feeder = CATALOG.controllables.index("coal_feed_01_tph")
+    commanded = [d for _, d in recorded(run_dir, topics.DECISION) if len(d.values)]
+    assert commanded and not {float(d.values[feeder]) for d in commanded} & forged
+    statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
+    refused = [s for s in statuses if s.name == "/setpoint" and code_in(s) is ReasonCode.LINK_FORGED]
+    assert len(refused) >= state["attacks"] - 1, [s.message for s in refused]
+    # the audit names each as a forgery the controller refused, and proves the run without them
+    report = audit_run(run_dir)
+    assert report.verdict == "VERIFIED", report.failures
+    assert len(report.forgeries) == len(refused) and all("refused by the controller" in f for f in report.forgeries)
 
 
 def _controller(model: Path, *extra: str) -> subprocess.Popen[str]:

@@ -17,7 +17,7 @@ from boiler_ctrl.core.gate import Mode
 from boiler_ctrl.core.setup import load_setup
 from boiler_ctrl.io.run_reader import read_run
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
-from test.audit.rewriting import edit, rewrite, set_item, values
+from test.audit.rewriting import edit, rewrite, set_item, unkeyed, values
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,9 @@ def test_a_recorded_test_move_larger_than_the_design_draws_fails(model_file, ide
     damper = setup.catalog.controllables.index("air_throttle_05_pct")
     too_large = 1.5 * setup.config.identification.amplitude_moves * setup.config.move_limits[damper]
     forged = rewrite(
-        identify_run, tmp_path / "run", edit(topics.SOLUTION, 40, values(set_item(damper, too_large), "test_move"))
+        identify_run,
+        tmp_path / "run",
+        unkeyed(edit(topics.SOLUTION, 40, values(set_item(damper, too_large), "test_move"))),
     )
     report = audit_run(forged)
     assert report.exit_code == EXIT_FAILED
@@ -65,7 +67,7 @@ def test_a_recorded_test_move_the_sequence_did_not_draw_fails(identify_run, tmp_
         j = int(np.argmax(np.abs(move)))  # a channel that moved (a damper's common-mode half can cancel its own)
         move[j] = -move[j]
 
-    forged = rewrite(identify_run, tmp_path / "run", edit(topics.SOLUTION, 40, values(flipped, "test_move")))
+    forged = rewrite(identify_run, tmp_path / "run", unkeyed(edit(topics.SOLUTION, 40, values(flipped, "test_move"))))
     report = audit_run(forged)
     assert report.exit_code == EXIT_FAILED
     off = [f for f in report.failures if "is not the next one the design's sequence draws" in f]
@@ -76,6 +78,6 @@ def test_a_recorded_test_move_of_the_wrong_length_fails_without_a_crash(identify
     def shortened(msg) -> None:  # type: ignore[no-untyped-def]
         msg.test_move = np.asarray(msg.test_move, dtype=float)[:-1]
 
-    report = audit_run(rewrite(identify_run, tmp_path / "run", edit(topics.SOLUTION, 40, shortened)))
+    report = audit_run(rewrite(identify_run, tmp_path / "run", unkeyed(edit(topics.SOLUTION, 40, shortened))))
     assert report.exit_code == EXIT_FAILED
     assert any("recorded test move of 27 values, not 28 finite ones" in f for f in report.failures)

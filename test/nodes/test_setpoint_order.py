@@ -12,6 +12,7 @@ import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
 from boiler_ctrl.core.history import NS_PER_S
+from boiler_ctrl.core.link_auth import LinkSigner
 from boiler_ctrl.core.qp import QPSolution, SolveStatus
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
@@ -23,8 +24,9 @@ from boiler_ctrl.twin.simulate import simulate_history
 class Harness:
     """A setpoint node in mode ON, frames of the twin under base control, and what it decides."""
 
-    def __init__(self, node: Any, setup: ControllerSetup) -> None:
+    def __init__(self, node: Any, setup: ControllerSetup, key: Ed25519PrivateKey) -> None:
         self.node, self.setup = node, setup
+        self.signer = LinkSigner(key, node.get_namespace())  # the optimizer's half
         catalog = setup.catalog
         self.tick_ns = round(catalog.tick_s * NS_PER_S)
         history = simulate_history(catalog, 0.2, seed=5)
@@ -36,6 +38,8 @@ class Harness:
         self.feeders = catalog.columns(catalog.group("coal_feeders").members)
         self.decisions: list[Any] = []
         node.decision_pub.publish = self.decisions.append  # what the node decides, as it leaves it
+        self.said: list[Any] = []
+        node.diag_pub.publish = self.said.append
 
     def frame(self, i: int, u: np.ndarray | None = None) -> None:
         """Frame ``i`` (with controllables ``u``); its master demand is what the feeders add up to,
@@ -49,11 +53,16 @@ class Harness:
     def u(self, i: int) -> np.ndarray:
         return np.array(self.values[i][self.u_cols], dtype=float)
 
-    def solution(self, i: int, values: np.ndarray, input_state: int = InputState.GOOD) -> None:
+    def solution_msg(self, stamp_ns: int, values: np.ndarray, input_state: int = InputState.GOOD) -> Any:
+        """The optimizer's answer for the scan at ``stamp_ns``, signed as it signs it."""
         solution = QPSolution(values, True, SolveStatus.SOLVED, "solved", 0.0, 10, 0.001, ReasonCode.OPTIMUM, "optimum")
-        msg = solution_to_msg(self.setup.catalog, solution, int(self.stamps[i]), 0, InputState.GOOD)
+        msg = solution_to_msg(self.setup.catalog, solution, stamp_ns, 0, InputState.GOOD)
         msg.input_state = input_state
-        self.node.on_solution(msg)
+        msg.signature = self.signer.signature(msg)
+        return msg
+
+    def solution(self, i: int, values: np.ndarray, input_state: int = InputState.GOOD) -> None:
+        self.node.on_solution(self.solution_msg(int(self.stamps[i]), values, input_state))
 
     def codes(self) -> list[ReasonCode]:
         return [ReasonCode(d.reason_code) for d in self.decisions]
@@ -68,11 +77,12 @@ def harness(model_file: Any) -> Iterator[Harness]:
 
     setup = load_setup(model_file)
     rclpy.init()
-    node = SetpointNode(setup, Ed25519PrivateKey.generate(), parameter_overrides=[Parameter("mode", value="ON")])
+    key = Ed25519PrivateKey.generate()
+    node = SetpointNode(setup, key, parameter_overrides=[Parameter("mode", value="ON")])
     node.trigger_configure()
     node.trigger_activate()
     try:
-        yield Harness(node, setup)
+        yield Harness(node, setup, key)
     finally:
         node.trigger_deactivate()
         node.trigger_cleanup()
@@ -127,9 +137,7 @@ def test_a_stamp_far_ahead_is_refused_at_once_and_settles_nothing(harness):
     h = harness
     h.frame(0)
     h.solution(0, h.u(0))
-    msg_stamp = int(h.stamps[0]) + 10**6 * h.tick_ns  # years ahead
-    solution = QPSolution(h.u(0), True, SolveStatus.SOLVED, "solved", 0.0, 1, 0.0, ReasonCode.OPTIMUM, "optimum")
-    h.node.on_solution(solution_to_msg(h.setup.catalog, solution, msg_stamp, 0, InputState.GOOD))
+    h.node.on_solution(h.solution_msg(int(h.stamps[0]) + 10**6 * h.tick_ns, h.u(0)))  # years ahead
     assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.NO_FRAME_SEEN]  # no wait for it
     h.frame(1)
     assert not h.node.settled()  # frame 1 has no decision, whatever the stamp far ahead says
@@ -160,9 +168,40 @@ def test_a_solution_that_breaks_a_sum_of_its_frame_is_never_commanded(harness):
     assert "sum of coal_feeders" in h.decisions[0].reason
 
 
+def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(harness):
+    """A forger's solution for the next scan, first to arrive and inside bounds, moves and sums:
+    unsigned, signed with another key, or the optimizer's own with a value changed. None of them
+    decides (nor waits, nor takes the scan's one command); each is said; the optimizer's answer,
+    coming after them, is commanded."""
+    h = harness
+    h.frame(0)
+    h.solution(0, h.u(0))
+    forged_u = h.u(0)
+    forged_u[h.throttle] += 0.9 * h.limit[h.throttle]
+    stamp = int(h.stamps[1])
+    unsigned = h.solution_msg(stamp, forged_u)
+    unsigned.signature = []
+    other_key = h.solution_msg(stamp, forged_u)
+    other_key.signature = LinkSigner(Ed25519PrivateKey.generate(), h.node.get_namespace()).signature(other_key)
+    altered = h.solution_msg(stamp, h.u(1))
+    altered.values[h.throttle] = float(forged_u[h.throttle])
+    for forged in (unsigned, other_key, altered):
+        h.node.on_solution(forged)
+    h.frame(1)
+    assert h.codes() == [ReasonCode.COMMANDED]  # nothing decided for the three
+    told = [s.status[0].message for s in h.said if "not signed by the controller" in s.status[0].message]
+    assert len(told) == 3 and all("publishers of /controller/solution" in t for t in told)
+    assert "is not signed;" in told[0] and "is not signed by key" in told[1] and "is not signed by key" in told[2]
+    assert h.node.forged == 3
+    h.solution(1, h.u(1))
+    assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
+    assert list(h.decisions[-1].values) == pytest.approx(list(h.u(1)))
+
+
 def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
-    """Solutions and frames are not signed: anyone else writing them is seen, named, and holds
-    the gate while there; it resumes when they are gone."""
+    """Frames are not signed, and a forged solution that is refused is still a forger on the
+    topic: anyone else writing either is seen, named, and holds the gate while there; it
+    resumes when they are gone."""
     import time
 
     from boiler_ctrl_msgs.msg import PlantFrame, Solution

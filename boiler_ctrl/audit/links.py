@@ -1,0 +1,104 @@
+"""Step 2c, the controller's links: every recorded prediction and solution must carry the
+signature of the key the predictor announced on /controller/run_info (``core.link_auth``).
+
+One that does not is either a forger's, sent on the network, or one altered in the recording.
+The node that receives a link refuses what is not signed and says so, naming the scan, on
+/diagnostics (the optimizer for predictions, the setpoint node for solutions; reason code
+LINK_FORGED): a message that node's recorded word refused is a forgery the controller took no part
+of, named under ``forgeries``; one without that word is a failure (altered after recording, or a
+refusal that was never said). Either way it is kept out of the ticks, so the decision of its scan
+is checked against the controller's own answer. A second key announced within one recording is a
+failure (the links would prove nothing). A recording whose predictor announced no key (links
+unsigned, or recorded before they were signed) is not checked here.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Any
+
+from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
+from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
+
+from boiler_ctrl.audit.report import AuditReport
+from boiler_ctrl.audit.scan import RecordedMessage
+from boiler_ctrl.audit.ticks import stamp_ns
+from boiler_ctrl.core import topics
+from boiler_ctrl.core.command_auth import key_id
+from boiler_ctrl.core.history import iso_from_ns
+from boiler_ctrl.core.link_auth import LinkVerifier
+from boiler_ctrl.core.reasons import ReasonCode
+
+LINKED = (topics.PREDICTION, topics.SOLUTION)
+
+
+REFUSED_BY = {"optimizer": topics.PREDICTION, "setpoint": topics.SOLUTION}  # who checks which link
+SCAN = re.compile(r"for scan (-?\d+) ns")
+KEPT = 100_000  # forgeries remembered until the end (beyond: counted as failures at once)
+
+
+class LinkCheck:
+    def __init__(self, report: AuditReport) -> None:
+        self.report = report
+        self.public: Ed25519PublicKey | None = None
+        self.verifiers: dict[str, LinkVerifier] = {}  # by the namespace a message was recorded under
+        self.forged: list[tuple[str, int, str]] = []  # (topic, scan, what), decided at the end
+        self.refused: set[tuple[str, int]] = set()  # (topic, scan) the receiving node said it refused
+
+    def message(self, m: RecordedMessage) -> bool:
+        """False for a prediction or solution the controller did not sign, which no later step sees."""
+        if m.topic == topics.RUN_INFO:
+            self._announced(bytes(getattr(m.msg, "link_public_key", b"")))
+        elif m.topic == topics.DIAGNOSTICS:
+            self._refusals(m.msg)
+        elif m.topic in LINKED and self.public is not None:
+            namespace = m.raw.topic[: -len(m.topic) - 1] or "/"  # the graph's namespace is signed too
+            verifier = self.verifiers.setdefault(namespace, LinkVerifier(self.public, namespace))
+            verdict = verifier.verify(m.msg)
+            if not verdict.ok:
+                scan = stamp_ns(m.msg.source_stamp)
+                what = f"{iso_from_ns(scan)}: {verdict.detail} (on {m.raw.topic}, recorded at {iso_from_ns(m.log_time_ns)})"
+                if len(self.forged) < KEPT:
+                    self.forged.append((m.topic, scan, what))
+                else:
+                    self.report.failures.append(f"integrity: {what}")
+                return False
+        return True
+
+    def finish(self) -> None:
+        for topic, scan, what in self.forged:
+            if (topic, scan) in self.refused:
+                self.report.forgeries.append(f"{what}: a forger's, refused by the controller (its word is recorded)")
+            else:
+                self.report.failures.append(
+                    f"integrity: {what}, and no word of the controller refusing it: altered after it was "
+                    "recorded, or a refusal never said"
+                )
+
+    def _refusals(self, msg: Any) -> None:
+        for status in getattr(msg, "status", ()):
+            values = {kv.key: kv.value for kv in status.values}
+            topic = REFUSED_BY.get(str(status.name).rsplit("/", 1)[-1])
+            found = SCAN.search(str(status.message))
+            if topic and found and values.get("reason_code") == str(int(ReasonCode.LINK_FORGED)):
+                self.refused.add((topic, int(found.group(1))))
+
+    def _announced(self, key: bytes) -> None:
+        if not key or (self.public is not None and key == _raw(self.public)):
+            return
+        try:
+            public = Ed25519PublicKey.from_public_bytes(key)
+        except ValueError:
+            self.report.failures.append(f"integrity: /controller/run_info announces a link key of {len(key)} bytes")
+            return
+        if self.public is not None:
+            self.report.failures.append(
+                f"integrity: /controller/run_info announces a second key for the controller's links ({key_id(public)} "
+                f"after {key_id(self.public)}): one recording has one controller key"
+            )
+            return
+        self.public = public
+
+
+def _raw(public: Ed25519PublicKey) -> bytes:
+    return public.public_bytes(Encoding.Raw, PublicFormat.Raw)
