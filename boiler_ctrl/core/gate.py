@@ -105,6 +105,7 @@ class GateInput:
     readback: Readback | None = None
     input_state: InputState = InputState.GOOD
     frame_check: str = ""  # what FrameCheck found against the frame answered; '' nothing
+    test_move: bool = False  # the solution carries a designed test move (mode IDENTIFY's)
 
 
 def solution_input(
@@ -137,6 +138,7 @@ def solution_input(
         u_now=u_now,
         readback=readback,
         input_state=state,
+        test_move=len(getattr(solution, "test_move", ())) > 0,
     )
 
 
@@ -242,6 +244,10 @@ class SetpointGate:
             )
         if not tick.accepted:
             return refuse(ReasonCode.FALLBACK, tick.reason)
+        if tick.test_move and self.mode is not Mode.IDENTIFY:
+            # the optimizer superimposes test moves on a mode message: one that was not the
+            # setpoint node's (a forger's, or a replay) must not excite the plant in mode ON
+            return refuse(ReasonCode.TEST_MOVE_OUT_OF_MODE, f"mode {self.mode.name}")
         if not np.isfinite(np.asarray(tick.u_now, dtype=float)).all():
             # a move is checked from where the plant is: a frame without that (a forged one's NaN)
             # would check no move at all (NaN constrains nothing, as in a read-back's missing tag)

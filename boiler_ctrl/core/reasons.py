@@ -50,6 +50,7 @@ class ReasonCode(enum.IntEnum):
     NO_FRAME_SEEN = 308
     NAMES_DIFFER = 309
     ALREADY_COMMANDED = 310
+    TEST_MOVE_OUT_OF_MODE = 311
 
     ACTIVATED = 400
     OPERATOR_REQUEST = 401
@@ -115,6 +116,7 @@ _TEXT = {
     ReasonCode.NO_FRAME_SEEN: "no frame seen yet",
     ReasonCode.NAMES_DIFFER: "solution names differ from the catalog's controllables",
     ReasonCode.ALREADY_COMMANDED: "a command for this scan (or a later one) went out already",
+    ReasonCode.TEST_MOVE_OUT_OF_MODE: "the solution carries a test move, and the mode is not IDENTIFY",
     ReasonCode.ACTIVATED: "at activation",
     ReasonCode.OPERATOR_REQUEST: "requested by an operator",
     ReasonCode.INPUTS_GOOD: "inputs good again",

@@ -86,6 +86,13 @@ class FrameValidator:
             frame_fault = "stamp went backwards"
         elif now_ns is not None and now_ns - stamp_ns > self.policy.max_age_s * NS_PER_S:
             frame_fault = f"frame {(now_ns - stamp_ns) / NS_PER_S:.0f} s old (limit {self.policy.max_age_s:g} s)"
+        elif now_ns and stamp_ns - now_ns > self.policy.max_age_s * NS_PER_S:
+            # taken, it would make every genuine frame after it "went backwards", for good (a clock
+            # at 0 is a sim clock before its first message: nothing to measure against yet)
+            frame_fault = (
+                f"frame stamped {(stamp_ns - now_ns) / NS_PER_S:.0f} s ahead of this node's clock "
+                f"(limit {self.policy.max_age_s:g} s)"
+            )
         if frame_fault:
             bad = self.critical.copy()
             ordered = np.full(n, np.nan)

@@ -160,6 +160,7 @@ class SetpointNode(LifecycleNode):
         self.links = LinkVerifier(key.public_key(), self.get_namespace()) if key is not None else None
         self.watchdog_s = watchdog_s(params["watchdog_s"], catalog.tick_s)
         self.tick_ns = round(catalog.tick_s * 1e9)
+        self.max_ahead_s = setup.config.inputs.max_age_s  # the predictor's limit on a frame's stamp, both ways
         sim_time = bool(self.get_parameter("use_sim_time").value)
         self.frames = FrameWatch(catalog.tick_s, sim_time, params["frames_wait_s"])
         self.follow = PlantFollowWatch.of(setup)
@@ -239,7 +240,14 @@ class SetpointNode(LifecycleNode):
             frame = msg_to_frame(self.setup.catalog, msg)
         except BoilerCtrlError:
             return
-        self.frames.frame(now_ns(self), time.monotonic_ns())
+        now = now_ns(self)
+        ahead_s = (frame.stamp_ns - now) / 1e9
+        if now and ahead_s > self.max_ahead_s:  # taken as the present, it would make every genuine frame late
+            text = f"frame stamped {ahead_s:.0f} s ahead of this node's clock (limit {self.max_ahead_s:g} s) ignored"
+            self.get_logger().warning(text)
+            self.diag_pub.publish(diagnostics(self, WARN, text, now))
+            return
+        self.frames.frame(now, time.monotonic_ns())
         if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
             self.latest_frame_ns = frame.stamp_ns
             self.u_now = frame.values[self.setup.u_cols]
@@ -295,9 +303,11 @@ class SetpointNode(LifecycleNode):
         return None
 
     def _writers(self) -> HoldCause | None:
-        """Anyone but the optimizer writing solutions, or but the graph's one source writing frames."""
+        """Anyone but the optimizer writing solutions, but the graph's one source writing frames,
+        or but this node writing the mode (on which the optimizer superimposes test moves)."""
         namespace, found = self.get_namespace(), []
-        for topic, names in ((topics.SOLUTION, ("optimizer",)), (topics.PLANT_FRAME, FRAME_WRITERS)):
+        watched = ((topics.SOLUTION, ("optimizer",)), (topics.PLANT_FRAME, FRAME_WRITERS), (topics.MODE, ("setpoint",)))
+        for topic, names in watched:
             full = self.resolve_topic_name(topic)
             writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(full)]
             # a killed optimizer or source stays listed beside its restarted successor for its lease:
@@ -438,6 +448,9 @@ class SetpointNode(LifecycleNode):
             self.board.report("bridge", self._path_verified(tick.answers_ns))
         self._follow_health(ReasonCode.HOLD_CLEARED, ReasonCode.HOLD_CLEARED.text)
         decision = self.gate.decide(tick)
+        if decision.code is ReasonCode.TEST_MOVE_OUT_OF_MODE:
+            self.published_mode = None  # the optimizer took another mode for this one's: say it again
+            self._publish_mode(decision.code, f"mode {self.gate.mode.name} said again: {decision.reason}")
         self._publish_mode(ReasonCode.INPUTS_GOOD, ReasonCode.INPUTS_GOOD.text)
         now = now_ns(self)
         out = decision_to_msg(catalog, decision, tick.answers_ns, now)

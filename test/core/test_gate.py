@@ -60,6 +60,16 @@ def test_late_or_rejected_solutions_are_refused_with_their_code(catalog):
     assert gate.decide(_tick(u, 8, None)).code is ReasonCode.NO_FRAME_SEEN
 
 
+def test_a_test_move_outside_mode_identify_is_refused(catalog):
+    """The optimizer superimposes test moves on what a mode message says: one that was not the
+    setpoint node's must not excite the plant in mode ON (nor show as advice)."""
+    u = _inside(catalog)
+    for mode in (Mode.ON, Mode.ADVISORY):
+        refused = _gate(catalog, mode).decide(_tick(u, 6, u, test_move=True))
+        assert refused.code is ReasonCode.TEST_MOVE_OUT_OF_MODE and not refused.publish
+    assert _gate(catalog, Mode.IDENTIFY).decide(_tick(u, 6, u, test_move=True)).code is ReasonCode.COMMANDED
+
+
 def test_a_solution_for_a_frame_not_yet_seen_is_not_checked_against_an_older_one(catalog):
     """The solution crossed its frame on the way (two topics): the controllables the gate holds
     are an older frame's, so a move that is inside its limit from the frame it answers would be

@@ -102,6 +102,17 @@ def test_mismatched_lengths_and_bad_stamps_refuse_the_frame(setup, catalog):
     assert "s old (limit 1296 s)" in old.reason
 
 
+def test_a_frame_stamped_far_ahead_is_refused_and_the_plant_goes_on(setup, catalog):
+    """A forger's stamp years ahead, taken, would make every genuine frame after it go backwards."""
+    validator, frame, _ = setup
+    t = _warm(validator, catalog, frame)
+    ahead = _feed(validator, catalog, frame(), t + 10**6 * TICK_NS, now=t)
+    assert "ahead of this node's clock (limit 1296 s)" in ahead.reason
+    after = [_feed(validator, catalog, frame(), t + k * TICK_NS, now=t + k * TICK_NS) for k in range(1, 6)]
+    assert not any("stamp" in a.reason for a in after) and after[-1].state is InputState.GOOD
+    assert _feed(validator, catalog, frame(), t + 6 * TICK_NS, now=0).state is InputState.GOOD  # no clock yet
+
+
 def test_stuck_values_are_bad_but_constant_setpoints_are_not(setup, catalog):
     validator, frame, config = setup
     t = 0

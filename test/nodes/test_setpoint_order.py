@@ -198,19 +198,50 @@ def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(h
     assert list(h.decisions[-1].values) == pytest.approx(list(h.u(1)))
 
 
+def test_a_test_move_in_mode_on_is_refused_and_the_mode_said_again(harness):
+    """The optimizer believed IDENTIFY (a forged or replayed mode message): its solution is
+    refused, and the node says its mode again so that the optimizer follows the real one."""
+    h = harness
+    said: list[Any] = []
+    h.node.mode_pub.publish = said.append
+    h.frame(0)
+    msg = h.solution_msg(int(h.stamps[0]), h.u(0))
+    msg.test_move = [0.0] * len(msg.values)
+    msg.signature = h.signer.signature(msg)  # the optimizer's own: it was misled, not forged
+    h.node.on_solution(msg)
+    assert h.codes() == [ReasonCode.TEST_MOVE_OUT_OF_MODE]
+    assert said and said[-1].name == "ON" and ReasonCode(said[-1].reason_code) is ReasonCode.TEST_MOVE_OUT_OF_MODE
+    h.frame(1)
+    h.solution(1, h.u(1))
+    assert h.codes()[-1] is ReasonCode.COMMANDED
+
+
+def test_a_frame_stamped_far_ahead_is_not_the_plant_s_present(harness):
+    """Taken as the newest frame it would make every genuine solution late, for good."""
+    h = harness
+    h.frame(0)
+    h.solution(0, h.u(0))
+    far = int(h.stamps[0]) + 10**6 * h.tick_ns
+    h.node.on_frame(frame_to_msg(h.setup.catalog, far, 999, h.values[1]))
+    h.frame(1)
+    h.solution(1, h.u(1))
+    assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
+    assert any("ahead of this node's clock" in s.status[0].message for s in h.said)
+
+
 def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
-    """Frames are not signed, and a forged solution that is refused is still a forger on the
-    topic: anyone else writing either is seen, named, and holds the gate while there; it
-    resumes when they are gone."""
+    """Frames are not signed, a forged solution that is refused is still a forger on the topic,
+    and the optimizer follows the mode topic: anyone else writing on any of them is seen, named,
+    and holds the gate while there; it resumes when they are gone."""
     import time
 
-    from boiler_ctrl_msgs.msg import PlantFrame, Solution
+    from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Solution
     from rclpy.node import Node
 
     from boiler_ctrl.core import topics
 
     h = harness
-    for message, topic in ((Solution, topics.SOLUTION), (PlantFrame, topics.PLANT_FRAME)):
+    for message, topic in ((Solution, topics.SOLUTION), (PlantFrame, topics.PLANT_FRAME), (ModeState, topics.MODE)):
         stranger = Node("stranger", context=h.node.context)
         publisher = stranger.create_publisher(message, topic, 10)
         deadline = time.monotonic() + 30
