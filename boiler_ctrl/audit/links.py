@@ -14,7 +14,6 @@ unsigned, or recorded before they were signed) is not checked here.
 
 from __future__ import annotations
 
-import re
 from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
@@ -33,7 +32,6 @@ LINKED = (topics.PREDICTION, topics.SOLUTION)
 
 
 REFUSED_BY = {"optimizer": topics.PREDICTION, "setpoint": topics.SOLUTION}  # who checks which link
-SCAN = re.compile(r"for scan (-?\d+) ns")
 KEPT = 100_000  # forgeries remembered until the end (beyond: counted as failures at once)
 
 
@@ -79,9 +77,11 @@ class LinkCheck:
         for status in getattr(msg, "status", ()):
             values = {kv.key: kv.value for kv in status.values}
             topic = REFUSED_BY.get(str(status.name).rsplit("/", 1)[-1])
-            found = SCAN.search(str(status.message))
-            if topic and found and values.get("reason_code") == str(int(ReasonCode.LINK_FORGED)):
-                self.refused.add((topic, int(found.group(1))))
+            if topic and values.get("reason_code") == str(int(ReasonCode.LINK_FORGED)):
+                try:
+                    self.refused.add((topic, int(values["scan_ns"])))
+                except (KeyError, ValueError):
+                    continue  # a refusal that names no scan explains none
 
     def _announced(self, key: bytes) -> None:
         if not key or (self.public is not None and key == _raw(self.public)):

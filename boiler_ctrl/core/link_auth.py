@@ -157,6 +157,7 @@ class LinkSigner:
 @dataclass(frozen=True)
 class LinkVerdict:
     ok: bool
+    scan_ns: int  # the stamp of the scan the message claims to answer
     detail: str = ""  # why not, in words
 
 
@@ -170,14 +171,15 @@ class LinkVerifier:
     def verify(self, msg: Any) -> LinkVerdict:
         link = link_of(msg)
         signature = bytes(getattr(msg, "signature", b""))
-        scan = f"a {link.topic_role} for scan {_ns(msg.source_stamp)} ns"
+        scan_ns = _ns(msg.source_stamp)
+        scan = f"a {link.topic_role} for scan {scan_ns} ns"
         if not signature:
-            return LinkVerdict(False, f"{scan} is not signed")
+            return LinkVerdict(False, scan_ns, f"{scan} is not signed")
         try:
             self.public.verify(signature, link_bytes(link, self.namespace, msg))
         except InvalidSignature:
-            return LinkVerdict(False, f"{scan} is not signed by key {self.key_id} for {self.namespace}")
-        return LinkVerdict(True)
+            return LinkVerdict(False, scan_ns, f"{scan} is not signed by key {self.key_id} for {self.namespace}")
+        return LinkVerdict(True, scan_ns)
 
 
 def _ns(stamp: Any) -> int:

@@ -22,7 +22,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
-from boiler_ctrl.core.link_auth import LinkSigner, LinkVerifier
+from boiler_ctrl.core.link_auth import LinkSigner, LinkVerdict, LinkVerifier
 from boiler_ctrl.core.model import resolve_catalog
 from boiler_ctrl.core.participants import full_name
 from boiler_ctrl.core.reasons import ReasonCode
@@ -134,14 +134,16 @@ def publishers_of(node: Node, topic: str) -> str:
     return f"publishers of {full}: {', '.join(names) or 'none listed yet'}"
 
 
-def say_forged(node: Node, diag_pub: Any, detail: str, topic: str, count: int) -> None:
+def say_forged(node: Node, diag_pub: Any, verdict: LinkVerdict, topic: str, count: int) -> None:
     """A prediction or solution refused as not signed by the controller's key: said on the
-    console and /diagnostics (ERROR, with the reason code, naming who publishes on ``topic``), so
-    the recording holds the refusal beside the forgery (``audit.links``)."""
-    text = f"{ReasonCode.LINK_FORGED.text}: refused {detail}; {publishers_of(node, topic)}"
+    console and /diagnostics (ERROR, with the reason code and the scan it claimed, naming who
+    publishes on ``topic``), so the recording holds the refusal beside the forgery (``audit.links``)."""
+    text = f"{ReasonCode.LINK_FORGED.text}: refused {verdict.detail}; {publishers_of(node, topic)}"
     node.get_logger().error(text)
     code = int(ReasonCode.LINK_FORGED)
-    diag_pub.publish(diagnostics(node, ERROR, text, now_ns(node), reason_code=code, forged=count))
+    diag_pub.publish(
+        diagnostics(node, ERROR, text, now_ns(node), reason_code=code, scan_ns=verdict.scan_ns, forged=count)
+    )
 
 
 EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it

@@ -95,7 +95,7 @@ class OptimizerNode(Node):
             verdict = self.verifier.verify(msg)
             if not verdict.ok:  # never solved, never waits: refused and named
                 self.forged += 1
-                say_forged(self, self.diag_pub, verdict.detail, topics.PREDICTION, self.forged)
+                say_forged(self, self.diag_pub, verdict, topics.PREDICTION, self.forged)
                 return
         source = stamp_ns(msg.source_stamp)
         frame = self.frames.get(source)

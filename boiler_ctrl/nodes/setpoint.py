@@ -410,7 +410,7 @@ class SetpointNode(LifecycleNode):
         verdict = self.links.verify(msg)
         if not verdict.ok:
             self.forged += 1
-            say_forged(self, self.diag_pub, verdict.detail, topics.SOLUTION, self.forged)
+            say_forged(self, self.diag_pub, verdict, topics.SOLUTION, self.forged)
         return verdict.ok
 
     def _decide_waiting(self, *, expired: float | None = None, everything: bool = False) -> None:
