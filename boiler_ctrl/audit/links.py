@@ -2,14 +2,18 @@
 signature of the key the predictor announced on /controller/run_info (``core.link_auth``).
 
 One that does not is either a forger's, sent on the network, or one altered in the recording.
-The node that receives a link refuses what is not signed and says so, naming the scan, on
-/diagnostics (the optimizer for predictions, the setpoint node for solutions; reason code
-LINK_FORGED): a message that node's recorded word refused is a forgery the controller took no part
-of, named under ``forgeries``; one without that word is a failure (altered after recording, or a
-refusal that was never said). Either way it is kept out of the ticks, so the decision of its scan
-is checked against the controller's own answer. A second key announced within one recording is a
-failure (the links would prove nothing). A recording whose predictor announced no key (links
-unsigned, or recorded before they were signed) is not checked here.
+The node that receives a link refuses what is not signed and says so on /diagnostics, naming the
+scan (the optimizer for predictions, the setpoint node for solutions; reason code LINK_FORGED,
+value ``scan_ns``): a message that node's recorded word refused is a forgery the controller took
+no part in, named under ``forgeries``; one without that word is a failure (altered after
+recording, or a refusal that was never said). Either way it is kept out of the ticks, so the
+decision of its scan is checked against the controller's own answer. A second key announced
+within one recording is a failure (the links would prove nothing).
+
+Without an announced key: solutions that carry signatures mean the announcement was taken out (a
+failure); solutions of a definition with a signature field and none in it are a graph run
+without a key, which cannot command, so commands beside them are a failure; a recording whose
+solutions have no signature field was made before links were signed and is not checked here.
 """
 
 from __future__ import annotations
@@ -29,10 +33,8 @@ from boiler_ctrl.core.link_auth import LinkVerifier
 from boiler_ctrl.core.reasons import ReasonCode
 
 LINKED = (topics.PREDICTION, topics.SOLUTION)
-
-
 REFUSED_BY = {"optimizer": topics.PREDICTION, "setpoint": topics.SOLUTION}  # who checks which link
-KEPT = 100_000  # forgeries remembered until the end (beyond: counted as failures at once)
+KEPT = 100_000  # forgeries remembered until the end (beyond: failures at once)
 
 
 class LinkCheck:
@@ -42,6 +44,8 @@ class LinkCheck:
         self.verifiers: dict[str, LinkVerifier] = {}  # by the namespace a message was recorded under
         self.forged: list[tuple[str, int, str]] = []  # (topic, scan, what), decided at the end
         self.refused: set[tuple[str, int]] = set()  # (topic, scan) the receiving node said it refused
+        self.verified = 0
+        self.before_key = {"signed": 0, "unsigned": 0}  # solutions (with a signature field) before any key
 
     def message(self, m: RecordedMessage) -> bool:
         """False for a prediction or solution the controller did not sign, which no later step sees."""
@@ -49,29 +53,56 @@ class LinkCheck:
             self._announced(bytes(getattr(m.msg, "link_public_key", b"")))
         elif m.topic == topics.DIAGNOSTICS:
             self._refusals(m.msg)
+        elif m.topic in LINKED and self.public is None:
+            if m.topic == topics.SOLUTION and hasattr(m.msg, "signature"):
+                self.before_key["signed" if len(m.msg.signature) else "unsigned"] += 1
         elif m.topic in LINKED and self.public is not None:
             namespace = m.raw.topic[: -len(m.topic) - 1] or "/"  # the graph's namespace is signed too
             verifier = self.verifiers.setdefault(namespace, LinkVerifier(self.public, namespace))
             verdict = verifier.verify(m.msg)
             if not verdict.ok:
                 scan = stamp_ns(m.msg.source_stamp)
-                what = f"{iso_from_ns(scan)}: {verdict.detail} (on {m.raw.topic}, recorded at {iso_from_ns(m.log_time_ns)})"
+                what = f"{verdict.detail} (on {m.raw.topic}, recorded at {iso_from_ns(m.log_time_ns)})"
                 if len(self.forged) < KEPT:
                     self.forged.append((m.topic, scan, what))
                 else:
                     self.report.failures.append(f"integrity: {what}")
                 return False
+            self.verified += 1
         return True
 
     def finish(self) -> None:
+        report = self.report
         for topic, scan, what in self.forged:
             if (topic, scan) in self.refused:
-                self.report.forgeries.append(f"{what}: a forger's, refused by the controller (its word is recorded)")
+                report.forgeries.append(f"{what}: a forger's, refused by the controller (its word is recorded)")
             else:
-                self.report.failures.append(
+                report.failures.append(
                     f"integrity: {what}, and no word of the controller refusing it: altered after it was "
                     "recorded, or a refusal never said"
                 )
+        signed, unsigned = self.before_key["signed"], self.before_key["unsigned"]
+        if self.public is not None:
+            early = f"; {signed + unsigned} solutions recorded before the key was announced, not checked"
+            report.links = (
+                f"signed by key {key_id(self.public)}: {self.verified} predictions and solutions verified"
+                + (early if signed + unsigned else "")
+            )
+        elif signed:
+            report.links = "signed, with no key announced"
+            report.failures.append(
+                f"integrity: {signed} solutions carry a signature but the predictor announced no key: "
+                "the announcement was taken out of /controller/run_info"
+            )
+        elif unsigned:
+            report.links = "unsigned (the predictor announced no key)"
+            if report.commands:  # a setpoint node that commands has the key, and takes only signed solutions
+                report.failures.append(
+                    f"integrity: {report.commands} commands on solutions that carry no signature, in a recording "
+                    "whose predictor announced no key: a graph that commands signs its links"
+                )
+        else:
+            report.links = "recorded before links were signed"
 
     def _refusals(self, msg: Any) -> None:
         for status in getattr(msg, "status", ()):

@@ -115,6 +115,7 @@ class AuditReport:
     kpis: dict[str, float] = field(default_factory=dict)
     plant_side: dict[str, Any] = field(default_factory=dict)
     signature: str = ""
+    links: str = ""  # whether the predictions and solutions were signed (audit.links)
     run_model: RunModel | None = None  # None when the identity or every decision is missing
     tolerances: dict[str, float] = field(
         default_factory=lambda: {
@@ -228,6 +229,7 @@ class AuditReport:
             "kpis": self.kpis,
             "plant_side": self.plant_side,
             "signature": self.signature,
+            "links": self.links,
             "model_sha256": self.run_model.model_sha256 if self.run_model else "",
             "model_parent": self.run_model.parent_sha256 if self.run_model else "",
             "model_recordings": len(self.run_model.trained_from) if self.run_model else 0,

@@ -25,6 +25,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "audit",
         help="re-decide and check every tick of a recording, from the recording alone",
         description="Exit status: 0 verified, 3 verified with gaps (cut off, missing ticks, restarts), 4 failed. "
+        "Every recorded prediction and solution is checked against the key the predictor announced: a forger's "
+        "that the controller refused (its word is recorded) is listed as a forgery and leaves the verdict as it "
+        "is; one altered in the recording fails. "
         "With several recordings of one unit, each is audited and the models they ran are checked as a lineage: "
         "when each took effect, that a re-identified model follows its parent, and that the recordings it learned "
         "from are the ones given, byte for byte, and ended before it took effect, and that its region is what the "
@@ -70,7 +73,8 @@ def handle(args: argparse.Namespace) -> int:
         report = audit_run(Path(run_dir), key)
         doc = report.document()
         print(f"{run_dir}: {report.verdict} ({report.ticks} ticks, {report.commands} commands; {report.ending})")
-        print(f"  signature: {report.signature}")
+        print(f"  recording signature: {report.signature}")
+        print(f"  links: {report.links}")
         print(f"  plant side: {_plant_side(report.plant_side)}")
         _print_findings(doc, ("failures", "gaps", "mode_changes", "restarts", "forgeries"))
         run = report.run_model

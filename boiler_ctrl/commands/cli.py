@@ -4,6 +4,7 @@ own parser and handler. Nothing imports this module back."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -34,6 +35,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"boiler-ctrl {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `boiler-ctrl audit RUN | head -1`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

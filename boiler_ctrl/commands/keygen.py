@@ -16,7 +16,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         help="make a key pair for signed recordings (run --sign-key, audit --verify-key) or commands (--commands)",
         description="Writes DIR/recording_key.pem (private: stays with the controller, mode 600) and "
         "DIR/recording_key.pub.pem (public: for whoever audits); with --commands DIR/command_key.pem (private: "
-        "the setpoint node signs every command with it, run --command-key) and DIR/command_key.pub.pem (public: "
+        "the controller's key: its setpoint node signs every command with it, its predictor and optimizer their "
+        "predictions and solutions, run --command-key) and DIR/command_key.pub.pem (public: "
         "the DCS bridge and the DCS side check every command with it). Never overwrites a key.",
     )
     keygen.add_argument("--out", required=True, help="folder for the two key files")

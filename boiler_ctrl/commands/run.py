@@ -60,7 +60,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "--command-key",
         type=Path,
         help="ed25519 private key (boiler-ctrl keygen --commands; the .pub.pem beside it goes to the bridge and the "
-        "twin): sign every command. Needed to command with --processes; in one process a pair is made per run",
+        "twin): the controller's key, which signs every command, prediction and solution (its nodes take only "
+        "signed ones). Needed to command with --processes (without it the links go unsigned); in one process a "
+        "pair is made per run",
     )
     run.add_argument("--params", type=Path, help="ros2 params file for the nodes (default: config/graph.params.yaml)")
     run.add_argument("--processes", action="store_true", help="one process per node (restarted if it dies)")

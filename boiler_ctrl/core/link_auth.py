@@ -41,6 +41,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 from boiler_ctrl.core.command_auth import key_id
+from boiler_ctrl.core.history import iso_from_ns
 
 
 class Kind(enum.Enum):
@@ -172,13 +173,15 @@ class LinkVerifier:
         link = link_of(msg)
         signature = bytes(getattr(msg, "signature", b""))
         scan_ns = _ns(msg.source_stamp)
-        scan = f"a {link.topic_role} for scan {scan_ns} ns"
+        scan = f"a {link.topic_role} for the scan of {iso_from_ns(scan_ns)} ({scan_ns} ns)"
         if not signature:
             return LinkVerdict(False, scan_ns, f"{scan} is not signed")
         try:
             self.public.verify(signature, link_bytes(link, self.namespace, msg))
         except InvalidSignature:
-            return LinkVerdict(False, scan_ns, f"{scan} is not signed by key {self.key_id} for {self.namespace}")
+            return LinkVerdict(
+                False, scan_ns, f"{scan} is not signed by key {self.key_id} for namespace {self.namespace}"
+            )
         return LinkVerdict(True, scan_ns)
 
 

@@ -150,15 +150,19 @@ def load_public_key(path: str | Path) -> Ed25519PublicKey:
 
 def _load(path: str | Path, *, private: bool) -> Ed25519PrivateKey | Ed25519PublicKey:
     what = "private" if private else "public"
+    if not Path(path).is_file():
+        raise RecordingError(f"{path}: no such file" if not Path(path).exists() else f"{path}: not a file")
     try:
         data = Path(path).read_bytes()
+        if private and b"PUBLIC KEY-----" in data:
+            raise RecordingError(f"{path}: a public key; the private half (the .pem without .pub) is needed here")
         key = (
             serialization.load_pem_private_key(data, password=None)
             if private
             else serialization.load_pem_public_key(data)
         )
     except (OSError, ValueError, TypeError) as err:
-        raise RecordingError(f"{path}: not an ed25519 {what} key in PEM form ({err})") from err
+        raise RecordingError(f"{path}: not an ed25519 {what} key in PEM form ({type(err).__name__})") from err
     wanted = Ed25519PrivateKey if private else Ed25519PublicKey
     if not isinstance(key, wanted):
         raise RecordingError(f"{path}: the {what} key is not ed25519")

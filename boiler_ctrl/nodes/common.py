@@ -138,7 +138,7 @@ def say_forged(node: Node, diag_pub: Any, verdict: LinkVerdict, topic: str, coun
     """A prediction or solution refused as not signed by the controller's key: said on the
     console and /diagnostics (ERROR, with the reason code and the scan it claimed, naming who
     publishes on ``topic``), so the recording holds the refusal beside the forgery (``audit.links``)."""
-    text = f"{ReasonCode.LINK_FORGED.text}: refused {verdict.detail}; {publishers_of(node, topic)}"
+    text = f"{ReasonCode.LINK_FORGED.text}, refused: {verdict.detail} ({publishers_of(node, topic)})"
     node.get_logger().error(text)
     code = int(ReasonCode.LINK_FORGED)
     diag_pub.publish(

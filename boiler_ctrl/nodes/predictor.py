@@ -60,6 +60,11 @@ class PredictorNode(Node):
         super().__init__("predictor", **kwargs)
         params = declare_parameters(self, "predictor")
         self.signer, _ = link_keys(self, command_key, params["command_key"])
+        if self.signer is None:
+            self.get_logger().warning(
+                "no command key: predictions and solutions go out unsigned and nothing checks them; this graph "
+                "cannot command (pass --command-key, or run in one process)"
+            )
         self.source = params["source"]
         self.state_file, self.state_every = params["state_file"], params["state_every_ticks"]
         self.state_unsaved = False  # the last save failed (said once)

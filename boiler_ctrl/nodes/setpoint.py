@@ -47,7 +47,7 @@ from boiler_ctrl.core import topics
 from boiler_ctrl.core.command_auth import CommandFields, CommandSigner
 from boiler_ctrl.core.command_check import FrameCheck
 from boiler_ctrl.core.errors import BoilerCtrlError
-from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate
+from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate, mode_name
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
 from boiler_ctrl.core.link_auth import LinkVerifier
 from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name
@@ -510,7 +510,9 @@ class SetpointNode(LifecycleNode):
                     self.gate.follow_health(self.board.health)
                 response.accepted, response.message = self.gate.request_mode(mode)
         response.mode = int(self.gate.mode)
-        self.get_logger().info(f"mode request {request.mode} by {request.requested_by!r}: {response.message}")
+        self.get_logger().info(
+            f"mode request {mode_name(request.mode)} by {request.requested_by!r}: {response.message}"
+        )
         self._publish_mode(
             ReasonCode.OPERATOR_REQUEST, f"requested by {request.requested_by or 'an operator'}: {response.message}"
         )

@@ -120,6 +120,16 @@ def unkeyed(then: Callable[[Messages], Messages]) -> Callable[[Messages], Messag
     return transform
 
 
+def unsigned_links(messages: Messages) -> Messages:
+    """Every prediction's and solution's signature emptied and the key's announcement taken out:
+    a recording made to look like a graph run without a key."""
+    for topic in (topics.PREDICTION, topics.SOLUTION):
+        count = sum(1 for m in messages if topics.relative(m.topic) == topic)
+        for nth in range(count):
+            messages = edit(topic, nth, lambda m: setattr(m, "signature", np.zeros(0, np.uint8)))(messages)
+    return unkeyed(lambda m: m)(messages)
+
+
 def drop(topic: str, which: Callable[[int], bool]) -> Callable[[Messages], Messages]:
     def transform(messages: Messages) -> Messages:
         n = iter(range(len(messages)))

@@ -21,6 +21,7 @@ def test_a_clean_recording_verifies(genuine, tmp_path):
     assert report.exit_code == EXIT_VERIFIED
     assert report.ticks == 120 and report.commands >= 110
     assert report.status_counts["COMMANDED"] == report.commands
+    assert report.links.startswith("signed by key") and "not checked" not in report.links, report.links
     write_html(report, tmp_path / "audit.html")
     text = (tmp_path / "audit.html").read_text()
     assert "VERIFIED" in text and text.count("data:image/png;base64") == 3

@@ -1,7 +1,8 @@
 """A recording made before the messages changed still audits: it is decoded with the definitions
 it carries, not with today's. Here a genuine recording is written again in the format of the
 first release (PlantFrame without ``age_s``, RunInfo without ``source`` and ``catalog_sha256``,
-the mode as a ``std_msgs/String``), from frozen copies of those definitions."""
+the mode as a ``std_msgs/String``), from frozen copies of those definitions, and with predictions
+and solutions as they were before links were signed."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.core import topics
+from boiler_ctrl.core.paths import msg_defs_dirs
 from boiler_ctrl.io.mcap_scan import scan_mcap
 from boiler_ctrl.io.msgtypes import project_types, typestore
 from test.audit.rewriting import write_mcap
@@ -37,6 +39,16 @@ string software_version
 """,
 }
 STRING = "std_msgs/msg/String"
+
+
+def _unsigned(name: str) -> str:
+    """A link message as it was before links were signed: today's definition without ``signature``."""
+    text = (msg_defs_dirs()[0] / "msg" / f"{name}.msg").read_text()
+    return "\n".join(line for line in text.splitlines() if not line.startswith("uint8[] signature")) + "\n"
+
+
+OLD_DEFINITIONS[topics.PREDICTION_TYPE] = _unsigned("Prediction")
+OLD_DEFINITIONS[topics.SOLUTION_TYPE] = _unsigned("Solution")
 
 
 def _old_store() -> Any:
@@ -78,4 +90,5 @@ def test_a_recording_in_the_first_format_still_verifies(genuine, tmp_path):
     assert "age_s" not in scan_mcap(run / "run.mcap").definitions[topics.PLANT_FRAME_TYPE]
     report = audit_run(Path(run))
     assert report.verdict == "VERIFIED", (report.failures[:3], report.gaps[:3])
+    assert report.links == "recorded before links were signed"
     assert report.ticks == 120

@@ -34,6 +34,7 @@ from test.audit.rewriting import (
     set_item,
     swap,
     unkeyed,
+    unsigned_links,
     values,
     widen_bounds,
     write_mcap,
@@ -68,6 +69,16 @@ TAMPERING = [
         "a solution's objective",
         edit(topics.SOLUTION, 40, lambda m: setattr(m, "objective", m.objective - 1.0)),
         says="altered after it was recorded",
+    ),
+    Tamper(
+        "the link key taken out of run_info",
+        unkeyed(lambda m: m),
+        says="the announcement was taken out",
+    ),
+    Tamper(
+        "every link signature and the key taken out (a graph without a key commands nothing)",
+        unsigned_links,
+        says="a graph that commands signs its links",
     ),
     Tamper(
         "the link key in run_info swapped",

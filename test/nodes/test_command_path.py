@@ -166,9 +166,12 @@ def test_an_impostor_named_optimizer_forging_solutions_commands_nothing(model_fi
     intruder = subprocess.Popen([*attacker, "--after", "12", "--scans", "8", "--linger-s", "1", "--ready", str(ready)])
     deadline = time.monotonic() + 60
     while not ready.exists() and intruder.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)  # a lockstep twin runs its scans in seconds: the forger must listen first
+        time.sleep(0.05)
+    # paced (a scan every 0.3 s wall), not lockstep: a lockstep twin can run its 60 scans before a
+    # busy machine's discovery has matched the forger at all
+    options = RunOptions(source="sim", models=model_file, days=0.3, seed=3, record=run_dir, mode="ON", speed=1500.0)
     try:
-        run_in_process(RunOptions(source="sim", models=model_file, days=0.3, seed=3, record=run_dir, mode="ON"))
+        run_in_process(options)
     finally:
         assert intruder.wait(timeout=60) == 0
     state = json.loads(report.read_text())

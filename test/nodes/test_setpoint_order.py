@@ -191,7 +191,7 @@ def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(h
     assert h.codes() == [ReasonCode.COMMANDED]  # nothing decided for the three
     told = [s.status[0].message for s in h.said if "not signed by the controller" in s.status[0].message]
     assert len(told) == 3 and all("publishers of /controller/solution" in t for t in told)
-    assert "is not signed;" in told[0] and "is not signed by key" in told[1] and "is not signed by key" in told[2]
+    assert "is not signed (" in told[0] and "is not signed by key" in told[1] and "is not signed by key" in told[2]
     assert h.node.forged == 3
     h.solution(1, h.u(1))
     assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
