@@ -77,6 +77,15 @@ def foreign_writers(
     return found
 
 
+def second_writers(topic: str, writers: Iterable[str]) -> list[Finding]:
+    """``writers`` of one of the DCS's tags, whose one writer the graph does not know by name: more
+    than one name there is someone else writing the plant's values (which, taken, the bridge's own
+    check would measure moves from). Which of them is the DCS cannot be told: both are named. A
+    name twice is a restarted DCS side whose predecessor is still listed."""
+    names = sorted(set(writers))
+    return [Finding(ReasonCode.FOREIGN_PUBLISHER, topic, f"one of {', '.join(names)}")] if len(names) > 1 else []
+
+
 def duplicate_nodes(nodes: Iterable[tuple[str, str]], namespace: str, names: Collection[str]) -> list[Finding]:
     """Nodes (``(name, namespace)`` as the graph API lists them, one entry per node) that take one
     of the graph's ``names`` in ``namespace`` more than once."""

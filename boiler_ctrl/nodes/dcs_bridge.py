@@ -24,7 +24,8 @@ publishes nothing for that scan and is logged, counted and said on /diagnostics 
 
 Each scan it also looks at who writes the command path (``core.participants``): controller/setpoint
 may have only the setpoint node as publisher, every dcs/out topic and the frames only this bridge,
-and the graph's node names may each be taken once. Anyone else is named on the console (ERROR), on
+every dcs/in tag one writer (the DCS's, whatever its name), and the graph's node names may each
+be taken once. Anyone else is named on the console (ERROR), on
 /diagnostics and in its word on ``controller/command_path``, which the setpoint node holds on.
 """
 
@@ -58,6 +59,7 @@ from boiler_ctrl.core.participants import (
     elsewhere,
     foreign_writers,
     full_name,
+    second_writers,
     watched_topics,
 )
 from boiler_ctrl.core.reasons import ReasonCode
@@ -233,6 +235,10 @@ class DcsBridgeNode(Node):
                     full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(watched.topic)
                 ]
                 found += foreign_writers(watched.topic, writers, watched.writer)
+        for topic in self.input_topics:  # the DCS's tags: one writer each, whatever its name
+            if self.count_publishers(topic) > 1:
+                writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(topic)]
+                found += second_writers(topic, writers)
         found += duplicate_nodes(self.get_node_names_and_namespaces(), self.get_namespace(), GRAPH_NODES)
         findings = tuple(dict.fromkeys(found))
         if findings != self.findings:

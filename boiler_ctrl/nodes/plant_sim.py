@@ -3,8 +3,11 @@
 It behaves like a DCS in front of the plant: a command is applied from the next tick on and held;
 when no command came for ``heartbeat_timeout_ticks`` ticks the DCS sheds to its base control. With
 a verify key (the launcher always gives one) it takes only commands signed by the controller, each
-once and in order (``core.command_auth``), as a DCS that checks the whole command does; a refused
-one is logged and counted.
+once and in order (``core.command_auth``), as a DCS that checks the whole command does; and,
+signed or not, only a command inside the controllables' bounds and one move limit of where the
+plant is (the last frame it published): a forged frame can make the controller sign a command
+computed from a plant that is not there (no bridge sits between). A refused one is logged and
+counted, and the plant keeps what it had.
 """
 
 from __future__ import annotations
@@ -46,6 +49,8 @@ class PlantSimNode(FrameSource):
             TwinParams(start_ns=start_ns),
         )
         self.command: np.ndarray | None = None
+        self.u_cols = self.catalog.columns(self.catalog.controllables)
+        self.u_plant: np.ndarray | None = None  # the controllables of the last frame published
         self.since_command = self.heartbeat_timeout_ticks
         self.applied_commands = 0
         self.create_subscription(SetpointCommand, topics.SETPOINT, self._on_command, TICK_QOS)
@@ -70,7 +75,30 @@ class PlantSimNode(FrameSource):
                 self.refused += 1
                 self.get_logger().error(f"command {msg.heartbeat} not taken: {verdict.code.text} ({verdict.detail})")
                 return
+        problem = self._outside(command)
+        if problem:
+            self.refused += 1
+            self.get_logger().error(f"command {msg.heartbeat} not taken: {problem}")
+            return
         self.command, self.since_command = command, 0
+
+    def _outside(self, command: np.ndarray) -> str:
+        """What keeps the plant from taking ``command``: outside bounds, or more than a move limit
+        from where it is ('' when neither)."""
+        catalog = self.catalog
+        names = catalog.controllables
+        low, high = catalog.controllable_lower, catalog.controllable_upper
+        out = np.flatnonzero(~((command >= low) & (command <= high)))
+        if out.size:
+            j = int(out[0])
+            return f"{names[j]} {command[j]:g} outside its bounds [{low[j]:g}, {high[j]:g}]"
+        if self.u_plant is None:
+            return ""
+        over = np.abs(command - self.u_plant) / catalog.max_move_per_tick
+        j = int(np.argmax(over))
+        if over[j] > 1.0 + 1e-9:
+            return f"{names[j]} moves {command[j] - self.u_plant[j]:+g} from the plant's {self.u_plant[j]:g} ({over[j]:.2f} move limits)"
+        return ""
 
     def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
         if self.twin.tick >= self.twin.n_ticks:
@@ -80,6 +108,7 @@ class PlantSimNode(FrameSource):
             self.applied_commands += 1
         self.since_command += 1
         stamp, frame = self.twin.step(held)
+        self.u_plant = np.array(frame[self.u_cols], dtype=float)
         return stamp, frame, None
 
 

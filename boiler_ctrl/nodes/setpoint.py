@@ -235,18 +235,26 @@ class SetpointNode(LifecycleNode):
             cause = HoldCause(ReasonCode.NO_COMMAND_KEY, f"restart with a key: {HOW_TO_MAKE}")
         self.board.report("key", cause)
 
+    def _ahead(self, stamp_ns: int, what: str) -> bool:
+        """A stamp too far ahead of this node's clock: taken as the plant's present, it would make
+        every genuine solution late, for good. Said, and ignored."""
+        now = now_ns(self)
+        ahead_s = (stamp_ns - now) / 1e9
+        if not now or ahead_s <= self.max_ahead_s:  # a sim clock at 0 has nothing to measure against
+            return False
+        text = f"{what} stamped {ahead_s:.0f} s ahead of this node's clock (limit {self.max_ahead_s:g} s) ignored"
+        self.get_logger().warning(text)
+        self.diag_pub.publish(diagnostics(self, WARN, text, now))
+        return True
+
     def on_frame(self, msg: PlantFrame) -> None:
         try:
             frame = msg_to_frame(self.setup.catalog, msg)
         except BoilerCtrlError:
             return
-        now = now_ns(self)
-        ahead_s = (frame.stamp_ns - now) / 1e9
-        if now and ahead_s > self.max_ahead_s:  # taken as the present, it would make every genuine frame late
-            text = f"frame stamped {ahead_s:.0f} s ahead of this node's clock (limit {self.max_ahead_s:g} s) ignored"
-            self.get_logger().warning(text)
-            self.diag_pub.publish(diagnostics(self, WARN, text, now))
+        if self._ahead(frame.stamp_ns, "frame"):
             return
+        now = now_ns(self)
         self.frames.frame(now, time.monotonic_ns())
         if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
             self.latest_frame_ns = frame.stamp_ns
@@ -261,6 +269,8 @@ class SetpointNode(LifecycleNode):
         try:
             readback = msg_to_readback(self.setup.catalog, msg)
         except BoilerCtrlError:
+            return
+        if self._ahead(readback.stamp_ns, "read-back"):
             return
         if self.readback is None or readback.stamp_ns >= self.readback.stamp_ns:
             self.readback = readback

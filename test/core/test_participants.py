@@ -1,6 +1,13 @@
 from __future__ import annotations
 
-from boiler_ctrl.core.participants import cause_of, duplicate_nodes, elsewhere, foreign_writers, occupied
+from boiler_ctrl.core.participants import (
+    cause_of,
+    duplicate_nodes,
+    elsewhere,
+    foreign_writers,
+    occupied,
+    second_writers,
+)
 from boiler_ctrl.core.reasons import ReasonCode
 
 
@@ -58,3 +65,13 @@ def test_a_restarted_node_s_lingering_predecessor_is_not_a_second_writer_where_r
     sources = ["/u/plant_sim", "/u/dcs_bridge"]
     two = foreign_writers("/u/plant/frame", sources, sources, restarts_linger=True)
     assert [f.code for f in two] == [ReasonCode.DUPLICATE_NODE]  # two sources are still one too many
+
+
+def test_a_second_writer_of_a_dcs_tag_is_named_whatever_the_dcs_is_called():
+    """The DCS's tags have one writer the graph does not know by name: a second name is someone
+    else writing plant values, and both are named; the DCS restarting (its name twice) is not."""
+    assert second_writers("/dcs/in/coal_feed_01_tph", ["/dcs_sim"]) == []
+    assert second_writers("/dcs/in/coal_feed_01_tph", ["/dcs_sim", "/dcs_sim"]) == []
+    found = second_writers("/dcs/in/coal_feed_01_tph", ["/intruder", "/dcs_sim"])
+    assert [f.code for f in found] == [ReasonCode.FOREIGN_PUBLISHER]
+    assert found[0].text == "/dcs/in/coal_feed_01_tph: one of /dcs_sim, /intruder publishes there"

@@ -217,12 +217,13 @@ def test_a_test_move_in_mode_on_is_refused_and_the_mode_said_again(harness):
 
 
 def test_a_frame_stamped_far_ahead_is_not_the_plant_s_present(harness):
-    """Taken as the newest frame it would make every genuine solution late, for good."""
+    """Taken as the newest frame (or read-back) it would make every genuine solution late, for good."""
     h = harness
     h.frame(0)
     h.solution(0, h.u(0))
     far = int(h.stamps[0]) + 10**6 * h.tick_ns
     h.node.on_frame(frame_to_msg(h.setup.catalog, far, 999, h.values[1]))
+    h.node.on_readback(frame_to_msg(h.setup.catalog, far, 999, h.values[1]))
     h.frame(1)
     h.solution(1, h.u(1))
     assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
