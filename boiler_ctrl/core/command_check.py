@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.gate import COMMANDING, GateInput, Mode, Readback, SetpointGate
 from boiler_ctrl.core.identification import widened
 from boiler_ctrl.core.qp import QPBuilder, TickProblem
@@ -116,3 +117,23 @@ class LastHopCheck:
         if decision.code in LATE:
             return Check(ReasonCode.BRIDGE_LATE, decision.reason)
         return Check(ReasonCode.BRIDGE_LIMITS, decision.reason)
+
+
+def beyond_the_plant(catalog: Catalog, command: np.ndarray, u_plant: np.ndarray | None) -> str:
+    """What keeps a plant (the twin, with no bridge before it) from taking ``command``: outside the
+    controllables' bounds, or more than a move limit from where it is, ``u_plant`` (None: not yet
+    known, bounds only); '' when neither."""
+    names, low, high = catalog.controllables, catalog.controllable_lower, catalog.controllable_upper
+    command = np.asarray(command, dtype=float)
+    out = np.flatnonzero(~((command >= low) & (command <= high)))
+    if out.size:
+        j = int(out[0])
+        return f"{names[j]} {command[j]:g} outside its bounds [{low[j]:g}, {high[j]:g}]"
+    if u_plant is None:
+        return ""
+    over = np.abs(command - u_plant) / catalog.max_move_per_tick
+    j = int(np.argmax(over))
+    if over[j] > 1.0 + 1e-9:
+        moved = command[j] - u_plant[j]
+        return f"{names[j]} moves {moved:+g} from the plant's {u_plant[j]:g} ({over[j]:.2f} move limits)"
+    return ""

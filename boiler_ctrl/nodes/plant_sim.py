@@ -21,6 +21,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.command_auth import CommandVerifier
+from boiler_ctrl.core.command_check import beyond_the_plant
 from boiler_ctrl.core.history import NS_PER_S
 from boiler_ctrl.io.command_keys import load_verify_key
 from boiler_ctrl.nodes.common import TICK_QOS, run
@@ -75,30 +76,12 @@ class PlantSimNode(FrameSource):
                 self.refused += 1
                 self.get_logger().error(f"command {msg.heartbeat} not taken: {verdict.code.text} ({verdict.detail})")
                 return
-        problem = self._outside(command)
+        problem = beyond_the_plant(self.catalog, command, self.u_plant)
         if problem:
             self.refused += 1
             self.get_logger().error(f"command {msg.heartbeat} not taken: {problem}")
             return
         self.command, self.since_command = command, 0
-
-    def _outside(self, command: np.ndarray) -> str:
-        """What keeps the plant from taking ``command``: outside bounds, or more than a move limit
-        from where it is ('' when neither)."""
-        catalog = self.catalog
-        names = catalog.controllables
-        low, high = catalog.controllable_lower, catalog.controllable_upper
-        out = np.flatnonzero(~((command >= low) & (command <= high)))
-        if out.size:
-            j = int(out[0])
-            return f"{names[j]} {command[j]:g} outside its bounds [{low[j]:g}, {high[j]:g}]"
-        if self.u_plant is None:
-            return ""
-        over = np.abs(command - self.u_plant) / catalog.max_move_per_tick
-        j = int(np.argmax(over))
-        if over[j] > 1.0 + 1e-9:
-            return f"{names[j]} moves {command[j] - self.u_plant[j]:+g} from the plant's {self.u_plant[j]:g} ({over[j]:.2f} move limits)"
-        return ""
 
     def next_frame(self) -> tuple[int, np.ndarray, np.ndarray | None] | None:
         if self.twin.tick >= self.twin.n_ticks:
@@ -108,7 +91,7 @@ class PlantSimNode(FrameSource):
             self.applied_commands += 1
         self.since_command += 1
         stamp, frame = self.twin.step(held)
-        self.u_plant = np.array(frame[self.u_cols], dtype=float)
+        self.u_plant = frame[self.u_cols].copy()
         return stamp, frame, None
 
 

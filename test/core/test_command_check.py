@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from boiler_ctrl.core.command_check import LastHopCheck
+from boiler_ctrl.core.command_check import LastHopCheck, beyond_the_plant
 from boiler_ctrl.core.gate import Mode, Readback
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import load_setup
@@ -97,3 +97,12 @@ def test_late_unknown_malformed_and_non_commanding_commands_are_refused(setup, f
     assert check.check(names, fresh, int(stamps[101]), int(Mode.ADVISORY)).code is ReasonCode.NOT_COMMANDING
     check.read_back(Readback(int(stamps[101]) + 432 * S, values[101][setup.u_cols]))  # the plant moved on
     assert check.check(names, fresh, int(stamps[101]), int(Mode.ON)).code is ReasonCode.BRIDGE_LATE
+
+
+def test_a_plant_takes_nothing_outside_bounds_or_beyond_a_move_limit_of_itself(catalog):
+    u = (catalog.controllable_lower + catalog.controllable_upper) / 2
+    limits = catalog.max_move_per_tick
+    assert beyond_the_plant(catalog, u + 0.99 * limits, u) == ""
+    assert "1.50 move limits" in beyond_the_plant(catalog, u + 1.5 * limits, u)
+    assert "outside its bounds" in beyond_the_plant(catalog, catalog.controllable_upper + 1.0, None)
+    assert beyond_the_plant(catalog, u + 5 * limits, None) == ""  # where the plant is not yet known: bounds only
