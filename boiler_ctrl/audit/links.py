@@ -21,7 +21,6 @@ from __future__ import annotations
 from typing import Any
 
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PublicKey
-from cryptography.hazmat.primitives.serialization import Encoding, PublicFormat
 
 from boiler_ctrl.audit.report import AuditReport
 from boiler_ctrl.audit.scan import RecordedMessage
@@ -29,7 +28,7 @@ from boiler_ctrl.audit.ticks import stamp_ns
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.command_auth import key_id
 from boiler_ctrl.core.history import iso_from_ns
-from boiler_ctrl.core.link_auth import LinkVerifier
+from boiler_ctrl.core.link_auth import LinkVerifier, raw_public
 from boiler_ctrl.core.reasons import ReasonCode
 
 LINKED = (topics.PREDICTION, topics.SOLUTION)
@@ -115,7 +114,7 @@ class LinkCheck:
                     continue  # a refusal that names no scan explains none
 
     def _announced(self, key: bytes) -> None:
-        if not key or (self.public is not None and key == _raw(self.public)):
+        if not key or (self.public is not None and key == raw_public(self.public)):
             return
         try:
             public = Ed25519PublicKey.from_public_bytes(key)
@@ -129,7 +128,3 @@ class LinkCheck:
             )
             return
         self.public = public
-
-
-def _raw(public: Ed25519PublicKey) -> bytes:
-    return public.public_bytes(Encoding.Raw, PublicFormat.Raw)

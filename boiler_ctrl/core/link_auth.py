@@ -115,7 +115,7 @@ def _text(value: str) -> bytes:
 
 def _field(kind: Kind, value: Any) -> bytes:
     if kind is Kind.TIME:
-        return struct.pack("<q", int(value.sec) * 10**9 + int(value.nanosec))
+        return struct.pack("<q", _ns(value))
     if kind is Kind.TEXT:
         return _text(value)
     if kind is Kind.TEXTS:
@@ -148,7 +148,7 @@ class LinkSigner:
 
     def __init__(self, key: Ed25519PrivateKey, namespace: str) -> None:
         self.key, self.namespace = key, namespace or "/"
-        self.public_raw = key.public_key().public_bytes(Encoding.Raw, PublicFormat.Raw)
+        self.public_raw = raw_public(key.public_key())
 
     def signature(self, msg: Any) -> bytes:
         """``msg``'s signature (for its ``signature`` field)."""
@@ -183,6 +183,11 @@ class LinkVerifier:
                 False, scan_ns, f"{scan} is not signed by key {self.key_id} for namespace {self.namespace}"
             )
         return LinkVerdict(True, scan_ns)
+
+
+def raw_public(public: Ed25519PublicKey) -> bytes:
+    """A public key as ``run_info.link_public_key`` carries it (32 raw bytes)."""
+    return public.public_bytes(Encoding.Raw, PublicFormat.Raw)
 
 
 def _ns(stamp: Any) -> int:
