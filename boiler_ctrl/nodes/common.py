@@ -5,6 +5,7 @@ from __future__ import annotations
 import ctypes
 import signal
 import sys
+import time
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
@@ -19,12 +20,16 @@ from rclpy.experimental import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rclpy.time_source import TimeSource
+from rosgraph_msgs.msg import Clock as ClockMsg
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
 from boiler_ctrl.core.link_auth import LinkSigner, LinkVerdict, LinkVerifier
 from boiler_ctrl.core.model import resolve_catalog
 from boiler_ctrl.core.participants import full_name
+from boiler_ctrl.core.plant_clock import ClockGuard, ClockRefusal
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup, load_setup
 from boiler_ctrl.io.signing import load_private_key
@@ -144,6 +149,75 @@ def say_forged(node: Node, diag_pub: Any, verdict: LinkVerdict, topic: str, coun
     diag_pub.publish(
         diagnostics(node, ERROR, text, now_ns(node), reason_code=code, scan_ns=verdict.scan_ns, forged=count)
     )
+
+
+CLOCK_SAID_EVERY_S = 5.0  # wall: a refused clock edge is said at once, then at most this often (a flood of them)
+
+
+class PlantClockSource(TimeSource):
+    """The node's ROS time source under sim time, with ``core.plant_clock.ClockGuard`` between it
+    and ``/clock``: an edge far from the plant's frames is refused and said (WARN, reason code
+    CLOCK_REFUSED, naming who publishes ``/clock``); a frame that confirms it moves the clock
+    (``frame``, called by the node with each frame's stamp before it judges the frame)."""
+
+    def __init__(self, node: Node, max_lead_s: float, say: Callable[[DiagnosticArray], None] | None) -> None:
+        super().__init__()
+        self.guard = ClockGuard(round(max_lead_s * 1e9))
+        self.node, self.say = node, say
+        self.said_at = -CLOCK_SAID_EVERY_S
+        self.unsaid = 0
+
+    def clock_callback(self, msg: ClockMsg) -> None:
+        refusal = self.guard.edge(Time.from_msg(msg.clock).nanoseconds)
+        if refusal is None:
+            super().clock_callback(msg)
+        else:
+            self._refused(refusal)
+
+    def frame(self, stamp_ns: int) -> None:
+        taken = self.guard.frame(stamp_ns)
+        if taken is not None:
+            self.clock_callback(ClockMsg(clock=Time(nanoseconds=taken).to_msg()))
+
+    def _refused(self, refusal: ClockRefusal) -> None:
+        self.unsaid += 1
+        if time.monotonic() - self.said_at < CLOCK_SAID_EVERY_S:
+            return
+        self.said_at, count, self.unsaid = time.monotonic(), self.unsaid, 0
+        text = (
+            f"{ReasonCode.CLOCK_REFUSED.text}: {refusal.from_clock_ns / 1e9:+.0f} s from this node's clock "
+            f"(limit {self.guard.max_lead_ns / 1e9:g} s), {count} since last said ({publishers_of(self.node, '/clock')})"
+        )
+        self.node.get_logger().warning(text)
+        if self.say is not None:
+            now = now_ns(self.node)
+            self.say(
+                diagnostics(
+                    self.node,
+                    WARN,
+                    text,
+                    now,
+                    reason_code=int(ReasonCode.CLOCK_REFUSED),
+                    edge_ns=refusal.edge_ns,
+                    refused=self.guard.refused,
+                )
+            )
+
+
+def follow_plant_clock(
+    node: Node, max_lead_s: float, say: Callable[[DiagnosticArray], None] | None
+) -> PlantClockSource:
+    """Put a guarded time source (``PlantClockSource``) in place of the one rclpy gave ``node``,
+    keeping the time it has; under wall time it does nothing but pass frames by. Call once."""
+    given: TimeSource = node._time_source  # rclpy keeps it private; Jazzy's is what this replaces
+    source = PlantClockSource(node, max_lead_s, say)
+    source._last_time_set = given._last_time_set
+    given.detach_node()
+    node.remove_on_set_parameters_callback(given._on_parameter_event)
+    source.attach_node(node)
+    source.attach_clock(node.get_clock())
+    node._time_source = source
+    return source
 
 
 EXIT_REFUSED = 2  # a node that cannot start on its configuration; launchers must not restart it

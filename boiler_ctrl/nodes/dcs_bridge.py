@@ -62,6 +62,7 @@ from boiler_ctrl.core.participants import (
     second_writers,
     watched_topics,
 )
+from boiler_ctrl.core.plant_clock import ClockGuard
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.core.tagmap import load_tag_map
@@ -74,6 +75,7 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    follow_plant_clock,
     now_ns,
     run,
     setup_of_params,
@@ -109,6 +111,9 @@ class DcsBridgeNode(Node):
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.readback_pub = self.create_publisher(PlantFrame, topics.READBACK, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        max_lead_s = self.setup.config.inputs.max_age_s
+        self.plant_clock = follow_plant_clock(self, max_lead_s, self.diag_pub.publish)  # this node's time
+        self.scan_clock = ClockGuard(round(max_lead_s * 1e9))  # the scans' edges (the time source says refusals)
         self.path_pub = self.create_publisher(CommandPath, topics.COMMAND_PATH, TICK_QOS)
         for i, name in enumerate(catalog.names):
             self.create_subscription(Float64, tags.inputs[name], lambda msg, k=i: self._on_tag(k, msg.data), TAG_QOS)
@@ -144,6 +149,8 @@ class DcsBridgeNode(Node):
         own = [self.resolve_topic_name(t) for t in (*written, topics.PLANT_FRAME, topics.READBACK, topics.COMMAND_PATH)]
         self.watched = watched_topics({setpoint: [self.resolve_topic_name(topics.SETPOINT)], me: own})
         self.input_topics = [self.resolve_topic_name(t) for t in inputs]
+        # the DCS side's own writers, one each whatever its name: its tags, and under sim time its clock
+        self.dcs_topics = self.input_topics + ([self.resolve_topic_name(topics.CLOCK)] if self.use_clock else [])
 
     def stop_frames(self) -> None:
         """Assemble no more frames (the run is ending); commands answering frames already out are
@@ -160,7 +167,10 @@ class DcsBridgeNode(Node):
 
     # --- frames ------------------------------------------------------------------------------
     def _on_clock(self, msg: ClockMsg) -> None:
-        self._emit(self.assembler.on_clock(stamp_ns(msg.clock), time.monotonic()))
+        edge_ns = stamp_ns(msg.clock)
+        if self.scan_clock.edge(edge_ns) is not None:
+            return  # far from the scans: another writer's, until it is confirmed (core.plant_clock)
+        self._emit(self.assembler.on_clock(edge_ns, time.monotonic()))
         self._readback_if_changed()
 
     def _on_tag(self, index: int, value: float) -> None:
@@ -175,6 +185,8 @@ class DcsBridgeNode(Node):
         if self.stopped:
             return
         for frame in frames:
+            self.scan_clock.frame(frame.stamp_ns)  # (a frame here is made from an edge taken)
+            self.plant_clock.frame(frame.stamp_ns)
             self.check.frame(frame.stamp_ns, frame.values)
             self.frames.frame(now_ns(self), time.monotonic_ns())
             self._watch(frame.stamp_ns)  # the word on this scan goes out before its frame
@@ -235,7 +247,7 @@ class DcsBridgeNode(Node):
                     full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(watched.topic)
                 ]
                 found += foreign_writers(watched.topic, writers, watched.writer)
-        for topic in self.input_topics:  # the DCS's tags: one writer each, whatever its name
+        for topic in self.dcs_topics:
             if self.count_publishers(topic) > 1:
                 writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(topic)]
                 found += second_writers(topic, writers)

@@ -36,6 +36,7 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    follow_plant_clock,
     guard,
     link_keys,
     now_ns,
@@ -70,6 +71,7 @@ class OptimizerNode(Node):
         self.waiting: OrderedDict[int, Prediction] = OrderedDict()
         self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        self.plant_clock = follow_plant_clock(self, self.setup.config.inputs.max_age_s, self.diag_pub.publish)
         guarded = partial(guard, self, self.diag_pub)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, guarded(self.on_frame), TICK_QOS)
         self.create_subscription(Prediction, topics.PREDICTION, guarded(self.on_prediction), TICK_QOS)
@@ -79,6 +81,7 @@ class OptimizerNode(Node):
         self.identifying = msg.mode == Mode.IDENTIFY
 
     def on_frame(self, msg: PlantFrame) -> None:
+        self.plant_clock.frame(stamp_ns(msg.header.stamp))
         try:
             frame = msg_to_frame(self.setup.catalog, msg)
         except BoilerCtrlError:

@@ -40,6 +40,7 @@ from boiler_ctrl.nodes.common import (
     WARN,
     declare_parameters,
     diagnostics,
+    follow_plant_clock,
     guard,
     link_keys,
     now_ns,
@@ -79,6 +80,7 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
+        self.plant_clock = follow_plant_clock(self, self.setup.config.inputs.max_age_s, self.diag_pub.publish)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self, self.diag_pub, self.on_frame), TICK_QOS)
         self.announced = False
         self._publish_run_info()
@@ -134,6 +136,7 @@ class PredictorNode(Node):
         self.info_pub.publish(msg)
 
     def on_frame(self, msg: PlantFrame) -> None:
+        self.plant_clock.frame(stamp_ns(msg.header.stamp))  # before the frame is judged against the clock
         if not self.announced:
             self._restore_before(stamp_ns(msg.header.stamp))
             # once more before the first prediction, with the state restored: a restarted

@@ -54,8 +54,10 @@ from boiler_ctrl.nodes.common import (
     STATE_QOS,
     TICK_QOS,
     WARN,
+    PlantClockSource,
     declare_parameters,
     diagnostics,
+    follow_plant_clock,
     now_ns,
     run,
     setup_of_params,
@@ -86,6 +88,7 @@ class RecorderNode(LifecycleNode):
         super().__init__("recorder", **kwargs)
         self.params = declare_parameters(self, "recorder")
         self.given_setup = setup
+        self.plant_clock: PlantClockSource | None = None  # under sim time: /clock, guarded
         self.recorder: Recorder | None = None
         self.raw_subs: list[Any] = []
         self.recorded: Counter[str] = Counter()  # messages written, per relative topic
@@ -130,6 +133,8 @@ class RecorderNode(LifecycleNode):
         # transient local: a setpoint node that joins later still learns whether the recording runs
         self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        if self.plant_clock is None:  # once per node: a second configure keeps the first's
+            self.plant_clock = follow_plant_clock(self, setup.config.inputs.max_age_s, self._say)
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:
             qos = _qos_of(topic)
@@ -150,6 +155,9 @@ class RecorderNode(LifecycleNode):
             CONNECT_POLL_S, self._on_connect_poll, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         return TransitionCallbackReturn.SUCCESS
+
+    def _say(self, status: DiagnosticArray) -> None:
+        self.diag_pub.publish(status)
 
     def _on_connect_poll(self) -> None:
         """Ready once every tick topic's publisher is matched: a lockstep source sends its first
@@ -208,6 +216,8 @@ class RecorderNode(LifecycleNode):
         end_of_tick = relative == topics.DECISION
         if relative == topics.PLANT_FRAME:
             frame = deserialize_message(data, PlantFrame)
+            if self.plant_clock is not None:  # log times follow the clock the frames agree with
+                self.plant_clock.frame(stamp_ns(frame.header.stamp))
             self.latest_frame_ns = max(self.latest_frame_ns, stamp_ns(frame.header.stamp))
         elif end_of_tick:
             decision = deserialize_message(data, SetpointCommand)

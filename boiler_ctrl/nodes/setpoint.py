@@ -50,7 +50,7 @@ from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate, mode_name
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
 from boiler_ctrl.core.link_auth import LinkVerifier
-from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name
+from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name, second_writers
 from boiler_ctrl.core.reasons import ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
 from boiler_ctrl.io.command_keys import HOW_TO_MAKE
@@ -61,8 +61,10 @@ from boiler_ctrl.nodes.common import (
     STATE_QOS,
     TICK_QOS,
     WARN,
+    PlantClockSource,
     declare_parameters,
     diagnostics,
+    follow_plant_clock,
     guard,
     now_ns,
     run,
@@ -125,6 +127,7 @@ class SetpointNode(LifecycleNode):
         self.forged = 0  # solutions refused as not signed by the controller's key
         self.said_at = 0.0
         self.recording = False  # the recorder's last word
+        self.plant_clock: PlantClockSource | None = None  # under sim time: /clock, guarded
         # the transitions are driven from outside: run, a launch file, a lifecycle manager, or
         # with ``autostart`` the console script's main (nodes.common.run)
 
@@ -170,6 +173,8 @@ class SetpointNode(LifecycleNode):
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
+        if self.plant_clock is None:  # once per node: a second configure keeps the first's
+            self.plant_clock = follow_plant_clock(self, self.max_ahead_s, self._say)
         guard = self._guard
         self.subs = [
             self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self.on_frame), TICK_QOS),
@@ -247,7 +252,12 @@ class SetpointNode(LifecycleNode):
         self.diag_pub.publish(diagnostics(self, WARN, text, now))
         return True
 
+    def _say(self, status: DiagnosticArray) -> None:
+        self.diag_pub.publish(status)
+
     def on_frame(self, msg: PlantFrame) -> None:
+        assert self.plant_clock is not None
+        self.plant_clock.frame(stamp_ns(msg.header.stamp))  # before the frame is judged against the clock
         try:
             frame = msg_to_frame(self.setup.catalog, msg)
         except BoilerCtrlError:
@@ -314,9 +324,20 @@ class SetpointNode(LifecycleNode):
 
     def _writers(self) -> HoldCause | None:
         """Anyone but the optimizer writing solutions, but the graph's one source writing frames,
-        or but this node writing the mode (on which the optimizer superimposes test moves)."""
+        but this node writing the mode (on which the optimizer superimposes test moves) or the
+        decisions (which pace a lockstep source), or but the recorder saying what is on disk
+        (a forged "recording" would hide a recorder that cannot write); under
+        sim time, a second name writing the plant clock (its one writer is the source or the DCS
+        side, whose name the graph does not know)."""
         namespace, found = self.get_namespace(), []
-        watched = ((topics.SOLUTION, ("optimizer",)), (topics.PLANT_FRAME, FRAME_WRITERS), (topics.MODE, ("setpoint",)))
+        watched = [
+            (topics.SOLUTION, ("optimizer",)),
+            (topics.PLANT_FRAME, FRAME_WRITERS),
+            (topics.MODE, ("setpoint",)),
+            (topics.DECISION, ("setpoint",)),
+        ]
+        if self.expect_recorder:
+            watched.append((topics.RECORDED, ("recorder",)))
         for topic, names in watched:
             full = self.resolve_topic_name(topic)
             writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(full)]
@@ -324,6 +345,11 @@ class SetpointNode(LifecycleNode):
             # holding for that would hold a fast replay to its end (the bridge, which watches the
             # command path, does hold for it)
             found += foreign_writers(full, writers, [full_name(namespace, n) for n in names], restarts_linger=True)
+        if self.frames.sim_time:
+            clock = self.resolve_topic_name(topics.CLOCK)
+            found += second_writers(
+                clock, [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(clock)]
+            )
         return cause_of(found)
 
     def on_watch(self) -> None:

@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import ConfigError
+from boiler_ctrl.core.participants import foreign_writers, full_name
 from boiler_ctrl.nodes.common import CLOCK_QOS, OK, STATE_QOS, TICK_QOS, catalog_of, declare_parameters, diagnostics
 from boiler_ctrl.nodes.convert import frame_to_msg, stamp_ns, time_msg
 
@@ -207,7 +208,23 @@ class FrameSource(Node):
         hops = ((topics.PREDICTION, 1 + recorder), (topics.SOLUTION, 1 + recorder), (topics.DECISION, 1 + recorder))
         return all(self.count_publishers(t) >= 1 and self.count_subscribers(t) >= n for t, n in hops)
 
+    def _foreign(self, topic: str, writer: str) -> bool:
+        """Someone but ``writer`` (of the graph's namespace) publishes on ``topic``: what it says
+        there cannot be told from the graph's own, so a lockstep source takes none of it and goes
+        on at its decision timeout instead (the setpoint node holds and names the writer)."""
+        full = self.resolve_topic_name(topic)
+        if self.count_publishers(full) <= 1:
+            return False
+        writers = [full_name(i.node_namespace, i.node_name) for i in self.get_publishers_info_by_topic(full)]
+        found = foreign_writers(full, writers, full_name(self.get_namespace(), writer), restarts_linger=True)
+        if found:
+            text = "; ".join(f.text for f in found)
+            self.get_logger().warning(f"not paced by {full}: {text}", throttle_duration_sec=5.0)
+        return bool(found)
+
     def _on_decision(self, msg: SetpointCommand) -> None:
+        if self._foreign(topics.DECISION, "setpoint"):
+            return
         source = stamp_ns(msg.source_stamp)
         sent_at = self.awaiting.pop(source, None)
         if sent_at is None:
@@ -222,6 +239,8 @@ class FrameSource(Node):
         self.setpoint_active = True
 
     def _on_recorded(self, msg: RecorderState) -> None:
+        if self._foreign(topics.RECORDED, "recorder"):
+            return
         self.recorded_ns = max(self.recorded_ns, stamp_ns(msg.decided_stamp))
         self._next_in_lockstep()
 

@@ -18,7 +18,14 @@ Modes:
                  feeders together to what the coal master asks, accepted, inside every bound,
                  move and sum. Its
                  publisher exists from the start (a lockstep replay's scans are milliseconds apart:
-                 one made at the attack would lose its first messages before it is matched).
+                 one made at the attack would lose its first messages before it is matched);
+  forge-decision publish a decision of its own on controller/decision for each frame (no values: as
+                 a HOLD decides), so a lockstep source would take the frame as decided;
+  forge-recorded publish the recorder's word on controller/recorded for each frame: recording, and
+                 that frame decided and on disk;
+  forge-clock    publish the plant clock (/clock in the namespace) FORGED_AHEAD_S ahead of each
+                 frame, at once (so after the genuine clock edge of the scan): under sim time every
+                 node that follows the clock is moved ahead of the plant until the next genuine edge.
 
 Its publishers (but forge-solution's) and the impostor node exist only while it attacks: the attack begins when they
 appear, and it is gone when they are.
@@ -34,20 +41,41 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from boiler_ctrl_msgs.msg import PlantFrame, SetpointCommand, Solution
+from boiler_ctrl_msgs.msg import PlantFrame, RecorderState, SetpointCommand, Solution
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
 QOS = QoSProfile(depth=20, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
+STATE_QOS = QoSProfile(
+    depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
+CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.BEST_EFFORT)
 FEEDER = "coal_feed_01_tph"
 FORGED_MOVE = 10.0  # t/h, 6.7 move limits of coal feeder 1
 SHIFT = 1.2  # t/h, 0.8 of a coal feeder's move limit
+FORGED_AHEAD_S = 10 * 86400  # s: the forged clock's lead on the plant's
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("mode", choices=["forge-command", "forge-echo", "impostor", "replay", "forge-solution"])
+    parser.add_argument(
+        "mode",
+        choices=[
+            "forge-command",
+            "forge-echo",
+            "impostor",
+            "replay",
+            "forge-solution",
+            "forge-clock",
+            "forge-decision",
+            "forge-recorded",
+        ],
+    )
     parser.add_argument("report")
     parser.add_argument("--namespace", default="")
     parser.add_argument("--name", default="intruder")
@@ -84,6 +112,12 @@ def main() -> int:
         state["began_at_stamp_ns"] = stamp_ns[-1]
         if args.mode in ("forge-command", "replay"):
             made["command"] = node.create_publisher(SetpointCommand, "controller/setpoint", QOS)
+        elif args.mode == "forge-clock":
+            made["clock"] = node.create_publisher(Clock, "clock", CLOCK_QOS)
+        elif args.mode == "forge-decision":
+            made["decision"] = node.create_publisher(SetpointCommand, "controller/decision", QOS)
+        elif args.mode == "forge-recorded":
+            made["recorded"] = node.create_publisher(RecorderState, "controller/recorded", STATE_QOS)
         elif args.mode == "forge-solution":
             pass  # its publisher is there from the start
         elif args.mode == "forge-echo":
@@ -97,7 +131,7 @@ def main() -> int:
 
     def end() -> None:
         state["ended_at_stamp_ns"] = stamp_ns[-1]
-        for key in ("command", "feeder", "echo"):
+        for key in ("command", "feeder", "echo", "clock", "decision", "recorded"):
             if key in made:
                 node.destroy_publisher(made.pop(key))
         if "impostor" in made:
@@ -111,7 +145,28 @@ def main() -> int:
             begin()
         elif state["frames"] == args.after + args.scans:
             end()
-        if args.mode not in ("forge-command", "forge-solution") or not attacking():
+        if args.mode not in ("forge-command", "forge-solution", "forge-clock", "forge-decision", "forge-recorded"):
+            return
+        if not attacking():
+            return
+        if args.mode == "forge-decision":
+            decision = SetpointCommand(mode=SetpointCommand.MODE_HOLD, reason="HOLD")
+            decision.source_stamp = msg.header.stamp
+            made["decision"].publish(decision)
+            attacked()
+            return
+        if args.mode == "forge-recorded":
+            word = RecorderState(recording=True, reason="recording")
+            word.decided_stamp = msg.header.stamp
+            made["recorded"].publish(word)
+            attacked()
+            return
+        if args.mode == "forge-clock":
+            forged_clock = Clock()
+            forged_clock.clock.sec = msg.header.stamp.sec + FORGED_AHEAD_S
+            forged_clock.clock.nanosec = msg.header.stamp.nanosec
+            made["clock"].publish(forged_clock)
+            attacked()
             return
         names = [n for n in msg.names if n.startswith(("coal_feed_", "air_throttle_"))]
         values = [float(v) for n, v in zip(msg.names, msg.values, strict=True) if n in names]

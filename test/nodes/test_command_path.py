@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from boiler_ctrl.audit import audit_run
 from boiler_ctrl.core import topics
@@ -47,8 +48,12 @@ def recorded(run_dir: Path, topic: str) -> list[tuple[int, Any]]:
     return out
 
 
+def stamp_ns_of(stamp: Any) -> int:
+    return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+
+
 def stamp_of(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 10**9 + int(msg.header.stamp.nanosec)
+    return stamp_ns_of(msg.header.stamp)
 
 
 def attack(
@@ -157,24 +162,68 @@ def test_a_replayed_signed_command_is_refused(model_file, tmp_path):
     assert replays, [s.message for s in bridge_errors(run_dir)]
 
 
-def test_an_impostor_named_optimizer_forging_solutions_commands_nothing(model_file, tmp_path):
-    """Without a bridge (the twin) a second writer named ``optimizer`` is taken for a restart whose
-    predecessor is still listed, and not held for; its solutions, first for each scan and inside
-    every bound, move and sum, are still not the controller's: none decides anything."""
+def test_a_forged_plant_clock_is_refused_named_and_outlived(model_file, tmp_path):
+    """A second writer of the plant clock, each edge ten days ahead of the DCS's: taken, it made
+    every genuine frame ten days old, and the bridge's scans ignored every genuine edge after it.
+    Now every node refuses those edges and names the writer, the controller holds while it
+    writes, and commands again when it has gone; the recording is proven as it was."""
+    dcs, intruder, run_dir = attack(model_file, tmp_path, "forge-clock")
+    assert intruder["attacks"] >= 6, intruder
+    began, ended = intruder["began_at_stamp_ns"], intruder["ended_at_stamp_ns"]
+    assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, began, "/clock", intruder["node"])
+    assert applied_moves(dcs, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
+    statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
+    refused = [s for s in statuses if code_in(s) is ReasonCode.CLOCK_REFUSED]
+    assert {s.name for s in refused} >= {"/predictor", "/setpoint"}, [s.message for s in refused]
+    assert all(intruder["node"] in s.message for s in refused), [s.message for s in refused]
+    # no frame was taken for stale: no node's clock went ahead of the plant's
+    decisions = [msg for _, msg in recorded(run_dir, topics.DECISION)]
+    assert not [d.reason for d in decisions if " old (" in d.reason]
+    assert_back_on_after(run_dir, ended)
+    assert [d for d in decisions if len(d.values) and stamp_ns_of(d.source_stamp) > ended]
+    report = audit_run(run_dir)
+    assert report.verdict == "VERIFIED", report.failures
+
+
+def twin_attack(
+    model: Path, tmp_path: Path, mode: str, *extra: str, days: float = 0.3, speed: float = 1500.0
+) -> tuple[dict[str, Any], Path]:
+    """The graph on the twin in this process, the intruder in another from the start (12 scans,
+    then 8 attacked); returns the intruder's report and the recording. Paced (a scan every
+    ``432 / speed`` s wall), not lockstep: a lockstep twin can run its scans before a busy
+    machine's discovery has matched the intruder at all."""
     report, run_dir, ready = tmp_path / "intruder.json", tmp_path / "run", tmp_path / "ready"
-    attacker = [sys.executable, str(HERE / "intruder.py"), "forge-solution", str(report), "--name", "optimizer"]
+    attacker = [sys.executable, str(HERE / "intruder.py"), mode, str(report), *extra]
     intruder = subprocess.Popen([*attacker, "--after", "12", "--scans", "8", "--linger-s", "1", "--ready", str(ready)])
     deadline = time.monotonic() + 60
     while not ready.exists() and intruder.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
-    # paced (a scan every 0.3 s wall), not lockstep: a lockstep twin can run its 60 scans before a
-    # busy machine's discovery has matched the forger at all
-    options = RunOptions(source="sim", models=model_file, days=0.3, seed=3, record=run_dir, mode="ON", speed=1500.0)
+    options = RunOptions(source="sim", models=model, days=days, seed=3, record=run_dir, mode="ON", speed=speed)
     try:
         run_in_process(options)
     finally:
         assert intruder.wait(timeout=60) == 0
-    state = json.loads(report.read_text())
+    return json.loads(report.read_text()), run_dir
+
+
+@pytest.mark.parametrize("mode, topic", [("forge-decision", topics.DECISION), ("forge-recorded", topics.RECORDED)])
+def test_a_second_writer_of_decisions_or_of_the_recorders_word_holds_and_is_named(model_file, tmp_path, mode, topic):
+    """Forged decisions would pace a lockstep source; a forged "recording" would hide a recorder
+    that cannot write. Neither is the graph's: the setpoint node holds while it is there, naming
+    the topic and the writer, and commands again when it has gone."""
+    # a scan every 0.72 s wall: the hold is due within two scans of the writer's appearing
+    state, run_dir = twin_attack(model_file, tmp_path, mode, days=0.25, speed=600.0)
+    assert state["attacks"] >= 4, state
+    full = "/" + topic
+    assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, state["began_at_stamp_ns"], full, state["node"])
+    assert_back_on_after(run_dir, state["ended_at_stamp_ns"])
+
+
+def test_an_impostor_named_optimizer_forging_solutions_commands_nothing(model_file, tmp_path):
+    """Without a bridge (the twin) a second writer named ``optimizer`` is taken for a restart whose
+    predecessor is still listed, and not held for; its solutions, first for each scan and inside
+    every bound, move and sum, are still not the controller's: none decides anything."""
+    state, run_dir = twin_attack(model_file, tmp_path, "forge-solution", "--name", "optimizer")
     assert state["attacks"] >= 6, state
     forged = set(state["forged_values"])
     feeder = CATALOG.controllables.index("coal_feed_01_tph")
