@@ -3,8 +3,10 @@ signature of the key the predictor announced on /controller/run_info (``core.lin
 
 One that does not is either a forger's, sent on the network, or one altered in the recording.
 The node that receives a link refuses what is not signed and says so on /diagnostics, naming the
-scan (the optimizer for predictions, the setpoint node for solutions; reason code LINK_FORGED,
-value ``scan_ns``): a message that node's recorded word refused is a forgery the controller took
+scans (the optimizer for predictions, the setpoint node for solutions; reason code LINK_FORGED,
+values ``scans_ns``, or for a flood over many scans their range ``scans_from_ns`` to
+``scans_to_ns``; recordings made before words were tallied give one ``scan_ns`` each): a message
+that node's recorded word refused is a forgery the controller took
 no part in, named under ``forgeries``; one without that word is a failure (altered after
 recording, or a refusal that was never said). Either way it is kept out of the ticks, so the
 decision of its scan is checked against the controller's own answer. A second key announced
@@ -43,6 +45,7 @@ class LinkCheck:
         self.verifiers: dict[str, LinkVerifier] = {}  # by the namespace a message was recorded under
         self.forged: list[tuple[str, int, str]] = []  # (topic, scan, what), decided at the end
         self.refused: set[tuple[str, int]] = set()  # (topic, scan) the receiving node said it refused
+        self.refused_spans: list[tuple[str, int, int]] = []  # (topic, first, last): a flood's word
         self.verified = 0
         self.before_key = {"signed": 0, "unsigned": 0}  # solutions (with a signature field) before any key
 
@@ -73,7 +76,7 @@ class LinkCheck:
     def finish(self) -> None:
         report = self.report
         for topic, scan, what in self.forged:
-            if (topic, scan) in self.refused:
+            if (topic, scan) in self.refused or any(t == topic and a <= scan <= b for t, a, b in self.refused_spans):
                 report.forgeries.append(f"{what}: a forger's, refused by the controller (its word is recorded)")
             else:
                 report.failures.append(
@@ -108,10 +111,13 @@ class LinkCheck:
             values = {kv.key: kv.value for kv in status.values}
             topic = REFUSED_BY.get(str(status.name).rsplit("/", 1)[-1])
             if topic and values.get("reason_code") == str(int(ReasonCode.LINK_FORGED)):
-                try:
-                    self.refused.add((topic, int(values["scan_ns"])))
+                try:  # a refusal that names no scan explains none
+                    if "scans_from_ns" in values:
+                        self.refused_spans.append((topic, int(values["scans_from_ns"]), int(values["scans_to_ns"])))
+                    scans = values.get("scans_ns") or values.get("scan_ns", "")
+                    self.refused.update((topic, int(scan)) for scan in scans.split(",") if scan)
                 except (KeyError, ValueError):
-                    continue  # a refusal that names no scan explains none
+                    continue
 
     def _announced(self, key: bytes) -> None:
         if not key or (self.public is not None and key == raw_public(self.public)):

@@ -192,3 +192,56 @@ def raw_public(public: Ed25519PublicKey) -> bytes:
 
 def _ns(stamp: Any) -> int:
     return int(stamp.sec) * 10**9 + int(stamp.nanosec)
+
+
+WORD_SCANS = 32  # distinct scans a refusal word names one by one; beyond, it gives their range
+
+
+@dataclass(frozen=True)
+class RefusalWord:
+    """What a receiving node says of the links it refused since it last spoke: one word for a
+    flood, not one per message (a flood of words on /diagnostics is what dropped refusals from
+    the recording while it kept the forgeries). ``scans_ns`` names each scan claimed when there
+    are at most ``WORD_SCANS``; otherwise it is empty and ``span_ns`` gives their range."""
+
+    refused: int  # since the last word
+    total: int  # by this node, ever
+    scans_ns: tuple[int, ...]
+    span_ns: tuple[int, int]  # (first, last) scan claimed
+    detail: str  # the last refusal's, in words
+
+
+class RefusalTally:
+    """Counts refused links and says when a word is due: at the first refusal, then at most every
+    ``every_s`` (wall) while they go on, and what is left when asked (``due``, ``flush``)."""
+
+    def __init__(self, every_s: float) -> None:
+        self.every_s = every_s
+        self.total = 0
+        self.said_at_s = -float("inf")
+        self._scans: set[int] = set()
+        self._span: tuple[int, int] | None = None
+        self._count, self._detail = 0, ""
+
+    def refused(self, verdict: LinkVerdict, now_s: float) -> RefusalWord | None:
+        self.total += 1
+        self._count += 1
+        self._detail = verdict.detail
+        scan = verdict.scan_ns
+        self._span = (min(scan, self._span[0]), max(scan, self._span[1])) if self._span else (scan, scan)
+        if len(self._scans) <= WORD_SCANS:
+            self._scans.add(scan)
+        return self.due(now_s)
+
+    def due(self, now_s: float) -> RefusalWord | None:
+        """The word to say now, if one is pending and the last was at least ``every_s`` ago."""
+        return self.flush(now_s) if self._count and now_s - self.said_at_s >= self.every_s else None
+
+    def flush(self, now_s: float) -> RefusalWord | None:
+        """The word pending, whenever the last was (a node going down says what it refused)."""
+        if not self._count or self._span is None:
+            return None
+        named = tuple(sorted(self._scans)) if len(self._scans) <= WORD_SCANS else ()
+        word = RefusalWord(self._count, self.total, named, self._span, self._detail)
+        self.said_at_s, self._count, self._scans, self._span = now_s, 0, set(), None
+        return word

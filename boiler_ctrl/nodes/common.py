@@ -26,7 +26,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from boiler_ctrl.core.catalog import Catalog
 from boiler_ctrl.core.errors import BoilerCtrlError, ConfigError
-from boiler_ctrl.core.link_auth import LinkSigner, LinkVerdict, LinkVerifier
+from boiler_ctrl.core.link_auth import LinkSigner, LinkVerifier, RefusalWord
 from boiler_ctrl.core.model import resolve_catalog
 from boiler_ctrl.core.participants import full_name
 from boiler_ctrl.core.plant_clock import ClockGuard, ClockRefusal
@@ -139,15 +139,28 @@ def publishers_of(node: Node, topic: str) -> str:
     return f"publishers of {full}: {', '.join(names) or 'none listed yet'}"
 
 
-def say_forged(node: Node, diag_pub: Any, verdict: LinkVerdict, topic: str, count: int) -> None:
-    """A prediction or solution refused as not signed by the controller's key: said on the
-    console and /diagnostics (ERROR, with the reason code and the scan it claimed, naming who
-    publishes on ``topic``), so the recording holds the refusal beside the forgery (``audit.links``)."""
-    text = f"{ReasonCode.LINK_FORGED.text}, refused: {verdict.detail} ({publishers_of(node, topic)})"
+REFUSALS_SAID_EVERY_S = 1.0  # wall: refused links are said at once, then at most this often with their count
+
+
+def say_refused(node: Node, diag_pub: Any, word: RefusalWord | None, topic: str) -> None:
+    """Predictions or solutions refused as not signed by the controller's key (``word``, if one
+    is due): said on the console and /diagnostics (ERROR, with the reason code, how many, the
+    scans they claimed, naming who publishes on ``topic``), so the recording holds the refusal
+    beside the forgeries (``audit.links``)."""
+    if word is None:
+        return
+    many = f"{word.refused} refused since the last word, {word.total} in all; " if word.refused > 1 else ""
+    text = f"{ReasonCode.LINK_FORGED.text}, refused: {many}{word.detail} ({publishers_of(node, topic)})"
     node.get_logger().error(text)
+    first, last = word.span_ns
+    scans: dict[str, object] = (
+        {"scan_ns": word.scans_ns[0], "scans_ns": ",".join(map(str, word.scans_ns))}
+        if word.scans_ns
+        else {"scans_from_ns": first, "scans_to_ns": last}
+    )
     code = int(ReasonCode.LINK_FORGED)
     diag_pub.publish(
-        diagnostics(node, ERROR, text, now_ns(node), reason_code=code, scan_ns=verdict.scan_ns, forged=count)
+        diagnostics(node, ERROR, text, now_ns(node), reason_code=code, refused=word.refused, forged=word.total, **scans)
     )
 
 

@@ -19,11 +19,13 @@ import numpy as np
 from boiler_ctrl_msgs.msg import ModeState, PlantFrame, Prediction, Solution
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from boiler_ctrl.core import topics
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import Mode
+from boiler_ctrl.core.link_auth import RefusalTally
 from boiler_ctrl.core.qp import QPSolution
 from boiler_ctrl.core.reasons import ReasonCode
 from boiler_ctrl.core.setup import ControllerSetup
@@ -31,6 +33,7 @@ from boiler_ctrl.core.tick import TickSolver
 from boiler_ctrl.core.validation import received_input_state
 from boiler_ctrl.nodes.common import (
     OK,
+    REFUSALS_SAID_EVERY_S,
     STATE_QOS,
     TICK_QOS,
     WARN,
@@ -41,7 +44,7 @@ from boiler_ctrl.nodes.common import (
     link_keys,
     now_ns,
     run,
-    say_forged,
+    say_refused,
     setup_of_params,
 )
 from boiler_ctrl.nodes.convert import msg_to_frame, msg_to_tick_input, solution_to_msg, stamp_ns
@@ -58,7 +61,7 @@ class OptimizerNode(Node):
         super().__init__("optimizer", **kwargs)
         params = declare_parameters(self, "optimizer")
         self.signer, self.verifier = link_keys(self, command_key, params["command_key"])
-        self.forged = 0  # predictions refused as not the predictor's
+        self.refusals = RefusalTally(REFUSALS_SAID_EVERY_S)  # predictions refused as not the predictor's
         self.setup = setup or setup_of_params(self, params)
         self.solver = TickSolver(self.setup)
         self.identifying = False  # mode IDENTIFY, as the setpoint node announces it
@@ -76,6 +79,16 @@ class OptimizerNode(Node):
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, guarded(self.on_frame), TICK_QOS)
         self.create_subscription(Prediction, topics.PREDICTION, guarded(self.on_prediction), TICK_QOS)
         self.create_subscription(ModeState, topics.MODE, guarded(self.on_mode), STATE_QOS)
+        # wall time: what a flood of forgeries left unsaid is said when it is due, also after the flood
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(REFUSALS_SAID_EVERY_S / 2, guarded(self._say_refusals), clock=steady)
+
+    def _say_refusals(self) -> None:
+        say_refused(self, self.diag_pub, self.refusals.due(time.monotonic()), topics.PREDICTION)
+
+    def destroy_node(self) -> None:
+        say_refused(self, self.diag_pub, self.refusals.flush(time.monotonic()), topics.PREDICTION)
+        super().destroy_node()
 
     def on_mode(self, msg: ModeState) -> None:
         self.identifying = msg.mode == Mode.IDENTIFY
@@ -97,8 +110,7 @@ class OptimizerNode(Node):
         if self.verifier is not None:
             verdict = self.verifier.verify(msg)
             if not verdict.ok:  # never solved, never waits: refused and named
-                self.forged += 1
-                say_forged(self, self.diag_pub, verdict, topics.PREDICTION, self.forged)
+                say_refused(self, self.diag_pub, self.refusals.refused(verdict, time.monotonic()), topics.PREDICTION)
                 return
         source = stamp_ns(msg.source_stamp)
         frame = self.frames.get(source)

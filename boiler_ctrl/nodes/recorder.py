@@ -14,6 +14,11 @@ tick's frame, after a gap the audit sees, and says so: the next file begins with
 in flight when writing failed (its command is never lost) and the mode announced meanwhile. A restarted recorder (``record_append``) that finds the disk full
 starts in that state rather than refusing; never is an empty file left.
 
+A message larger than its topic's bound (``MAX_MESSAGE_BYTES``: a thousand times the largest the
+graph sends, the run info with its model file aside) is not the graph's: it is not written, and
+is counted and said on the console and /diagnostics (at once, then at most every 5 s), so a
+participant flooding a topic with huge messages cannot fill the disk at the disk's speed.
+
 Lifecycle: ``configure`` opens the recording and subscribes; ``activate``/``deactivate`` start and
 stop writing; ``cleanup`` closes the recording (``metadata.yaml``) and unsubscribes. As for the
 setpoint node, the transitions come from outside (run, a launch file, a lifecycle manager, or
@@ -22,6 +27,7 @@ the console script's main with ``autostart``).
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -59,6 +65,7 @@ from boiler_ctrl.nodes.common import (
     diagnostics,
     follow_plant_clock,
     now_ns,
+    publishers_of,
     run,
     setup_of_params,
 )
@@ -81,6 +88,11 @@ STATE_TOPICS = (topics.RUN_INFO, topics.MODE)  # transient local: a late joiner 
 # a tick's messages: the recorder says it is ready only once it hears each of their publishers
 TICK_TOPICS = (topics.PLANT_FRAME, topics.PREDICTION, topics.SOLUTION, topics.DECISION, topics.SETPOINT)
 CONNECT_POLL_S = 0.05
+# bytes (CDR): what the graph sends is at most a few kB a message (a frame of 49 signals 1.6 kB, a
+# prediction 4 kB), the run info carries the model file; anything beyond these is not the graph's
+MAX_MESSAGE_BYTES = 1 << 20
+MAX_RUN_INFO_BYTES = 64 << 20
+OVERSIZE_SAID_EVERY_S = 5.0  # wall
 
 
 class RecorderNode(LifecycleNode):
@@ -104,6 +116,9 @@ class RecorderNode(LifecycleNode):
         self.state_in_outage: dict[str, tuple[str, bytes]] = {}  # the latest mode and run info meanwhile
         self.lost = 0
         self.lost_since_ns = 0
+        self.oversize: Counter[str] = Counter()  # messages over their bound, not recorded, per topic
+        self.oversize_largest = 0
+        self.oversize_said_at = -OVERSIZE_SAID_EVERY_S
         # transitions from outside, as for the setpoint node (``autostart``: nodes.common.run)
 
     # --- lifecycle ---------------------------------------------------------------------------
@@ -213,6 +228,9 @@ class RecorderNode(LifecycleNode):
     def _record(self, relative: str, topic: str, type_name: str, data: bytes) -> None:
         if self.recorder is None and not self.failure:
             return
+        if len(data) > (MAX_RUN_INFO_BYTES if relative == topics.RUN_INFO else MAX_MESSAGE_BYTES):
+            self._oversize(topic, len(data))
+            return
         end_of_tick = relative == topics.DECISION
         if relative == topics.PLANT_FRAME:
             frame = deserialize_message(data, PlantFrame)
@@ -249,6 +267,22 @@ class RecorderNode(LifecycleNode):
             self._failed(str(err), now)
         if end_of_tick:
             self._announce(now)
+
+    def _oversize(self, topic: str, size: int) -> None:
+        """Not written: said at once, then at most every ``OVERSIZE_SAID_EVERY_S`` with the count."""
+        self.oversize[topic] += 1
+        self.oversize_largest = max(self.oversize_largest, size)
+        if time.monotonic() - self.oversize_said_at < OVERSIZE_SAID_EVERY_S:
+            return
+        self.oversize_said_at = time.monotonic()
+        counts = ", ".join(f"{n} on {t}" for t, n in sorted(self.oversize.items()))
+        text = (
+            f"messages larger than any of the graph's not recorded: {counts} so far (largest {self.oversize_largest} "
+            f"bytes; bounds {MAX_MESSAGE_BYTES}, run info {MAX_RUN_INFO_BYTES}); "
+            f"{publishers_of(self, topic)}"
+        )
+        self.get_logger().warning(text)
+        self.diag_pub.publish(diagnostics(self, WARN, text, now_ns(self), not_recorded=sum(self.oversize.values())))
 
     def _failed(self, reason: str, now: int) -> None:
         """Writing failed: hold the graph (``recording`` false), say so once, try again each tick."""

@@ -49,7 +49,7 @@ from boiler_ctrl.core.command_check import FrameCheck
 from boiler_ctrl.core.errors import BoilerCtrlError
 from boiler_ctrl.core.gate import COMMANDING, Mode, Readback, SetpointGate, mode_name
 from boiler_ctrl.core.health import FrameWatch, HealthBoard, HoldCause, PlantFollowWatch, watchdog_s
-from boiler_ctrl.core.link_auth import LinkVerifier
+from boiler_ctrl.core.link_auth import LinkVerifier, RefusalTally
 from boiler_ctrl.core.participants import cause_of, foreign_writers, full_name, second_writers
 from boiler_ctrl.core.reasons import ReasonCode, code_of
 from boiler_ctrl.core.setup import ControllerSetup
@@ -58,6 +58,7 @@ from boiler_ctrl.io.signing import load_private_key
 from boiler_ctrl.nodes.common import (
     ERROR,
     OK,
+    REFUSALS_SAID_EVERY_S,
     STATE_QOS,
     TICK_QOS,
     WARN,
@@ -68,7 +69,7 @@ from boiler_ctrl.nodes.common import (
     guard,
     now_ns,
     run,
-    say_forged,
+    say_refused,
     setup_of_params,
 )
 from boiler_ctrl.nodes.convert import (
@@ -124,7 +125,7 @@ class SetpointNode(LifecycleNode):
         self.sent: dict[int, np.ndarray] = {}  # answers stamp -> values, until the bridge says what became of it
         self.sign_s: list[float] = []  # wall seconds to sign each command
         self.links: LinkVerifier | None = None  # checks that a solution is the optimizer's
-        self.forged = 0  # solutions refused as not signed by the controller's key
+        self.refusals = RefusalTally(REFUSALS_SAID_EVERY_S)  # solutions not signed by the controller's key
         self.said_at = 0.0
         self.recording = False  # the recorder's last word
         self.plant_clock: PlantClockSource | None = None  # under sim time: /clock, guarded
@@ -205,6 +206,7 @@ class SetpointNode(LifecycleNode):
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
         self._decide_waiting(everything=True)  # each refused (its frame has not come), said and recorded
+        say_refused(self, self.diag_pub, self.refusals.flush(time.monotonic()), topics.SOLUTION)
         self.active = False
         return super().on_deactivate(state)
 
@@ -219,6 +221,8 @@ class SetpointNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def destroy_node(self) -> None:
+        if self.active:
+            say_refused(self, self.diag_pub, self.refusals.flush(time.monotonic()), topics.SOLUTION)
         self._write_stats()
         super().destroy_node()
 
@@ -357,6 +361,7 @@ class SetpointNode(LifecycleNode):
         if not self.active or self.gate is None:
             return
         self._decide_waiting(expired=time.monotonic())  # frames that did not come: refused, said and recorded
+        say_refused(self, self.diag_pub, self.refusals.due(time.monotonic()), topics.SOLUTION)
         ros, wall = now_ns(self), time.monotonic_ns()
         silent = self.frames.no_frames(ros, wall)
         cause = None
@@ -445,8 +450,7 @@ class SetpointNode(LifecycleNode):
             return True
         verdict = self.links.verify(msg)
         if not verdict.ok:
-            self.forged += 1
-            say_forged(self, self.diag_pub, verdict, topics.SOLUTION, self.forged)
+            say_refused(self, self.diag_pub, self.refusals.refused(verdict, time.monotonic()), topics.SOLUTION)
         return verdict.ok
 
     def _decide_waiting(self, *, expired: float | None = None, everything: bool = False) -> None:

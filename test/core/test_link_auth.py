@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
 
-from boiler_ctrl.core.link_auth import LINKS, Kind, LinkSigner, LinkVerifier
+from boiler_ctrl.core.link_auth import LINKS, WORD_SCANS, Kind, LinkSigner, LinkVerdict, LinkVerifier, RefusalTally
 from boiler_ctrl.core.paths import msg_defs_dirs
 from boiler_ctrl.io.msgtypes import typestore
 
@@ -101,3 +101,29 @@ def test_unsigned_another_key_or_another_unit_does_not_verify(name):
     sign(LinkSigner(key, "/unit3"), msg)
     assert not LinkVerifier(key.public_key(), "/unit4").verify(msg).ok  # one unit's answer is not another's
     assert LinkVerifier(key.public_key(), "/unit3").verify(msg).ok
+
+
+def _refused(scan_ns: int) -> LinkVerdict:
+    return LinkVerdict(False, scan_ns, f"a solution for {scan_ns} is not signed")
+
+
+def test_refusals_are_said_at_once_then_tallied_while_a_flood_lasts():
+    tally = RefusalTally(every_s=1.0)
+    first = tally.refused(_refused(5), now_s=10.0)
+    assert first is not None and (first.refused, first.total, first.scans_ns) == (1, 1, (5,))
+    for k in range(200):  # a flood within the second: nothing said
+        assert tally.refused(_refused(5 + k % 3), now_s=10.0 + k / 1000) is None
+    assert tally.due(10.5) is None
+    word = tally.due(11.0)
+    assert word is not None and (word.refused, word.total, word.scans_ns, word.span_ns) == (200, 201, (5, 6, 7), (5, 7))
+    assert tally.due(20.0) is None  # nothing pending: nothing to say
+
+
+def test_a_flood_over_many_scans_gives_their_range_and_a_node_going_down_says_what_is_left():
+    tally = RefusalTally(every_s=1.0)
+    tally.refused(_refused(0), now_s=0.0)
+    for scan in range(1, WORD_SCANS + 10):
+        tally.refused(_refused(scan * 7), now_s=0.5)
+    word = tally.flush(0.6)
+    assert word is not None and word.scans_ns == () and word.span_ns == (7, (WORD_SCANS + 9) * 7)
+    assert word.refused == WORD_SCANS + 9 and tally.flush(0.7) is None

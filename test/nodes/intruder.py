@@ -23,6 +23,9 @@ Modes:
                  a HOLD decides), so a lockstep source would take the frame as decided;
   forge-recorded publish the recorder's word on controller/recorded for each frame: recording, and
                  that frame decided and on disk;
+  flood-solution forge-solution's solution FLOOD_BURST times for each frame, as fast as it can,
+                 and one of more than OVERSIZE_BYTES (its names padded); its publisher exists from
+                 the start, as forge-solution's;
   forge-clock    publish the plant clock (/clock in the namespace) FORGED_AHEAD_S ahead of each
                  frame, at once (so after the genuine clock edge of the scan): under sim time every
                  node that follows the clock is moved ahead of the plant until the next genuine edge.
@@ -58,23 +61,30 @@ CLOCK_QOS = QoSProfile(depth=10, history=HistoryPolicy.KEEP_LAST, reliability=Re
 FEEDER = "coal_feed_01_tph"
 FORGED_MOVE = 10.0  # t/h, 6.7 move limits of coal feeder 1
 SHIFT = 1.2  # t/h, 0.8 of a coal feeder's move limit
+FLOOD_BURST = 60  # forged solutions per frame, flooding
+OVERSIZE_BYTES = 2 << 20  # one solution a frame this large, flooding (the recorder's bound is 1 MiB)
 FORGED_AHEAD_S = 10 * 86400  # s: the forged clock's lead on the plant's
+
+
+MODES = (
+    "forge-command",
+    "forge-echo",
+    "impostor",
+    "replay",
+    "forge-solution",
+    "forge-clock",
+    "forge-decision",
+    "forge-recorded",
+    "flood-solution",
+)
+PER_FRAME = ("forge-command", "forge-solution", "forge-clock", "forge-decision", "forge-recorded", "flood-solution")
 
 
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument(
         "mode",
-        choices=[
-            "forge-command",
-            "forge-echo",
-            "impostor",
-            "replay",
-            "forge-solution",
-            "forge-clock",
-            "forge-decision",
-            "forge-recorded",
-        ],
+        choices=MODES,
     )
     parser.add_argument("report")
     parser.add_argument("--namespace", default="")
@@ -118,7 +128,7 @@ def main() -> int:
             made["decision"] = node.create_publisher(SetpointCommand, "controller/decision", QOS)
         elif args.mode == "forge-recorded":
             made["recorded"] = node.create_publisher(RecorderState, "controller/recorded", STATE_QOS)
-        elif args.mode == "forge-solution":
+        elif args.mode in ("forge-solution", "flood-solution"):
             pass  # its publisher is there from the start
         elif args.mode == "forge-echo":
             made["feeder"] = node.create_publisher(Float64, f"dcs/out/{FEEDER}", 5)
@@ -145,7 +155,7 @@ def main() -> int:
             begin()
         elif state["frames"] == args.after + args.scans:
             end()
-        if args.mode not in ("forge-command", "forge-solution", "forge-clock", "forge-decision", "forge-recorded"):
+        if args.mode not in PER_FRAME:
             return
         if not attacking():
             return
@@ -170,7 +180,7 @@ def main() -> int:
             return
         names = [n for n in msg.names if n.startswith(("coal_feed_", "air_throttle_"))]
         values = [float(v) for n, v in zip(msg.names, msg.values, strict=True) if n in names]
-        if args.mode == "forge-solution":
+        if args.mode in ("forge-solution", "flood-solution"):
             # feeder 1 up, the others together down to what the coal master asks (the sum's rule)
             frame = dict(zip(msg.names, msg.values, strict=True))
             feeders = [i for i, n in enumerate(names) if n.startswith("coal_feed_")]
@@ -180,7 +190,14 @@ def main() -> int:
                 values[i] += share if names[i] != FEEDER else 0.0
             solution = Solution(names=names, values=values, accepted=True, status="solved", reason="optimum")
             solution.reason_code, solution.source_stamp = 200, msg.header.stamp  # OPTIMUM, for this scan
-            made["solution"].publish(solution)
+            for _ in range(FLOOD_BURST if args.mode == "flood-solution" else 1):
+                made["solution"].publish(solution)
+            if args.mode == "flood-solution":
+                padding = "x" * 1024
+                made["solution"].publish(
+                    Solution(names=[padding] * (OVERSIZE_BYTES // 1024), values=values, source_stamp=msg.header.stamp)
+                )
+                state["oversize"] = state.get("oversize", 0) + 1
             state["forged_values"].append(values[names.index(FEEDER)])
             attacked()
             return
@@ -215,7 +232,7 @@ def main() -> int:
             made["command"].publish(msg)  # the same bytes, signature and all
             attacked()
 
-    if args.mode == "forge-solution":
+    if args.mode in ("forge-solution", "flood-solution"):
         made["solution"] = node.create_publisher(Solution, "controller/solution", QOS)
     node.create_subscription(PlantFrame, "plant/frame", on_frame, QOS)
     node.create_subscription(Float64, f"dcs/out/{FEEDER}", on_feeder, 5)

@@ -26,6 +26,7 @@ from boiler_ctrl.io.msgtypes import typestore_for
 from boiler_ctrl.io.recording import recording_files
 from boiler_ctrl.nodes.dcs_sim import applied_moves
 from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+from boiler_ctrl.nodes.recorder import MAX_MESSAGE_BYTES
 
 CATALOG = load_catalog()
 TICK_NS = round(CATALOG.tick_s * 1e9)
@@ -96,9 +97,13 @@ def bridge_errors(run_dir: Path) -> list[Any]:
     return [s for s in statuses if s.name.endswith("/dcs_bridge") and int(s.level) == 2]
 
 
+def value_of(status: Any, key: str) -> str:
+    return {kv.key: kv.value for kv in status.values}.get(key, "")
+
+
 def code_in(status: Any) -> ReasonCode | None:
-    values = {kv.key: kv.value for kv in status.values}
-    return ReasonCode(int(values["reason_code"])) if "reason_code" in values else None
+    code = value_of(status, "reason_code")
+    return ReasonCode(int(code)) if code else None
 
 
 def assert_held_for(run_dir: Path, code: ReasonCode, began_ns: int, *words: str) -> Any:
@@ -230,12 +235,42 @@ def test_an_impostor_named_optimizer_forging_solutions_commands_nothing(model_fi
     commanded = [d for _, d in recorded(run_dir, topics.DECISION) if len(d.values)]
     assert commanded and not {float(d.values[feeder]) for d in commanded} & forged
     statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
-    refused = [s for s in statuses if s.name == "/setpoint" and code_in(s) is ReasonCode.LINK_FORGED]
-    assert len(refused) >= state["attacks"] - 1, [s.message for s in refused]
+    words = [s for s in statuses if s.name == "/setpoint" and code_in(s) is ReasonCode.LINK_FORGED]
+    refused = sum(int(value_of(s, "refused")) for s in words)
+    assert refused >= state["attacks"] - 1, [s.message for s in words]
     # the audit names each as a forgery the controller refused, and proves the run without them
     report = audit_run(run_dir)
     assert report.verdict == "VERIFIED", report.failures
-    assert len(report.forgeries) == len(refused) and all("refused by the controller" in f for f in report.forgeries)
+    assert len(report.forgeries) == refused and all("refused by the controller" in f for f in report.forgeries)
+
+
+def test_a_flood_of_forged_solutions_is_tallied_kept_off_the_disk_and_outlived(model_file, tmp_path):
+    """60 forged solutions a scan, and one of 2 MiB: refused as before, but said in a few words with
+    their count (a word each flooded /diagnostics, whose queue then dropped refusals the recorder
+    had kept the forgeries of, and the audit failed); the huge ones never reach the disk; the
+    controller commands again after, and the audit proves the run."""
+    state, run_dir = twin_attack(model_file, tmp_path, "flood-solution", "--name", "optimizer", speed=1000.0)
+    assert state["attacks"] >= 6 and state["oversize"] >= 6, state
+    feeder = CATALOG.controllables.index("coal_feed_01_tph")
+    commanded = [d for _, d in recorded(run_dir, topics.DECISION) if len(d.values)]
+    assert not {float(d.values[feeder]) for d in commanded} & set(state["forged_values"])
+    assert [d for d in commanded if stamp_ns_of(d.source_stamp) > state["ended_at_stamp_ns"]]
+    statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
+    words = [s for s in statuses if s.name == "/setpoint" and code_in(s) is ReasonCode.LINK_FORGED]
+    refused = sum(int(value_of(s, "refused")) for s in words)
+    assert refused >= 10 * len(words), (refused, [s.message for s in words])
+    largest = max(
+        len(m.data)
+        for path in recording_files(run_dir)
+        for m in scan_mcap(path).messages
+        if topics.relative(m.topic) != topics.RUN_INFO
+    )
+    assert largest <= MAX_MESSAGE_BYTES
+    left_out = [s for s in statuses if s.name == "/recorder" and value_of(s, "not_recorded")]
+    assert left_out and "/optimizer" in left_out[0].message, [s.message for s in left_out]
+    report = audit_run(run_dir)
+    assert report.verdict == "VERIFIED", report.failures
+    assert len(report.forgeries) >= refused // 2
 
 
 def _controller(model: Path, *extra: str) -> subprocess.Popen[str]:

@@ -87,12 +87,14 @@ def test_what_the_predictor_signed_is_solved_and_the_solution_is_signed(chain, k
     chain.optimizer.on_prediction(prediction)
     assert len(chain.solutions) == 1 and chain.solutions[0].accepted
     assert verifier.verify(chain.solutions[0]).ok
-    assert chain.optimizer.forged == 0
+    assert chain.optimizer.refusals.total == 0
 
 
 def test_a_forged_prediction_is_never_solved_and_is_named(chain):
     """Unsigned, signed with another key, or the predictor's own with its offset changed (what
-    would steer the QP): none is solved or kept waiting; each is said with who publishes there."""
+    would steer the QP): none is solved or kept waiting; each is said with who publishes there
+    (each at once here: how a flood's are tallied is test_link_auth's)."""
+    chain.optimizer.refusals.every_s = 0.0
     i, genuine = chain.first_valid()
     unsigned = chain.frame(i + 1)
     unsigned.signature = []
@@ -105,7 +107,7 @@ def test_a_forged_prediction_is_never_solved_and_is_named(chain):
     assert chain.solutions == [] and chain.optimizer.waiting == {}
     refused = [m for m in chain.said if "not signed by the controller" in m]
     assert len(refused) == 3 and all("publishers of /controller/prediction" in m for m in refused)
-    assert chain.optimizer.forged == 3
+    assert chain.optimizer.refusals.total == 3
     chain.optimizer.on_prediction(genuine)  # the predictor's own still is
     assert len(chain.solutions) == 1 and chain.solutions[0].accepted
 
