@@ -173,19 +173,23 @@ class PlantClockSource(TimeSource):
     CLOCK_REFUSED, naming who publishes ``/clock``); a frame that confirms it moves the clock
     (``frame``, called by the node with each frame's stamp before it judges the frame)."""
 
-    def __init__(self, node: Node, max_lead_s: float, say: Callable[[DiagnosticArray], None] | None) -> None:
+    def __init__(self, node: Node, max_lead_s: float, diag_pub: Any) -> None:
         super().__init__()
         self.guard = ClockGuard(round(max_lead_s * 1e9))
-        self.node, self.say = node, say
+        self.node, self.diag_pub = node, diag_pub
         self.said_at = -CLOCK_SAID_EVERY_S
         self.unsaid = 0
 
     def clock_callback(self, msg: ClockMsg) -> None:
-        refusal = self.guard.edge(Time.from_msg(msg.clock).nanoseconds)
-        if refusal is None:
-            super().clock_callback(msg)
-        else:
-            self._refused(refusal)
+        # rclpy's own subscription calls this, outside the nodes' guarded callbacks
+        try:
+            refusal = self.guard.edge(Time.from_msg(msg.clock).nanoseconds)
+            if refusal is None:
+                super().clock_callback(msg)
+            else:
+                self._refused(refusal)
+        except Exception as err:  # a callback never stops the executor
+            self.node.get_logger().error(f"/clock message not taken: {type(err).__name__}: {err}")
 
     def frame(self, stamp_ns: int) -> None:
         taken = self.guard.frame(stamp_ns)
@@ -199,31 +203,24 @@ class PlantClockSource(TimeSource):
         self.said_at, count, self.unsaid = time.monotonic(), self.unsaid, 0
         text = (
             f"{ReasonCode.CLOCK_REFUSED.text}: {refusal.from_clock_ns / 1e9:+.0f} s from this node's clock "
-            f"(limit {self.guard.max_lead_ns / 1e9:g} s), {count} since last said ({publishers_of(self.node, '/clock')})"
+            f"(limit {self.guard.max_lead_ns / 1e9:g} s), {count} since last said; taken only if a frame near it "
+            f"or the next edge confirms it ({publishers_of(self.node, '/clock')})"
         )
         self.node.get_logger().warning(text)
-        if self.say is not None:
-            now = now_ns(self.node)
-            self.say(
-                diagnostics(
-                    self.node,
-                    WARN,
-                    text,
-                    now,
-                    reason_code=int(ReasonCode.CLOCK_REFUSED),
-                    edge_ns=refusal.edge_ns,
-                    refused=self.guard.refused,
-                )
+        code, now = int(ReasonCode.CLOCK_REFUSED), now_ns(self.node)
+        self.diag_pub.publish(
+            diagnostics(
+                self.node, WARN, text, now, reason_code=code, edge_ns=refusal.edge_ns, refused=self.guard.refused
             )
+        )
 
 
-def follow_plant_clock(
-    node: Node, max_lead_s: float, say: Callable[[DiagnosticArray], None] | None
-) -> PlantClockSource:
+def follow_plant_clock(node: Node, max_lead_s: float, diag_pub: Any) -> PlantClockSource:
     """Put a guarded time source (``PlantClockSource``) in place of the one rclpy gave ``node``,
-    keeping the time it has; under wall time it does nothing but pass frames by. Call once."""
+    keeping the time it has, saying refusals on ``diag_pub``; under wall time it does nothing but
+    pass frames by. Call once."""
     given: TimeSource = node._time_source  # rclpy keeps it private; Jazzy's is what this replaces
-    source = PlantClockSource(node, max_lead_s, say)
+    source = PlantClockSource(node, max_lead_s, diag_pub)
     source._last_time_set = given._last_time_set
     given.detach_node()
     node.remove_on_set_parameters_callback(given._on_parameter_event)

@@ -148,8 +148,9 @@ class RecorderNode(LifecycleNode):
         # transient local: a setpoint node that joins later still learns whether the recording runs
         self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        if self.plant_clock is None:  # once per node: a second configure keeps the first's
-            self.plant_clock = follow_plant_clock(self, setup.config.inputs.max_age_s, self._say)
+        if self.plant_clock is None:  # once per node: a second configure keeps the first's guard
+            self.plant_clock = follow_plant_clock(self, setup.config.inputs.max_age_s, self.diag_pub)
+        self.plant_clock.diag_pub = self.diag_pub
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:
             qos = _qos_of(topic)
@@ -170,9 +171,6 @@ class RecorderNode(LifecycleNode):
             CONNECT_POLL_S, self._on_connect_poll, clock=Clock(clock_type=ClockType.STEADY_TIME)
         )
         return TransitionCallbackReturn.SUCCESS
-
-    def _say(self, status: DiagnosticArray) -> None:
-        self.diag_pub.publish(status)
 
     def _on_connect_poll(self) -> None:
         """Ready once every tick topic's publisher is matched: a lockstep source sends its first

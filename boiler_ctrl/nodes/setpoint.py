@@ -174,8 +174,9 @@ class SetpointNode(LifecycleNode):
         self.decision_pub = self.create_lifecycle_publisher(SetpointCommand, topics.DECISION, TICK_QOS)
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        if self.plant_clock is None:  # once per node: a second configure keeps the first's
-            self.plant_clock = follow_plant_clock(self, self.max_ahead_s, self._say)
+        if self.plant_clock is None:  # once per node: a second configure keeps the first's guard
+            self.plant_clock = follow_plant_clock(self, self.max_ahead_s, self.diag_pub)
+        self.plant_clock.diag_pub = self.diag_pub
         guard = self._guard
         self.subs = [
             self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self.on_frame), TICK_QOS),
@@ -255,9 +256,6 @@ class SetpointNode(LifecycleNode):
         self.get_logger().warning(text)
         self.diag_pub.publish(diagnostics(self, WARN, text, now))
         return True
-
-    def _say(self, status: DiagnosticArray) -> None:
-        self.diag_pub.publish(status)
 
     def on_frame(self, msg: PlantFrame) -> None:
         assert self.plant_clock is not None
