@@ -191,10 +191,10 @@ def test_a_forged_plant_clock_is_refused_named_and_outlived(model_file, tmp_path
 
 
 def twin_attack(
-    model: Path, tmp_path: Path, mode: str, *extra: str, days: float = 0.3, speed: float = 1500.0
+    model: Path, tmp_path: Path, mode: str, *extra: str, days: float = 0.14, speed: float = 1500.0
 ) -> tuple[dict[str, Any], Path]:
     """The graph on the twin in this process, the intruder in another from the start (12 scans,
-    then 8 attacked); returns the intruder's report and the recording. Paced (a scan every
+    then 8 attacked, then the run's last 8 of 28 at 0.14 days); returns the intruder's report and the recording. Paced (a scan every
     ``432 / speed`` s wall), not lockstep: a lockstep twin can run its scans before a busy
     machine's discovery has matched the intruder at all."""
     report, run_dir, ready = tmp_path / "intruder.json", tmp_path / "run", tmp_path / "ready"
@@ -216,8 +216,8 @@ def test_a_second_writer_of_decisions_or_of_the_recorders_word_holds_and_is_name
     """Forged decisions would pace a lockstep source; a forged "recording" would hide a recorder
     that cannot write. Neither is the graph's: the setpoint node holds while it is there, naming
     the topic and the writer, and commands again when it has gone."""
-    # a scan every 0.72 s wall: the hold is due within two scans of the writer's appearing
-    state, run_dir = twin_attack(model_file, tmp_path, mode, days=0.25, speed=600.0)
+    # a scan every 0.54 s wall: the hold is due within two scans of the writer's appearing
+    state, run_dir = twin_attack(model_file, tmp_path, mode, speed=800.0)
     assert state["attacks"] >= 4, state
     full = "/" + topic
     assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, state["began_at_stamp_ns"], full, state["node"])

@@ -172,8 +172,9 @@ def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(h
     """A forger's solution for the next scan, first to arrive and inside bounds, moves and sums:
     unsigned, signed with another key, or the optimizer's own with a value changed. None of them
     decides (nor waits, nor takes the scan's one command); each is said; the optimizer's answer,
-    coming after them, is commanded."""
+    coming after them, is commanded (each said at once here: a flood's are tallied, test_link_auth)."""
     h = harness
+    h.node.refusals.every_s = 0.0
     h.frame(0)
     h.solution(0, h.u(0))
     forged_u = h.u(0)
@@ -192,7 +193,7 @@ def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(h
     told = [s.status[0].message for s in h.said if "not signed by the controller" in s.status[0].message]
     assert len(told) == 3 and all("publishers of /controller/solution" in t for t in told)
     assert "is not signed (" in told[0] and "is not signed by key" in told[1] and "is not signed by key" in told[2]
-    assert h.node.forged == 3
+    assert h.node.refusals.total == 3
     h.solution(1, h.u(1))
     assert h.codes() == [ReasonCode.COMMANDED, ReasonCode.COMMANDED]
     assert list(h.decisions[-1].values) == pytest.approx(list(h.u(1)))
