@@ -100,9 +100,11 @@ class FrameAssembler:
             current, self.values[columns].copy(), quality.astype(np.uint8), np.zeros(len(columns)), "read-back"
         )
 
-    def on_clock(self, clock_ns: int, wall_s: float) -> list[AssembledFrame]:
-        """A /clock message. Only an edge (the clock moving forward) matters: it ends the open scan."""
-        if self.clock_ns is not None and clock_ns <= self.clock_ns:
+    def on_clock(self, clock_ns: int, wall_s: float, *, jumped: bool = False) -> list[AssembledFrame]:
+        """A /clock message. Only an edge (the clock moving forward) matters: it ends the open scan.
+        ``jumped``: a jump of the clock confirmed as the DCS side's (``core.plant_clock``), an edge
+        even if it goes backwards (a DCS side restarted at an earlier time)."""
+        if not jumped and self.clock_ns is not None and clock_ns <= self.clock_ns:
             return []
         self._first_message(clock_ns)
         out = self._close("the next scan began (clock edge)", clock_ns) if self.scan_ns is not None else []

@@ -263,8 +263,10 @@ class SetpointGate:
             return refuse(ReasonCode.FINAL_CHECK_FAILED, problem)
         if self.mode is Mode.ADVISORY:
             return refuse(ReasonCode.ADVISORY)
-        if self.last_command is not None and tick.answers_ns <= self.last_command[0]:
-            # one command per scan: a second solution for it is a copy or another writer's
+        if self.last_command is not None and tick.answers_ns <= self.last_command[0] <= tick.latest_frame_ns:
+            # one command per scan: a second solution for it is a copy or another writer's. (A last
+            # command for a scan ahead of the newest frame answered a frame the plant's time has
+            # left behind, one taken under a forged clock: it ends no later scan's command.)
             return refuse(ReasonCode.ALREADY_COMMANDED, f"at {iso_from_ns(self.last_command[0])}")
         self.heartbeat += 1
         self.last_command = (tick.answers_ns, values.copy())

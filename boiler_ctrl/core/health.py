@@ -74,7 +74,8 @@ class HealthBoard:
 
     @property
     def health(self) -> Health:
-        return Health(tuple(self._causes[w] for w in sorted(self._causes)))
+        # two watches can find one thing (the bridge's word and the node's own look at a topic)
+        return Health(tuple(dict.fromkeys(self._causes[w] for w in sorted(self._causes))))
 
 
 def watchdog_s(configured_s: float, tick_s: float) -> float:

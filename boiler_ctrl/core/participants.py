@@ -45,7 +45,8 @@ class Finding:
 
     code: ReasonCode  # FOREIGN_PUBLISHER or DUPLICATE_NODE
     topic: str  # the topic (full name), or '' for a node name taken twice
-    participant: str  # the other one's full node name
+    participant: str  # the other one's full node name (``several``: every writer's, one of them ours)
+    several: bool = False  # writers of a topic whose one writer the graph does not know by name
 
     @property
     def text(self) -> str:
@@ -53,6 +54,8 @@ class Finding:
             return f"a second node named {self.participant}"
         if self.code is ReasonCode.DUPLICATE_NODE:
             return f"{self.topic}: a second publisher named {self.participant}"
+        if self.several:
+            return f"{self.topic}: {self.participant} publish there, where only the plant side's one writer may: stop the other"
         return f"{self.topic}: {self.participant} publishes there"
 
 
@@ -83,7 +86,7 @@ def second_writers(topic: str, writers: Iterable[str]) -> list[Finding]:
     check would measure moves from). Which of them is the DCS cannot be told: both are named. A
     name twice is a restarted DCS side whose predecessor is still listed."""
     names = sorted(set(writers))
-    return [Finding(ReasonCode.FOREIGN_PUBLISHER, topic, f"one of {', '.join(names)}")] if len(names) > 1 else []
+    return [Finding(ReasonCode.FOREIGN_PUBLISHER, topic, " and ".join(names), several=True)] if len(names) > 1 else []
 
 
 def duplicate_nodes(nodes: Iterable[tuple[str, str]], namespace: str, names: Collection[str]) -> list[Finding]:

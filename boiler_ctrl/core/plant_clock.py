@@ -8,13 +8,17 @@ forger who goes on publishing keeps the controller from commanding as long as it
 nothing would name it. So a node takes a clock edge only when it is near what it knows of the
 plant's time: within ``max_lead_ns`` of the clock it runs on, or of the newest frame's stamp. Any
 other edge is refused (the node says so, naming who publishes ``/clock``) and kept as pending
-until the next edge is taken. It is confirmed by a frame stamped near it (a replay over a gap in
-its history: the clock comes first, its frame right after) or by the next edge continuing from
-it, forward and within the tolerance (a DCS side that restarted at another time: the DCS bridge
-makes the frames from the clock, and has no other time to check it by). A forger interleaved
-with the genuine clock is never confirmed, for each genuine edge clears what is pending; one that
-confirms itself (two edges in a row) or forges frames as well is a second writer of ``/clock`` or
-of the frames, which the setpoint node and the DCS bridge name and hold for.
+until an edge near the clock is taken. It is confirmed by a frame stamped near it (a replay over
+a gap in its history: the clock comes first, its frame right after), or by a run of
+``CONFIRM_EDGES`` edges each continuing the one before, forward and within the tolerance, over at
+least ``CONFIRM_WALL_S`` of wall time (a DCS side that restarted at another time: the DCS bridge
+makes the frames from the clock and has nothing else to check it by). A DCS side under sim time
+runs faster than real time, so a genuine clock still there sends an edge near the old clock
+within those seconds, which clears what is pending: a forger interleaved with the genuine clock
+is never confirmed, however fast it sends. One that forges a frame as well, or goes on while the
+genuine clock is silent, is a second writer of ``/clock`` or of the frames, which the setpoint
+node and the DCS bridge name and hold for (unless it takes the source's own name: a restart's
+lingering predecessor looks the same).
 
 Before the first frame every edge is taken, as a ROS time source does: there is nothing yet to
 measure against. The tolerance is the frame's own (``inputs.max_age_s``, both ways): a clock
@@ -40,6 +44,19 @@ class ClockRefusal:
     from_clock_ns: int  # edge minus the node's clock (positive: ahead)
 
 
+CONFIRM_EDGES = 3  # edges of a jump, each continuing the one before, before the jump is taken
+CONFIRM_WALL_S = 2.0  # wall seconds they must span, with no edge near the old clock among them
+
+
+@dataclass
+class _Pending:
+    """Edges far from what the node knows, each continuing the one before (a jump's beginning)."""
+
+    first_wall_s: float
+    last_ns: int
+    edges: int = 1
+
+
 class ClockGuard:
     """Which ``/clock`` edges a node takes (see the module's safety argument)."""
 
@@ -49,24 +66,38 @@ class ClockGuard:
         self.max_lead_ns = max_lead_ns
         self.clock_ns: int | None = None  # the last edge taken
         self.frame_ns: int | None = None  # the newest frame's stamp, as it arrived
-        self.pending_ns: int | None = None  # the last edge refused, until a frame confirms it or one is taken
+        self.pending: _Pending | None = None  # refused edges, until confirmed or an edge near the clock is taken
+        self.jumped = False  # the last edge taken was a confirmed jump, not one near the clock
         self.refused = 0
+
+    @property
+    def pending_ns(self) -> int | None:
+        """The last edge refused and still pending."""
+        return None if self.pending is None else self.pending.last_ns
 
     def _near(self, a_ns: int, b_ns: int | None) -> bool:
         return b_ns is not None and abs(a_ns - b_ns) <= self.max_lead_ns
 
-    def edge(self, edge_ns: int) -> ClockRefusal | None:
-        """A ``/clock`` message: None when it is taken (the node's clock moves to it), else why not."""
-        if (
-            self.clock_ns is None
-            or self.frame_ns is None
-            or (self.pending_ns is not None and 0 < edge_ns - self.pending_ns <= self.max_lead_ns)
-            or self._near(edge_ns, self.clock_ns)
-            or self._near(edge_ns, self.frame_ns)
-        ):
-            self.clock_ns, self.pending_ns = edge_ns, None
+    def _take(self, edge_ns: int, *, jumped: bool) -> None:
+        self.clock_ns, self.pending, self.jumped = edge_ns, None, jumped
+
+    def edge(self, edge_ns: int, wall_s: float) -> ClockRefusal | None:
+        """A ``/clock`` message (``wall_s``: monotonic seconds when it came): None when it is
+        taken (the node's clock moves to it), else why not."""
+        if self.clock_ns is None or self.frame_ns is None or self._near(edge_ns, self.clock_ns):
+            self._take(edge_ns, jumped=False)
             return None
-        self.pending_ns = edge_ns
+        if self._near(edge_ns, self.frame_ns):
+            self._take(edge_ns, jumped=True)
+            return None
+        run = self.pending
+        if run is not None and 0 < edge_ns - run.last_ns <= self.max_lead_ns:
+            run.last_ns, run.edges = edge_ns, run.edges + 1
+            if run.edges >= CONFIRM_EDGES and wall_s - run.first_wall_s >= CONFIRM_WALL_S:
+                self._take(edge_ns, jumped=True)
+                return None
+        else:
+            self.pending = _Pending(wall_s, edge_ns)
         self.refused += 1
         return ClockRefusal(edge_ns, edge_ns - self.clock_ns)
 
@@ -74,7 +105,8 @@ class ClockGuard:
         """A frame's stamp (before the node judges the frame against its clock): the pending edge
         it confirms, which the node's clock moves to now, or None."""
         self.frame_ns = stamp_ns
-        if self.pending_ns is not None and self._near(stamp_ns, self.pending_ns):
-            self.clock_ns, self.pending_ns = self.pending_ns, None
-            return self.clock_ns
+        pending = self.pending_ns
+        if pending is not None and self._near(stamp_ns, pending):
+            self._take(pending, jumped=True)
+            return pending
         return None

@@ -64,6 +64,13 @@ class FrameValidator:
         self.shed = False
         self.good_streak = 0
 
+    def _left_behind(self, now_ns: int | None) -> bool:
+        """The last frame taken is now far ahead of this node's clock: taken under a clock that
+        has come back since (a forged jump the frames did not follow), it is no longer the plant's
+        present, and a frame behind it is not "going backwards" (else none ever would be taken)."""
+        limit_ns = self.policy.max_age_s * NS_PER_S
+        return bool(now_ns and self.last_stamp_ns is not None and self.last_stamp_ns - now_ns > limit_ns)
+
     def check(
         self,
         names: tuple[str, ...],
@@ -82,7 +89,7 @@ class FrameValidator:
             frame_fault = "a signal name appears twice"
         elif self.last_stamp_ns is not None and stamp_ns == self.last_stamp_ns:
             frame_fault = "stamp repeated"
-        elif self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns:
+        elif self.last_stamp_ns is not None and stamp_ns < self.last_stamp_ns and not self._left_behind(now_ns):
             frame_fault = "stamp went backwards"
         elif now_ns is not None and now_ns - stamp_ns > self.policy.max_age_s * NS_PER_S:
             frame_fault = f"frame {(now_ns - stamp_ns) / NS_PER_S:.0f} s old (limit {self.policy.max_age_s:g} s)"

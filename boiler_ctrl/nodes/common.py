@@ -164,47 +164,63 @@ def say_refused(node: Node, diag_pub: Any, word: RefusalWord | None, topic: str)
     )
 
 
-CLOCK_SAID_EVERY_S = 5.0  # wall: a refused clock edge is said at once, then at most this often (a flood of them)
+CLOCK_SAID_EVERY_S = 5.0  # wall: refused clock edges are said at most this often, with their count
 
 
 class PlantClockSource(TimeSource):
     """The node's ROS time source under sim time, with ``core.plant_clock.ClockGuard`` between it
-    and ``/clock``: an edge far from the plant's frames is refused and said (WARN, reason code
-    CLOCK_REFUSED, naming who publishes ``/clock``); a frame that confirms it moves the clock
-    (``frame``, called by the node with each frame's stamp before it judges the frame)."""
+    and ``/clock``. A refused edge is said (WARN, reason code CLOCK_REFUSED, naming who publishes
+    ``/clock``) once it is known not to be the plant's: when the next frame does not confirm it,
+    or an edge near the clock is taken instead. One a frame confirms (a replay over a gap in its
+    history) is a jump of the plant's time, said on the console only. ``frame`` is called by the
+    node with each frame's stamp before it judges the frame."""
 
     def __init__(self, node: Node, max_lead_s: float, diag_pub: Any) -> None:
         super().__init__()
         self.guard = ClockGuard(round(max_lead_s * 1e9))
         self.node, self.diag_pub = node, diag_pub
         self.said_at = -CLOCK_SAID_EVERY_S
-        self.unsaid = 0
+        self.held: ClockRefusal | None = None  # the newest refused edge, not yet known to be forged
+        self.unsaid = 0  # refused edges known not to be the plant's, not yet said
+        self.last_refused: ClockRefusal | None = None
 
     def clock_callback(self, msg: ClockMsg) -> None:
         # rclpy's own subscription calls this, outside the nodes' guarded callbacks
         try:
-            refusal = self.guard.edge(Time.from_msg(msg.clock).nanoseconds)
+            refusal = self.guard.edge(Time.from_msg(msg.clock).nanoseconds, time.monotonic())
             if refusal is None:
                 super().clock_callback(msg)
+                self._settle(confirmed=self.guard.jumped)
             else:
-                self._refused(refusal)
+                self._settle(confirmed=False)  # the one refused before it: not confirmed by a frame
+                self.held = refusal
         except Exception as err:  # a callback never stops the executor
             self.node.get_logger().error(f"/clock message not taken: {type(err).__name__}: {err}")
 
     def frame(self, stamp_ns: int) -> None:
         taken = self.guard.frame(stamp_ns)
         if taken is not None:
-            self.clock_callback(ClockMsg(clock=Time(nanoseconds=taken).to_msg()))
+            super().clock_callback(ClockMsg(clock=Time(nanoseconds=taken).to_msg()))
+        self._settle(confirmed=taken is not None)
 
-    def _refused(self, refusal: ClockRefusal) -> None:
-        self.unsaid += 1
-        if time.monotonic() - self.said_at < CLOCK_SAID_EVERY_S:
-            return
-        self.said_at, count, self.unsaid = time.monotonic(), self.unsaid, 0
+    def _settle(self, *, confirmed: bool) -> None:
+        """What became of the refused edge held: a jump of the plant's time, or someone else's;
+        those said at most every ``CLOCK_SAID_EVERY_S``, the rest with the next word."""
+        held, self.held = self.held, None
+        if held is not None and confirmed:
+            jump_s = held.from_clock_ns / 1e9
+            self.node.get_logger().info(f"the plant clock jumped {jump_s:+.0f} s, confirmed by the plant")
+        elif held is not None:
+            self.unsaid, self.last_refused = self.unsaid + 1, held
+        if self.unsaid and self.last_refused and time.monotonic() - self.said_at >= CLOCK_SAID_EVERY_S:
+            self._say(self.last_refused)
+
+    def _say(self, refusal: ClockRefusal) -> None:
+        count, self.unsaid, self.said_at = self.unsaid, 0, time.monotonic()
         text = (
-            f"{ReasonCode.CLOCK_REFUSED.text}: {refusal.from_clock_ns / 1e9:+.0f} s from this node's clock "
-            f"(limit {self.guard.max_lead_ns / 1e9:g} s), {count} since last said; taken only if a frame near it "
-            f"or the next edge confirms it ({publishers_of(self.node, '/clock')})"
+            f"{ReasonCode.CLOCK_REFUSED.text}: {count} edge{'s' if count > 1 else ''} not the plant's, the last "
+            f"{refusal.from_clock_ns / 1e9:+.0f} s from this node's clock (limit {self.guard.max_lead_ns / 1e9:g} s); "
+            f"{publishers_of(self.node, '/clock')}"
         )
         self.node.get_logger().warning(text)
         code, now = int(ReasonCode.CLOCK_REFUSED), now_ns(self.node)

@@ -168,9 +168,9 @@ class DcsBridgeNode(Node):
     # --- frames ------------------------------------------------------------------------------
     def _on_clock(self, msg: ClockMsg) -> None:
         edge_ns = stamp_ns(msg.clock)
-        if self.scan_clock.edge(edge_ns) is not None:
+        if self.scan_clock.edge(edge_ns, time.monotonic()) is not None:
             return  # far from the scans: another writer's, until it is confirmed (core.plant_clock)
-        self._emit(self.assembler.on_clock(edge_ns, time.monotonic()))
+        self._emit(self.assembler.on_clock(edge_ns, time.monotonic(), jumped=self.scan_clock.jumped))
         self._readback_if_changed()
 
     def _on_tag(self, index: int, value: float) -> None:

@@ -258,7 +258,7 @@ def applied_moves(report: dict[str, Any], max_move: np.ndarray) -> np.ndarray:
 
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="dcs_sim", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="dcs_sim", description=__doc__.split("\n\n")[0].replace("\n", " "))
     parser.add_argument("--ticks", type=int, required=True)
     parser.add_argument("--seed", type=int, default=1, help="twin disturbance seed (and the DCS's own timing)")
     parser.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")

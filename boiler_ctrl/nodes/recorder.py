@@ -91,7 +91,7 @@ CONNECT_POLL_S = 0.05
 # bytes (CDR): what the graph sends is at most a few kB a message (a frame of 49 signals 1.6 kB, a
 # prediction 4 kB), the run info carries the model file; anything beyond these is not the graph's
 MAX_MESSAGE_BYTES = 1 << 20
-MAX_RUN_INFO_BYTES = 64 << 20
+MAX_RUN_INFO_BYTES = 8 << 20  # the twin's run info, model file and all, is 86 kB
 OVERSIZE_SAID_EVERY_S = 5.0  # wall
 
 

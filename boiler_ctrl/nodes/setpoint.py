@@ -268,7 +268,12 @@ class SetpointNode(LifecycleNode):
             return
         now = now_ns(self)
         self.frames.frame(now, time.monotonic_ns())
-        if frame.stamp_ns >= self.latest_frame_ns:  # a late, older frame is not the plant's present
+        # a late, older frame is not the plant's present; nor is a newest frame now far ahead of
+        # this node's clock (taken under a forged clock that has come back since)
+        left_behind = bool(now) and self.latest_frame_ns - now > self.max_ahead_s * 1e9
+        if left_behind:
+            self.latest_decided_ns = min(self.latest_decided_ns, frame.stamp_ns - 1)
+        if frame.stamp_ns >= self.latest_frame_ns or left_behind:
             self.latest_frame_ns = frame.stamp_ns
             self.u_now = frame.values[self.setup.u_cols]
             self.frame_values = frame.values
@@ -327,8 +332,9 @@ class SetpointNode(LifecycleNode):
     def _writers(self) -> HoldCause | None:
         """Anyone but the optimizer writing solutions, but the graph's one source writing frames,
         but this node writing the mode (on which the optimizer superimposes test moves) or the
-        decisions (which pace a lockstep source), or but the recorder saying what is on disk
-        (a forged "recording" would hide a recorder that cannot write); under
+        decisions (which pace a lockstep source), but the predictor announcing the run (its model,
+        link key), or but the recorder saying what is on disk (a forged "recording" would hide a
+        recorder that cannot write); under
         sim time, a second name writing the plant clock (its one writer is the source or the DCS
         side, whose name the graph does not know)."""
         namespace, found = self.get_namespace(), []
@@ -337,6 +343,7 @@ class SetpointNode(LifecycleNode):
             (topics.PLANT_FRAME, FRAME_WRITERS),
             (topics.MODE, ("setpoint",)),
             (topics.DECISION, ("setpoint",)),
+            (topics.RUN_INFO, ("predictor",)),
         ]
         if self.expect_recorder:
             watched.append((topics.RECORDED, ("recorder",)))

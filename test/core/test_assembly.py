@@ -97,6 +97,19 @@ def test_a_clock_that_does_not_move_forward_is_no_edge():
     assert a.scan_ns == T0
 
 
+def test_a_jump_back_the_clock_guard_confirmed_is_an_edge():
+    """A DCS side restarted at an earlier time: once its clock is confirmed (core.plant_clock), the
+    scans follow it; without that the bridge would wait for the old time to come round again."""
+    a = clocked()
+    for k in range(3):
+        scan(a, k, [0, 1, 2, 3])
+    earlier = T0 - 40 * 86400 * 10**9
+    assert a.on_clock(earlier, 0.0) == []  # not confirmed: no edge
+    assert a.on_clock(earlier, 0.0, jumped=True) == []
+    out = [f for i in range(4) for f in a.on_tag(i, float(i), earlier, 0.0)]
+    assert [f.stamp_ns for f in out] == [earlier] and out[0].complete
+
+
 def test_without_a_clock_a_tag_arriving_again_begins_the_next_scan():
     a = FrameAssembler(3, use_clock=False, settle_s=5.0, startup_timeout_s=0.0)
     out = []

@@ -195,3 +195,15 @@ def test_one_command_per_scan(catalog):
     again = gate.decide(_tick(u, 5, u))
     assert not again.publish and again.code is ReasonCode.ALREADY_COMMANDED and gate.heartbeat == 1
     assert gate.decide(_tick(u, 6, u)).publish
+
+
+def test_a_command_for_a_scan_the_plant_time_left_behind_ends_no_later_command(catalog):
+    """A command answered a frame taken under a forged clock (scan 5000): once the newest frame is
+    the plant's again (scan 7), that command does not make every scan before 5000 "commanded
+    already"; a copy of a scan at or before the newest frame still is."""
+    gate = _gate(catalog)
+    u = _inside(catalog)
+    assert gate.decide(_tick(u, 5000, u)).publish
+    assert gate.decide(_tick(u, 7, u)).publish
+    again = gate.decide(_tick(u, 7, u))
+    assert not again.publish and again.code is ReasonCode.ALREADY_COMMANDED

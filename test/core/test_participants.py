@@ -74,4 +74,6 @@ def test_a_second_writer_of_a_dcs_tag_is_named_whatever_the_dcs_is_called():
     assert second_writers("/dcs/in/coal_feed_01_tph", ["/dcs_sim", "/dcs_sim"]) == []
     found = second_writers("/dcs/in/coal_feed_01_tph", ["/intruder", "/dcs_sim"])
     assert [f.code for f in found] == [ReasonCode.FOREIGN_PUBLISHER]
-    assert found[0].text == "/dcs/in/coal_feed_01_tph: one of /dcs_sim, /intruder publishes there"
+    assert found[0].text == (
+        "/dcs/in/coal_feed_01_tph: /dcs_sim and /intruder publish there, where only the plant side's one writer may: stop the other"
+    )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.core.plant_clock import ClockGuard
+from boiler_ctrl.core.plant_clock import CONFIRM_EDGES, CONFIRM_WALL_S, ClockGuard
 
 S = 10**9
 TICK = 432 * S
@@ -18,15 +18,15 @@ def running(ticks: int = 3) -> ClockGuard:
     """A guard that has followed a plant for ``ticks`` scans (edge, then its frame)."""
     guard = ClockGuard(LEAD)
     for k in range(ticks):
-        assert guard.edge(T0 + k * TICK) is None
+        assert guard.edge(T0 + k * TICK, 0.0) is None
         assert guard.frame(T0 + k * TICK) is None
     return guard
 
 
 def test_before_any_frame_every_edge_is_taken():
     guard = ClockGuard(LEAD)
-    assert guard.edge(T0 + 10 * DAY) is None
-    assert guard.edge(T0) is None
+    assert guard.edge(T0 + 10 * DAY, 0.0) is None
+    assert guard.edge(T0, 0.0) is None
     assert guard.clock_ns == T0
 
 
@@ -34,12 +34,12 @@ def test_a_far_edge_is_refused_and_the_genuine_clock_goes_on():
     guard = running()
     now = guard.clock_ns
     assert now is not None
-    refusal = guard.edge(now + 10 * DAY)
+    refusal = guard.edge(now + 10 * DAY, 0.0)
     assert refusal is not None and refusal.from_clock_ns == 10 * DAY
     assert guard.clock_ns == now
-    assert guard.edge(now + TICK) is None and guard.clock_ns == now + TICK
+    assert guard.edge(now + TICK, 0.0) is None and guard.clock_ns == now + TICK
     assert guard.frame(now + TICK) is None  # the genuine frame confirms nothing forged
-    behind = guard.edge(now - 10 * DAY)
+    behind = guard.edge(now - 10 * DAY, 0.0)
     assert behind is not None and behind.from_clock_ns == -10 * DAY - TICK
     assert guard.refused == 2
 
@@ -47,8 +47,8 @@ def test_a_far_edge_is_refused_and_the_genuine_clock_goes_on():
 def test_a_forger_interleaved_with_the_genuine_clock_is_never_taken():
     guard = running()
     for k in range(3, 30):
-        assert guard.edge(T0 + k * TICK + 10 * DAY) is not None  # the forger's, right after each genuine edge
-        assert guard.edge(T0 + (k + 1) * TICK) is None
+        assert guard.edge(T0 + k * TICK + 10 * DAY, 0.0) is not None  # the forger's, right after each genuine edge
+        assert guard.edge(T0 + (k + 1) * TICK, 0.0) is None
         assert guard.frame(T0 + (k + 1) * TICK) is None
         assert guard.clock_ns == T0 + (k + 1) * TICK
 
@@ -56,28 +56,52 @@ def test_a_forger_interleaved_with_the_genuine_clock_is_never_taken():
 def test_a_gap_in_a_replay_is_taken_when_its_frame_comes():
     guard = running()
     later = T0 + 2 * TICK + 3 * DAY
-    assert guard.edge(later) is not None
+    assert guard.edge(later, 0.0) is not None
     assert guard.frame(later) == later and guard.clock_ns == later
-    assert guard.edge(later + TICK) is None
+    assert guard.edge(later + TICK, 0.0) is None
 
 
 def test_a_gap_whose_frame_came_first_is_taken_with_its_edge():
     guard = running()
     later = T0 + 2 * TICK + 3 * DAY
     assert guard.frame(later) is None  # (the node then refuses that frame as ahead of its clock)
-    assert guard.edge(later) is None and guard.clock_ns == later
+    assert guard.edge(later, 0.0) is None and guard.clock_ns == later
 
 
-def test_a_clock_that_restarted_elsewhere_is_taken_at_its_second_edge():
-    """The DCS bridge makes frames from the clock: nothing but the clock itself can confirm it."""
+def test_a_clock_that_restarted_elsewhere_is_taken_once_it_has_run_for_a_while():
+    """The DCS bridge makes frames from the clock: only the clock itself can confirm a jump of it,
+    by running on from it (CONFIRM_EDGES edges over CONFIRM_WALL_S wall seconds) with no edge
+    near the old clock among them."""
     guard = running()
     restarted = T0 - 40 * DAY
-    assert guard.edge(restarted) is not None
-    assert guard.edge(restarted + TICK) is None and guard.clock_ns == restarted + TICK
-    # a repeat of the same edge, or one going back, continues nothing
-    assert guard.edge(restarted + 20 * DAY) is not None
-    assert guard.edge(restarted + 20 * DAY) is not None
-    assert guard.edge(restarted + 20 * DAY - TICK) is not None
+    wall = 100.0
+    for k in range(CONFIRM_EDGES + 2):
+        wall += CONFIRM_WALL_S / 2
+        verdict = guard.edge(restarted + k * TICK, wall)
+        if verdict is None:
+            break
+    assert guard.clock_ns == restarted + k * TICK and guard.jumped
+    assert k == CONFIRM_EDGES - 1  # the third edge, two wall seconds after the first
+    assert guard.edge(restarted + (k + 1) * TICK, wall + 0.1) is None and not guard.jumped
+
+
+def test_a_forger_that_confirms_itself_at_once_is_not_taken():
+    """Two or more forged edges in a row, milliseconds apart (a reviewer's attack: the pair made
+    the bridge's scans stop for ten days of plant time)."""
+    guard = running()
+    now = guard.clock_ns
+    assert now is not None
+    forged = now + 10 * DAY
+    for k in range(10):
+        assert guard.edge(forged + k * S, 50.0 + k * 0.003) is not None
+    assert guard.clock_ns == now
+    # a genuine edge between forged runs clears what was pending: the run starts again
+    assert guard.edge(now + TICK, 50.5) is None
+    assert guard.edge(forged + 20 * S, 60.0) is not None and guard.pending is not None
+    assert guard.pending.edges == 1
+    # repeats, or edges going back, continue nothing
+    assert guard.edge(forged + 20 * S, 61.0) is not None and guard.pending.edges == 1
+    assert guard.edge(forged + 19 * S, 63.0) is not None and guard.pending.edges == 1
 
 
 def test_the_tolerance_must_be_positive():

@@ -113,6 +113,19 @@ def test_a_frame_stamped_far_ahead_is_refused_and_the_plant_goes_on(setup, catal
     assert _feed(validator, catalog, frame(), t + 6 * TICK_NS, now=0).state is InputState.GOOD  # no clock yet
 
 
+def test_a_frame_taken_under_a_forged_clock_does_not_hold_the_plant_behind_it_for_good(setup, catalog):
+    """A frame ten days ahead taken while the node's clock was forged there too (a reviewer's
+    attack: a second /clock writer and a frame near it): once the clock is back, the genuine
+    frames behind it are taken again, not refused as going backwards for the next ten days."""
+    validator, frame, _ = setup
+    t = _warm(validator, catalog, frame)
+    forged = t + 2000 * TICK_NS
+    assert _feed(validator, catalog, frame(), forged, now=forged).state is InputState.GOOD
+    assert "went backwards" in _feed(validator, catalog, frame(), t + TICK_NS, now=forged).reason
+    back = _feed(validator, catalog, frame(), t + 2 * TICK_NS, now=t + 2 * TICK_NS)
+    assert "stamp" not in back.reason
+
+
 def test_stuck_values_are_bad_but_constant_setpoints_are_not(setup, catalog):
     validator, frame, config = setup
     t = 0

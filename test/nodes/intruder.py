@@ -26,6 +26,9 @@ Modes:
   flood-solution forge-solution's solution FLOOD_BURST times for each frame, as fast as it can,
                  and one of more than OVERSIZE_BYTES (its names padded); its publisher exists from
                  the start, as forge-solution's;
+  forge-clock-pair
+                 as forge-clock, with a second edge 1 s of plant time after the first, 3 ms later
+                 (a jump that seems to go on from itself);
   forge-clock    publish the plant clock (/clock in the namespace) FORGED_AHEAD_S ahead of each
                  frame, at once (so after the genuine clock edge of the scan): under sim time every
                  node that follows the clock is moved ahead of the plant until the next genuine edge.
@@ -76,8 +79,17 @@ MODES = (
     "forge-decision",
     "forge-recorded",
     "flood-solution",
+    "forge-clock-pair",
 )
-PER_FRAME = ("forge-command", "forge-solution", "forge-clock", "forge-decision", "forge-recorded", "flood-solution")
+PER_FRAME = (
+    "forge-command",
+    "forge-solution",
+    "forge-clock",
+    "forge-decision",
+    "forge-recorded",
+    "flood-solution",
+    "forge-clock-pair",
+)
 
 
 def main() -> int:
@@ -122,7 +134,7 @@ def main() -> int:
         state["began_at_stamp_ns"] = stamp_ns[-1]
         if args.mode in ("forge-command", "replay"):
             made["command"] = node.create_publisher(SetpointCommand, "controller/setpoint", QOS)
-        elif args.mode == "forge-clock":
+        elif args.mode in ("forge-clock", "forge-clock-pair"):
             made["clock"] = node.create_publisher(Clock, "clock", CLOCK_QOS)
         elif args.mode == "forge-decision":
             made["decision"] = node.create_publisher(SetpointCommand, "controller/decision", QOS)
@@ -171,11 +183,13 @@ def main() -> int:
             made["recorded"].publish(word)
             attacked()
             return
-        if args.mode == "forge-clock":
-            forged_clock = Clock()
-            forged_clock.clock.sec = msg.header.stamp.sec + FORGED_AHEAD_S
-            forged_clock.clock.nanosec = msg.header.stamp.nanosec
-            made["clock"].publish(forged_clock)
+        if args.mode in ("forge-clock", "forge-clock-pair"):
+            for k in range(2 if args.mode == "forge-clock-pair" else 1):
+                forged_clock = Clock()
+                forged_clock.clock.sec = msg.header.stamp.sec + FORGED_AHEAD_S + k
+                forged_clock.clock.nanosec = msg.header.stamp.nanosec
+                made["clock"].publish(forged_clock)
+                time.sleep(0.003)
             attacked()
             return
         names = [n for n in msg.names if n.startswith(("coal_feed_", "air_throttle_"))]

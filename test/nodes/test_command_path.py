@@ -58,7 +58,15 @@ def stamp_of(msg: Any) -> int:
 
 
 def attack(
-    model: Path, tmp_path: Path, mode: str, *, ticks: int = 44, after: int = 12, scans: int = 8, **options: Any
+    model: Path,
+    tmp_path: Path,
+    mode: str,
+    *,
+    ticks: int = 44,
+    after: int = 12,
+    scans: int = 8,
+    name: str = "intruder",
+    **options: Any,
 ) -> tuple[dict[str, Any], dict[str, Any], Path]:
     """The graph against the DCS process, with the intruder in a third; returns the DCS side's
     report, the intruder's report and the recording."""
@@ -67,7 +75,9 @@ def attack(
         [*DCS_SIM, "--ticks", str(ticks), "--seed", "5", "--report", str(dcs_report), "--wait-for-controller", *TRICKLE]
     )
     attacker = (sys.executable, str(HERE / "intruder.py"), mode, str(intruder_report))
-    intruder = subprocess.Popen([*attacker, "--after", str(after), "--scans", str(scans), "--linger-s", "1"])
+    intruder = subprocess.Popen(
+        [*attacker, "--after", str(after), "--scans", str(scans), "--linger-s", "1", "--name", name]
+    )
     try:
         run_in_process(
             RunOptions(
@@ -175,12 +185,16 @@ def test_a_forged_plant_clock_is_refused_named_and_outlived(model_file, tmp_path
     dcs, intruder, run_dir = attack(model_file, tmp_path, "forge-clock")
     assert intruder["attacks"] >= 6, intruder
     began, ended = intruder["began_at_stamp_ns"], intruder["ended_at_stamp_ns"]
-    assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, began, "/clock", intruder["node"])
+    assert_held_for(run_dir, ReasonCode.FOREIGN_PUBLISHER, began, "/clock")
+    # named once discovery has its name ("a participant whose node name is not yet known" before)
+    held = [m.reason for m in modes(run_dir) if m.reason_code == ReasonCode.FOREIGN_PUBLISHER]
+    assert any(intruder["node"] in reason for reason in held), held
     assert applied_moves(dcs, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
     statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
     refused = [s for s in statuses if code_in(s) is ReasonCode.CLOCK_REFUSED]
     assert {s.name for s in refused} >= {"/predictor", "/setpoint"}, [s.message for s in refused]
-    assert all(intruder["node"] in s.message for s in refused), [s.message for s in refused]
+    # (a word said after it left, with the count of the last refusals, names who is there then)
+    assert any(intruder["node"] in s.message for s in refused), [s.message for s in refused]
     # no frame was taken for stale: no node's clock went ahead of the plant's
     decisions = [msg for _, msg in recorded(run_dir, topics.DECISION)]
     assert not [d.reason for d in decisions if " old (" in d.reason]
@@ -188,6 +202,24 @@ def test_a_forged_plant_clock_is_refused_named_and_outlived(model_file, tmp_path
     assert [d for d in decisions if len(d.values) and stamp_ns_of(d.source_stamp) > ended]
     report = audit_run(run_dir)
     assert report.verdict == "VERIFIED", report.failures
+
+
+def test_a_forged_clock_that_takes_the_dcs_sides_name_and_confirms_itself_moves_no_clock(model_file, tmp_path):
+    """A reviewer's attack on the first guard: two edges ten days ahead, 3 ms apart, from a node
+    named ``dcs_sim`` like the DCS side (so no second name on /clock to hold for). The pair seemed
+    to go on from itself and was taken: the bridge made no frame for the rest of the run. Now a
+    jump is taken only after running on for seconds with no genuine edge among its edges: no
+    clock moves, and the controller goes on commanding through the attack."""
+    dcs, intruder, run_dir = attack(model_file, tmp_path, "forge-clock-pair", name="dcs_sim")
+    assert intruder["attacks"] >= 6, intruder
+    assert applied_moves(dcs, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
+    decisions = [msg for _, msg in recorded(run_dir, topics.DECISION)]
+    assert not [d.reason for d in decisions if " old (" in d.reason or "ahead of this node" in d.reason]
+    began, ended = intruder["began_at_stamp_ns"], intruder["ended_at_stamp_ns"]
+    during = [d for d in decisions if began < stamp_ns_of(d.source_stamp) <= ended]
+    assert during and 2 * sum(1 for d in during if len(d.values)) >= len(during)
+    assert [d for d in decisions if len(d.values) and stamp_ns_of(d.source_stamp) > ended]
+    assert audit_run(run_dir).verdict in ("VERIFIED", "VERIFIED_WITH_GAPS")
 
 
 def twin_attack(

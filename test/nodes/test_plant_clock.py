@@ -58,6 +58,11 @@ def fed(model_file: Any) -> Iterator[Fed]:
         rclpy.try_shutdown()
 
 
+def _code(status: Any) -> ReasonCode | None:
+    code = {kv.key: kv.value for kv in status.values}.get("reason_code")
+    return ReasonCode(int(code)) if code else None
+
+
 def _time_faults(prediction: Any) -> bool:
     return " old (" in prediction.reason or " ahead of this node's clock" in prediction.reason
 
@@ -68,11 +73,10 @@ def test_a_forged_edge_moves_no_clock_and_is_named(fed):
         assert not _time_faults(fed.frame(i))
     fed.clock(int(fed.stamps[3]) + 10 * DAY_NS)  # someone else's, right after the genuine edge
     assert fed.now_ns() == int(fed.stamps[3])
-    refused = [s for s in fed.said if "reason_code" in {kv.key for kv in s.values}]
-    codes = [int({kv.key: kv.value for kv in s.values}["reason_code"]) for s in refused]
-    assert ReasonCode.CLOCK_REFUSED in codes
-    fed.clock(int(fed.stamps[4]))
+    fed.clock(int(fed.stamps[4]))  # the genuine one: the forged edge is known not to be the plant's
     assert not _time_faults(fed.frame(4)) and fed.now_ns() == int(fed.stamps[4])
+    (word,) = [s for s in fed.said if _code(s) is ReasonCode.CLOCK_REFUSED]
+    assert "1 edge not the plant's, the last +864000 s" in word.message and "publishers of /clock" in word.message
 
 
 def test_a_gap_in_the_plant_time_is_taken_with_its_frame(fed):
@@ -84,3 +88,4 @@ def test_a_gap_in_the_plant_time_is_taken_with_its_frame(fed):
     assert fed.now_ns() == int(fed.stamps[3])  # not yet: nothing confirms it
     prediction = fed.frame(4, shift_ns=3 * DAY_NS)
     assert fed.now_ns() == later and not _time_faults(prediction), prediction.reason
+    assert not [s for s in fed.said if _code(s) is ReasonCode.CLOCK_REFUSED]  # the plant's own jump: no alarm
