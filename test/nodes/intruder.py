@@ -81,15 +81,7 @@ MODES = (
     "flood-solution",
     "forge-clock-pair",
 )
-PER_FRAME = (
-    "forge-command",
-    "forge-solution",
-    "forge-clock",
-    "forge-decision",
-    "forge-recorded",
-    "flood-solution",
-    "forge-clock-pair",
-)
+PER_FRAME = tuple(m for m in MODES if m not in ("forge-echo", "impostor", "replay"))  # act on each frame
 
 
 def main() -> int:
