@@ -6,9 +6,11 @@ took an edge ten days ahead would find every genuine frame ten days old: the pre
 them as stale, the setpoint node sees no frames, the recorder logs its messages out of order; a
 forger who goes on publishing keeps the controller from commanding as long as it likes, and
 nothing would name it. So a node takes a clock edge only when it is near what it knows of the
-plant's time: within ``max_lead_ns`` of the clock it runs on, or of the newest frame's stamp. Any
+plant's time: within ``max_lead_ns`` of the newest frame's stamp (an edge comes a scan ahead of
+its frame, so three scans' tolerance is room enough; not of the clock itself, which steps each
+a little ahead would walk as far as anyone likes). Any
 other edge is refused (the node says so, naming who publishes ``/clock``) and kept as pending
-until an edge near the clock is taken. It is confirmed by a frame stamped near it (a replay over
+until an edge near the frames is taken. It is confirmed by a frame stamped near it (a replay over
 a gap in its history: the clock comes first, its frame right after), or by a run of
 ``CONFIRM_EDGES`` edges each continuing the one before, forward and within the tolerance, over at
 least ``CONFIRM_WALL_S`` of wall time (a DCS side that restarted at another time: the DCS bridge
@@ -65,7 +67,9 @@ class ClockGuard:
             raise ConfigError(f"clock guard: max lead {max_lead_ns} ns must be above 0 (inputs.max_age_s)")
         self.max_lead_ns = max_lead_ns
         self.clock_ns: int | None = None  # the last edge taken
-        self.frame_ns: int | None = None  # the newest frame's stamp, as it arrived
+        # the plant's time as the node knows it: the newest frame's stamp (as it arrived), or the
+        # edge of a jump confirmed by the clock itself until a frame comes
+        self.frame_ns: int | None = None
         self.pending: _Pending | None = None  # refused edges, until confirmed or an edge near the clock is taken
         self.jumped = False  # the last edge taken was a confirmed jump, not one near the clock
         self.refused = 0
@@ -84,17 +88,17 @@ class ClockGuard:
     def edge(self, edge_ns: int, wall_s: float) -> ClockRefusal | None:
         """A ``/clock`` message (``wall_s``: monotonic seconds when it came): None when it is
         taken (the node's clock moves to it), else why not."""
-        if self.clock_ns is None or self.frame_ns is None or self._near(edge_ns, self.clock_ns):
-            self._take(edge_ns, jumped=False)
-            return None
-        if self._near(edge_ns, self.frame_ns):
-            self._take(edge_ns, jumped=True)
+        # near the frames, not near the clock: near the clock, edges each a little ahead would walk
+        # it as far as anyone likes (a reviewer's ladder: ten edges 1,200 s apart, 3 ms apart)
+        if self.clock_ns is None or self.frame_ns is None or self._near(edge_ns, self.frame_ns):
+            self._take(edge_ns, jumped=not self._near(edge_ns, self.clock_ns))
             return None
         run = self.pending
         if run is not None and 0 < edge_ns - run.last_ns <= self.max_lead_ns:
             run.last_ns, run.edges = edge_ns, run.edges + 1
             if run.edges >= CONFIRM_EDGES and wall_s - run.first_wall_s >= CONFIRM_WALL_S:
                 self._take(edge_ns, jumped=True)
+                self.frame_ns = edge_ns  # the plant's time now, until its first frame
                 return None
         else:
             self.pending = _Pending(wall_s, edge_ns)

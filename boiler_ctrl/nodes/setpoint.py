@@ -257,6 +257,12 @@ class SetpointNode(LifecycleNode):
         self.diag_pub.publish(diagnostics(self, WARN, text, now))
         return True
 
+    def _left_behind(self, stamp_ns: int) -> bool:
+        """A stamp kept as the plant's newest that is now far ahead of this node's clock: taken
+        under a forged clock that has come back since, it is the plant's present no longer."""
+        now = now_ns(self)
+        return bool(now) and stamp_ns - now > self.max_ahead_s * 1e9
+
     def on_frame(self, msg: PlantFrame) -> None:
         assert self.plant_clock is not None
         self.plant_clock.frame(stamp_ns(msg.header.stamp))  # before the frame is judged against the clock
@@ -270,7 +276,7 @@ class SetpointNode(LifecycleNode):
         self.frames.frame(now, time.monotonic_ns())
         # a late, older frame is not the plant's present; nor is a newest frame now far ahead of
         # this node's clock (taken under a forged clock that has come back since)
-        left_behind = bool(now) and self.latest_frame_ns - now > self.max_ahead_s * 1e9
+        left_behind = self._left_behind(self.latest_frame_ns)
         if left_behind:
             self.latest_decided_ns = min(self.latest_decided_ns, frame.stamp_ns - 1)
         if frame.stamp_ns >= self.latest_frame_ns or left_behind:
@@ -289,7 +295,11 @@ class SetpointNode(LifecycleNode):
             return
         if self._ahead(readback.stamp_ns, "read-back"):
             return
-        if self.readback is None or readback.stamp_ns >= self.readback.stamp_ns:
+        if (
+            self.readback is None
+            or readback.stamp_ns >= self.readback.stamp_ns
+            or self._left_behind(self.readback.stamp_ns)
+        ):
             self.readback = readback
 
     def on_recorded(self, msg: RecorderState) -> None:

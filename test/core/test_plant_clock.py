@@ -104,6 +104,17 @@ def test_a_forger_that_confirms_itself_at_once_is_not_taken():
     assert guard.edge(forged + 19 * S, 63.0) is not None and guard.pending.edges == 1
 
 
+def test_a_ladder_of_edges_each_a_little_ahead_walks_no_clock():
+    """A reviewer's attack on the second guard: ten edges 1,200 s apart (each within the tolerance
+    of the one before), 3 ms apart. Measured from the frames, only the first is near."""
+    guard = running()
+    now = guard.clock_ns
+    assert now is not None
+    taken = [guard.edge(now + k * 1200 * S, 70.0 + k * 0.003) is None for k in range(1, 11)]
+    assert taken == [True] + [False] * 9
+    assert guard.clock_ns == now + 1200 * S  # one step: within the frames' own tolerance
+
+
 def test_the_tolerance_must_be_positive():
     with pytest.raises(ConfigError, match="max_age_s"):
         ClockGuard(0)
