@@ -15,8 +15,8 @@ a gap in its history: the clock comes first, its frame right after), or by a run
 ``CONFIRM_EDGES`` edges each continuing the one before, forward and within the tolerance, over at
 least ``CONFIRM_WALL_S`` of wall time (a DCS side that restarted at another time: the DCS bridge
 makes the frames from the clock and has nothing else to check it by). A DCS side under sim time
-runs faster than real time, so a genuine clock still there sends an edge near the old clock
-within those seconds, which clears what is pending: a forger interleaved with the genuine clock
+runs faster than real time, so a genuine clock still there sends an edge near the frames within
+those seconds, which clears what is pending: a forger interleaved with the genuine clock
 is never confirmed, however fast it sends. One that forges a frame as well, or goes on while the
 genuine clock is silent, is a second writer of ``/clock`` or of the frames, which the setpoint
 node and the DCS bridge name and hold for (unless it takes the source's own name: a restart's
@@ -47,7 +47,7 @@ class ClockRefusal:
 
 
 CONFIRM_EDGES = 3  # edges of a jump, each continuing the one before, before the jump is taken
-CONFIRM_WALL_S = 2.0  # wall seconds they must span, with no edge near the old clock among them
+CONFIRM_WALL_S = 2.0  # wall seconds they must span, with no edge near the frames among them
 
 
 @dataclass
@@ -70,8 +70,8 @@ class ClockGuard:
         # the plant's time as the node knows it: the newest frame's stamp (as it arrived), or the
         # edge of a jump confirmed by the clock itself until a frame comes
         self.frame_ns: int | None = None
-        self.pending: _Pending | None = None  # refused edges, until confirmed or an edge near the clock is taken
-        self.jumped = False  # the last edge taken was a confirmed jump, not one near the clock
+        self.pending: _Pending | None = None  # refused edges, until confirmed or an edge near the frames is taken
+        self.jumped = False  # the last edge taken moved the clock further than the tolerance
         self.refused = 0
 
     @property
@@ -91,7 +91,7 @@ class ClockGuard:
         # near the frames, not near the clock: near the clock, edges each a little ahead would walk
         # it as far as anyone likes (a reviewer's ladder: ten edges 1,200 s apart, 3 ms apart)
         if self.clock_ns is None or self.frame_ns is None or self._near(edge_ns, self.frame_ns):
-            self._take(edge_ns, jumped=not self._near(edge_ns, self.clock_ns))
+            self._take(edge_ns, jumped=self.clock_ns is not None and not self._near(edge_ns, self.clock_ns))
             return None
         run = self.pending
         if run is not None and 0 < edge_ns - run.last_ns <= self.max_lead_ns:

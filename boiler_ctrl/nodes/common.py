@@ -171,7 +171,7 @@ class PlantClockSource(TimeSource):
     """The node's ROS time source under sim time, with ``core.plant_clock.ClockGuard`` between it
     and ``/clock``. A refused edge is said (WARN, reason code CLOCK_REFUSED, naming who publishes
     ``/clock``) once it is known not to be the plant's: when the next frame does not confirm it,
-    or an edge near the clock is taken instead. One a frame confirms (a replay over a gap in its
+    or an edge near the frames is taken instead. One a frame confirms (a replay over a gap in its
     history) is a jump of the plant's time, said on the console only. ``frame`` is called by the
     node with each frame's stamp before it judges the frame."""
 
