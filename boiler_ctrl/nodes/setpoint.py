@@ -245,23 +245,27 @@ class SetpointNode(LifecycleNode):
             cause = HoldCause(ReasonCode.NO_COMMAND_KEY, f"restart with a key: {HOW_TO_MAKE}")
         self.board.report("key", cause)
 
+    def _far_ahead(self, stamp_ns: int) -> bool:
+        """More than ``inputs.max_age_s`` ahead of this node's clock (a sim clock at 0 has nothing
+        to measure against): an incoming stamp so far ahead is refused (``_ahead``), and a kept one
+        that is now (taken under a forged clock that has come back since) is the plant's present
+        no longer."""
+        now = now_ns(self)
+        return bool(now) and stamp_ns - now > self.max_ahead_s * 1e9
+
     def _ahead(self, stamp_ns: int, what: str) -> bool:
         """A stamp too far ahead of this node's clock: taken as the plant's present, it would make
         every genuine solution late, for good. Said, and ignored."""
-        now = now_ns(self)
-        ahead_s = (stamp_ns - now) / 1e9
-        if not now or ahead_s <= self.max_ahead_s:  # a sim clock at 0 has nothing to measure against
+        if not self._far_ahead(stamp_ns):
             return False
-        text = f"{what} stamped {ahead_s:.0f} s ahead of this node's clock (limit {self.max_ahead_s:g} s) ignored"
+        now = now_ns(self)
+        text = (
+            f"{what} stamped {(stamp_ns - now) / 1e9:.0f} s ahead of this node's clock "
+            f"(limit {self.max_ahead_s:g} s) ignored"
+        )
         self.get_logger().warning(text)
         self.diag_pub.publish(diagnostics(self, WARN, text, now))
         return True
-
-    def _left_behind(self, stamp_ns: int) -> bool:
-        """A stamp kept as the plant's newest that is now far ahead of this node's clock: taken
-        under a forged clock that has come back since, it is the plant's present no longer."""
-        now = now_ns(self)
-        return bool(now) and stamp_ns - now > self.max_ahead_s * 1e9
 
     def on_frame(self, msg: PlantFrame) -> None:
         assert self.plant_clock is not None
@@ -276,7 +280,7 @@ class SetpointNode(LifecycleNode):
         self.frames.frame(now, time.monotonic_ns())
         # a late, older frame is not the plant's present; nor is a newest frame now far ahead of
         # this node's clock (taken under a forged clock that has come back since)
-        left_behind = self._left_behind(self.latest_frame_ns)
+        left_behind = self._far_ahead(self.latest_frame_ns)
         if left_behind:
             self.latest_decided_ns = min(self.latest_decided_ns, frame.stamp_ns - 1)
         if frame.stamp_ns >= self.latest_frame_ns or left_behind:
@@ -298,7 +302,7 @@ class SetpointNode(LifecycleNode):
         if (
             self.readback is None
             or readback.stamp_ns >= self.readback.stamp_ns
-            or self._left_behind(self.readback.stamp_ns)
+            or self._far_ahead(self.readback.stamp_ns)
         ):
             self.readback = readback
 
