@@ -365,7 +365,13 @@ def _compare_data_region(
             data = resample(data, catalog.tick_s)
         if records:
             data = merged_history(data, records, catalog)
-        derived = data_region(data, catalog, model.layout, screening_policy_of(model.training, catalog, label))
+        derived = data_region(
+            data,
+            catalog,
+            model.layout,
+            screening_policy_of(model.training, catalog, label),
+            [r.starts_ns() for r in records],
+        )
     except BoilerCtrlError as err:
         report.failures.append(f"{label}: its region cannot be derived from the history {history.path}: {err}")
         return None

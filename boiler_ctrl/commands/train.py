@@ -186,7 +186,7 @@ class RegionUpdate:
             {
                 "run": str(run),
                 "frames": len(record.frames),
-                "starts_ns": int(record.frame_stamps()[0]) if record.frames else 0,
+                "starts_ns": record.starts_ns(),
                 "files": file_hashes(run),
                 "models_in_force": sorted({info.model_sha256 for info in record.run_info}),
             }

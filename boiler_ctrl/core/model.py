@@ -65,8 +65,9 @@ class TargetFit:
 @dataclass(frozen=True)
 class ValidityRegion:
     """Where the model was identified: per controllable, and per controllable group's sum, the
-    range the training data covered (0.5 to 99.5 percentiles). A linear model learned from base
-    control knows nothing of what lies beyond, so the optimizer does not leave this region."""
+    range the training data covered (0.5 to 99.5 percentiles, of all rows and of each source's
+    own). A linear model learned from base control knows nothing of what lies beyond, so the
+    optimizer does not leave this region."""
 
     lower: np.ndarray  # (controllables,)
     upper: np.ndarray

@@ -46,6 +46,7 @@ SOLVER = "linear epsilon-SVR primal by ADMM, stopped at a certified relative dua
 C_RANGE = (1e-4, 1e3)  # the grid grows by decades inside this where the best C sits on its edge
 EPSILON_MAX = 1.0  # standard deviations of the target
 GROWTH_ROUNDS = 4
+MIN_SOURCE_ROWS = 200  # a source's own quantile box counts once its 0.5 % trim holds a row a side
 COMPENSATION_GRID = (0, 1, 2, 5, 10, 20, 50)  # S tried per target; 0: uncompensated
 SPLIT = (0.70, 0.15, 0.15)  # training, validation, test: consecutive blocks in time within each source
 VERDICT_TEXT = {
@@ -416,10 +417,12 @@ def fit_models(
     *,
     source: str,
     resampled_from: dict[str, Any] | None = None,
+    source_starts_ns: Sequence[int] = (),
 ) -> LinearModelSet:
     """Refit every target with its chosen hyperparameters on ``fit_rows`` to ``FIT_TOL`` and
     package the model, with the choice, the verdict, the baselines and the row accounting in it
-    (``resampled_from``: how the source was read before it was resampled to the tick)."""
+    (``resampled_from``: how the source was read before it was resampled to the tick;
+    ``source_starts_ns``: where each recording after the history starts, for the region)."""
     layout = FeatureLayout.for_catalog(catalog, data_type, search.lags)
     ts = training_set(history, catalog, layout, np.asarray(fit_rows))
     if ts.rows.size == 0:
@@ -456,7 +459,7 @@ def fit_models(
         catalog_sha256=catalog.sha256,
         catalog_names=catalog.names,
         catalog_document=dict(catalog.document),
-        validity=_validity(history, catalog, ts),
+        validity=_validity(history, catalog, ts, source_starts_ns),
         training={
             "source": source,
             "rows": row_accounting(history, catalog, ts),
@@ -509,7 +512,16 @@ def train_models(
         history, catalog, data_type, train, val, test_rows=test, lags_grid=lags_grid, progress=progress
     )
     every = split_rows(history, [1.0])[0]
-    model = fit_models(history, catalog, search, data_type, every, source=source, resampled_from=resampled_from)
+    model = fit_models(
+        history,
+        catalog,
+        search,
+        data_type,
+        every,
+        source=source,
+        resampled_from=resampled_from,
+        source_starts_ns=source_starts_ns,
+    )
     screening = {
         "input_check": "the run time's" if input_policy is not None else "none (rows judged on their own only)",
         **({"policy": policy_document(input_policy, catalog)} if input_policy is not None else {}),
@@ -527,25 +539,56 @@ def train_models(
 
 
 def data_region(
-    history: PlantHistory, catalog: Catalog, layout: FeatureLayout, input_policy: InputPolicy | None = None
+    history: PlantHistory,
+    catalog: Catalog,
+    layout: FeatureLayout,
+    input_policy: InputPolicy | None = None,
+    source_starts_ns: Sequence[int] = (),
 ) -> ValidityRegion:
     """The validity region a model fitted on all of ``history`` gets (what :func:`train_models`
-    gives for every row, screened with ``input_policy`` as training was): how an audit
-    re-derives a model's region from the history it names."""
+    gives for every row, screened with ``input_policy`` as training was, its sources starting at
+    ``source_starts_ns``): how an audit re-derives a model's region from the history it names."""
     if input_policy is not None:
         history = screen(history, catalog, input_policy).history
-    return _validity(history, catalog, _rows(training_set(history, catalog, layout), split_rows(history, [1.0])[0]))
+    rows = _rows(training_set(history, catalog, layout), split_rows(history, [1.0])[0])
+    return _validity(history, catalog, rows, source_starts_ns)
 
 
-def _validity(history: PlantHistory, catalog: Catalog, ts: TrainingSet) -> ValidityRegion:
+def _validity(
+    history: PlantHistory, catalog: Catalog, ts: TrainingSet, source_starts_ns: Sequence[int] = ()
+) -> ValidityRegion:
+    """The range of the rows ``ts`` uses, per controllable and per group sum: the quantile box of
+    all of them, joined with each source's own (from each start to the next) that holds at least
+    ``MIN_SOURCE_ROWS``. Pooled alone, a week of identification beside a two-month history
+    covered only what the history covered too: where the test moves went, the few rows beyond
+    the history's range fell in the trimmed half percent. Each source's own trim still drops
+    its outliers."""
     u = history.values[ts.rows][:, catalog.columns(catalog.controllables)]
+    groups = [
+        (g.name, [catalog.controllables.index(m) for m in g.members])
+        for g in catalog.groups.values()
+        if g.role is Role.CONTROLLABLE
+    ]
+    segment = source_segments(history.stamps_ns[ts.rows], source_starts_ns)
+    boxes = [_box(u, groups)]
+    sources = np.unique(segment)
+    if sources.size > 1:
+        boxes += [_box(u[segment == k], groups) for k in sources if np.sum(segment == k) >= MIN_SOURCE_ROWS]
+    lower = np.min([b[0] for b in boxes], axis=0)
+    upper = np.max([b[1] for b in boxes], axis=0)
+    sums = {name: (min(b[2][name][0] for b in boxes), max(b[2][name][1] for b in boxes)) for name, _ in groups}
+    return ValidityRegion(lower, upper, sums)
+
+
+def _box(
+    u: np.ndarray, groups: Sequence[tuple[str, list[int]]]
+) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[float, float]]]:
     q = VALIDITY_QUANTILE
     sums = {}
-    for g in catalog.groups.values():
-        if g.role is Role.CONTROLLABLE:
-            total = u[:, [catalog.controllables.index(m) for m in g.members]].sum(axis=1)
-            sums[g.name] = (float(np.quantile(total, q)), float(np.quantile(total, 1 - q)))
-    return ValidityRegion(np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), sums)
+    for name, members in groups:
+        total = u[:, members].sum(axis=1)
+        sums[name] = (float(np.quantile(total, q)), float(np.quantile(total, 1 - q)))
+    return np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), sums
 
 
 def row_accounting(history: PlantHistory, catalog: Catalog, used: TrainingSet) -> dict[str, Any]:
@@ -586,8 +629,7 @@ def split_rows_by_source(
     history and each recording keep their share of every block. Validating a history with a
     recording appended on its last block alone would score the search's models only on the regime
     they were not fitted on."""
-    bounds = sorted({int(s) for s in source_starts_ns})
-    segment = np.searchsorted(np.array(bounds, dtype=np.int64), history.stamps_ns, side="right")
+    segment = source_segments(history.stamps_ns, source_starts_ns)
     parts: list[list[np.ndarray]] = [[] for _ in fractions]
     for k in np.unique(segment):
         rows = np.flatnonzero(segment == k)
@@ -595,6 +637,12 @@ def split_rows_by_source(
         for part, (a, b) in zip(parts, itertools.pairwise(edges), strict=True):
             part.append(rows[a:b])
     return [np.concatenate(p) if p else np.zeros(0, dtype=int) for p in parts]
+
+
+def source_segments(stamps_ns: np.ndarray, source_starts_ns: Sequence[int]) -> np.ndarray:
+    """Per stamp, which source it belongs to: 0 before the first start, k from the k-th on."""
+    bounds = sorted({int(s) for s in source_starts_ns})
+    return np.searchsorted(np.array(bounds, dtype=np.int64), stamps_ns, side="right")
 
 
 def check_interval(history: PlantHistory, catalog: Catalog, tolerance: float = 0.1) -> None:

@@ -42,6 +42,10 @@ class RunRecord:
     def frame_stamps(self) -> np.ndarray:
         return np.array(sorted(self.frames), dtype=np.int64)
 
+    def starts_ns(self) -> int:
+        """The first frame's stamp (0 for a recording without frames): where it starts as a source."""
+        return int(min(self.frames)) if self.frames else 0
+
 
 def read_run(run_dir: Path, catalog: Catalog) -> RunRecord:
     """Read a complete recording (with ``metadata.yaml``). Raises RecordingError."""

@@ -14,7 +14,9 @@ from boiler_ctrl.core.training import (
     DEFAULT_C,
     EPSILON_MAX,
     FIT_TOL,
+    MIN_SOURCE_ROWS,
     SPLIT,
+    data_region,
     fit_linear_svr,
     fit_models,
     grid_search,
@@ -158,6 +160,39 @@ def test_each_source_keeps_its_share_of_the_validation_rows(small_catalog):
     assert np.array_equal(np.sort(np.concatenate([train, val])), np.arange(1200))
     assert (val < 1000).sum() == 150 and (val >= 1000).sum() == 30
     assert val[val < 1000].min() == 850 and val[val >= 1000].min() == 1170
+
+
+def test_a_recording_beyond_the_history_widens_the_region_by_its_own_reach(small_catalog):
+    """History of 2000 rows with the first controllable in [10, 30], then an identification run
+    of 400 rows inside it but for 8 test moves to 35: pooled, those 8 rows fall in the trimmed
+    top 0.5 % and the region ends below 30; by source, the run's own trim (2 rows) keeps 35. A
+    recording too short for a trim of its own (5 rows at 35) is judged pooled only. Controllables
+    no source moved keep the history's range."""
+    names = small_catalog.names
+    u0 = small_catalog.columns(small_catalog.controllables)[0]
+    rng = np.random.default_rng(3)
+
+    def regions(recording: np.ndarray):  # type: ignore[no-untyped-def]
+        n = 2000 + recording.size
+        values = np.tile((small_catalog.valid_min + small_catalog.valid_max) / 2, (n, 1))
+        values[:, u0] = np.concatenate([rng.uniform(10.0, 30.0, 2000), recording])
+        stamps = np.concatenate([np.arange(2000), 3000 + np.arange(recording.size)]) * 432 * NS_PER_S
+        history = PlantHistory(names, stamps, values)
+        layout = FeatureLayout.for_catalog(small_catalog, DataType.C, 0)
+        return data_region(history, small_catalog, layout), data_region(
+            history, small_catalog, layout, source_starts_ns=[3000 * 432 * NS_PER_S]
+        )
+
+    identification = rng.uniform(15.0, 25.0, 400)
+    identification[rng.choice(400, 8, replace=False)] = 35.0
+    pooled, by_source = regions(identification)
+    assert pooled.upper[0] < 30.0 and by_source.upper[0] == pytest.approx(35.0)
+    assert pooled.lower[0] - 0.1 < by_source.lower[0] <= pooled.lower[0]  # the history's own trim, nearly the same
+    assert np.allclose(by_source.lower[1:], pooled.lower[1:]) and np.allclose(by_source.upper[1:], pooled.upper[1:])
+    assert by_source.group_sums.keys() == pooled.group_sums.keys()
+    assert 5 < MIN_SOURCE_ROWS <= 400
+    pooled, by_source = regions(np.full(5, 35.0))
+    assert by_source.upper[0] == pytest.approx(pooled.upper[0]) and pooled.upper[0] < 30.0
 
 
 def _drifting_plant(catalog, n=2400, seed=5):  # type: ignore[no-untyped-def]
