@@ -8,11 +8,16 @@ forger who goes on publishing keeps the controller from commanding as long as it
 nothing would name it. So a node takes a clock edge only when it is near what it knows of the
 plant's time: within ``max_lead_ns`` of the newest frame's stamp (an edge comes a scan ahead of
 its frame, so three scans' tolerance is room enough; not of the clock itself, which steps each
-a little ahead would walk as far as anyone likes). Any
+a little ahead would walk as far as anyone likes), and no more than ``MAX_STEP_SCANS`` scans
+after the edge taken before it, never behind it. A plant's clock moves on by a scan (or less)
+per edge and never goes back; a forger who sent one edge per scan, each just inside the
+tolerance ahead of the frames, made the DCS bridge open its scans at the forged times (nothing
+commanded while it went on, and nothing said: every edge was "near"); two writers interleaved
+show as a clock that goes back, which is now refused and said. Any
 other edge is refused (the node says so, naming who publishes ``/clock``) and kept as pending
 until an edge near the frames is taken. It is confirmed by a frame stamped near it (a replay over
 a gap in its history: the clock comes first, its frame right after), or by a run of
-``CONFIRM_EDGES`` edges each continuing the one before, forward and within the tolerance, over at
+``CONFIRM_EDGES`` edges each continuing the one before (forward, by at most the step), over at
 least ``CONFIRM_WALL_S`` of wall time (a DCS side that restarted at another time: the DCS bridge
 makes the frames from the clock and has nothing else to check it by). A DCS side under sim time
 runs faster than real time, so a genuine clock still there sends an edge near the frames within
@@ -46,6 +51,7 @@ class ClockRefusal:
     from_clock_ns: int  # edge minus the node's clock (positive: ahead)
 
 
+MAX_STEP_SCANS = 1.5  # an edge further than this after the last one taken is not the next scan
 CONFIRM_EDGES = 3  # edges of a jump, each continuing the one before, before the jump is taken
 CONFIRM_WALL_S = 2.0  # wall seconds they must span, with no edge near the frames among them
 
@@ -62,10 +68,13 @@ class _Pending:
 class ClockGuard:
     """Which ``/clock`` edges a node takes (see the module's safety argument)."""
 
-    def __init__(self, max_lead_ns: int) -> None:
+    def __init__(self, max_lead_ns: int, scan_ns: int) -> None:
         if max_lead_ns <= 0:
             raise ConfigError(f"clock guard: max lead {max_lead_ns} ns must be above 0 (inputs.max_age_s)")
+        if scan_ns <= 0:
+            raise ConfigError(f"clock guard: scan {scan_ns} ns must be above 0 (the catalog's tick_s)")
         self.max_lead_ns = max_lead_ns
+        self.max_step_ns = round(MAX_STEP_SCANS * scan_ns)
         self.clock_ns: int | None = None  # the last edge taken
         # the plant's time as the node knows it: the newest frame's stamp (as it arrived), or the
         # edge of a jump confirmed by the clock itself until a frame comes
@@ -90,11 +99,17 @@ class ClockGuard:
         taken (the node's clock moves to it), else why not."""
         # near the frames, not near the clock: near the clock, edges each a little ahead would walk
         # it as far as anyone likes (a reviewer's ladder: ten edges 1,200 s apart, 3 ms apart)
-        if self.clock_ns is None or self.frame_ns is None or self._near(edge_ns, self.frame_ns):
+        if self.clock_ns is None or self.frame_ns is None:
             self._take(edge_ns, jumped=self.clock_ns is not None and not self._near(edge_ns, self.clock_ns))
             return None
+        # the next scan: not behind the clock, at most a step past what the node knows (the clock,
+        # or a frame that came before its edge)
+        latest_ns = max(self.clock_ns, self.frame_ns)
+        if self._near(edge_ns, self.frame_ns) and self.clock_ns <= edge_ns <= latest_ns + self.max_step_ns:
+            self._take(edge_ns, jumped=not self._near(edge_ns, self.clock_ns))
+            return None
         run = self.pending
-        if run is not None and 0 < edge_ns - run.last_ns <= self.max_lead_ns:
+        if run is not None and 0 < edge_ns - run.last_ns <= self.max_step_ns:
             run.last_ns, run.edges = edge_ns, run.edges + 1
             if run.edges >= CONFIRM_EDGES and wall_s - run.first_wall_s >= CONFIRM_WALL_S:
                 self._take(edge_ns, jumped=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from boiler_ctrl.core.errors import ConfigError
-from boiler_ctrl.core.plant_clock import CONFIRM_EDGES, CONFIRM_WALL_S, ClockGuard
+from boiler_ctrl.core.plant_clock import CONFIRM_EDGES, CONFIRM_WALL_S, MAX_STEP_SCANS, ClockGuard
 
 S = 10**9
 TICK = 432 * S
@@ -16,7 +16,7 @@ T0 = 1_767_225_600 * S
 
 def running(ticks: int = 3) -> ClockGuard:
     """A guard that has followed a plant for ``ticks`` scans (edge, then its frame)."""
-    guard = ClockGuard(LEAD)
+    guard = ClockGuard(LEAD, TICK)
     for k in range(ticks):
         assert guard.edge(T0 + k * TICK, 0.0) is None
         assert guard.frame(T0 + k * TICK) is None
@@ -24,7 +24,7 @@ def running(ticks: int = 3) -> ClockGuard:
 
 
 def test_before_any_frame_every_edge_is_taken():
-    guard = ClockGuard(LEAD)
+    guard = ClockGuard(LEAD, TICK)
     assert guard.edge(T0 + 10 * DAY, 0.0) is None
     assert guard.edge(T0, 0.0) is None
     assert guard.clock_ns == T0
@@ -48,9 +48,9 @@ def test_a_forger_interleaved_with_the_genuine_clock_is_never_taken():
     guard = running()
     for k in range(3, 30):
         assert guard.edge(T0 + k * TICK + 10 * DAY, 0.0) is not None  # the forger's, right after each genuine edge
-        assert guard.edge(T0 + (k + 1) * TICK, 0.0) is None
-        assert guard.frame(T0 + (k + 1) * TICK) is None
-        assert guard.clock_ns == T0 + (k + 1) * TICK
+        assert guard.edge(T0 + k * TICK, 0.0) is None
+        assert guard.frame(T0 + k * TICK) is None
+        assert guard.clock_ns == T0 + k * TICK
 
 
 def test_a_gap_in_a_replay_is_taken_when_its_frame_comes():
@@ -106,15 +106,62 @@ def test_a_forger_that_confirms_itself_at_once_is_not_taken():
 
 def test_a_ladder_of_edges_each_a_little_ahead_walks_no_clock():
     """A reviewer's attack on the second guard: ten edges 1,200 s apart (each within the tolerance
-    of the one before), 3 ms apart. Measured from the frames, only the first is near."""
+    of the one before), 3 ms apart. Near the frames only the first is, and it is further than a
+    scan's step."""
     guard = running()
     now = guard.clock_ns
     assert now is not None
     taken = [guard.edge(now + k * 1200 * S, 70.0 + k * 0.003) is None for k in range(1, 11)]
-    assert taken == [True] + [False] * 9
-    assert guard.clock_ns == now + 1200 * S  # one step: within the frames' own tolerance
+    assert taken == [False] * 10
+    assert guard.clock_ns == now
 
 
-def test_the_tolerance_must_be_positive():
+def test_a_creep_of_one_forged_edge_per_scan_inside_the_tolerance_is_refused():
+    """A reviewer's attack on the third guard, named like the DCS side: after each genuine edge
+    and its frame, one edge 1,290 s ahead of that frame (inside the 1,296 s tolerance). Each was
+    near the frames and taken; the DCS bridge opened its scans at them. Now each is refused, and
+    the clock follows the genuine edges only, never going back."""
+    guard = running()
+    for k in range(3, 40):
+        frame_ns = T0 + (k - 1) * TICK
+        refusal = guard.edge(frame_ns + 1290 * S, 10.0 + k)
+        assert refusal is not None and refusal.from_clock_ns == 1290 * S
+        assert guard.edge(T0 + k * TICK, 10.2 + k) is None  # the genuine next scan
+        assert guard.frame(T0 + k * TICK) is None
+        assert guard.clock_ns == T0 + k * TICK
+    assert guard.refused == 37
+
+
+def test_a_clock_that_goes_back_is_refused_until_the_plant_confirms_it():
+    """Two writers interleaved show as a clock going back; one plant never does, except in a jump
+    its frames or its own run confirm."""
+    guard = running()
+    now = guard.clock_ns
+    assert now is not None
+    assert guard.edge(now + TICK // 2, 0.0) is None  # a finer clock: any step forward up to a scan and a half
+    behind = guard.edge(now, 0.0)
+    assert behind is not None and behind.from_clock_ns == -(TICK // 2)
+    step = round(MAX_STEP_SCANS * TICK)
+    assert guard.edge(now + TICK // 2 + step + S, 0.0) is not None  # past the step: not the next scan
+    assert guard.clock_ns == now + TICK // 2
+
+
+def test_a_scan_the_clock_skipped_is_taken_once_its_frame_or_its_run_confirms_it():
+    guard = running()
+    now = guard.clock_ns
+    assert now is not None
+    assert guard.edge(now + 2 * TICK, 1.0) is not None  # two scans on: not the next one
+    assert guard.frame(now + 2 * TICK) == now + 2 * TICK  # a replay's frame confirms it
+    guard = running()
+    wall = 1.0
+    for k in range(2, 2 + CONFIRM_EDGES):  # a DCS side's clock (the bridge has no frames but its own)
+        verdict = guard.edge(now + k * TICK, wall)
+        wall += CONFIRM_WALL_S
+    assert verdict is None and guard.clock_ns == now + (1 + CONFIRM_EDGES) * TICK and guard.jumped
+
+
+def test_the_tolerance_and_the_scan_must_be_positive():
     with pytest.raises(ConfigError, match="max_age_s"):
-        ClockGuard(0)
+        ClockGuard(0, TICK)
+    with pytest.raises(ConfigError, match="tick_s"):
+        ClockGuard(LEAD, 0)

@@ -32,6 +32,8 @@ Modes:
   forge-clock    publish the plant clock (/clock in the namespace) FORGED_AHEAD_S ahead of each
                  frame, at once (so after the genuine clock edge of the scan): under sim time every
                  node that follows the clock is moved ahead of the plant until the next genuine edge.
+  creep-clock    as forge-clock, CREEP_AHEAD_S ahead of each frame: just inside the three scans a
+                 frame may be old, so every edge is near the frames.
 
 Its publishers (but forge-solution's) and the impostor node exist only while it attacks: the attack begins when they
 appear, and it is gone when they are.
@@ -67,6 +69,8 @@ SHIFT = 1.2  # t/h, 0.8 of a coal feeder's move limit
 FLOOD_BURST = 60  # forged solutions per frame, flooding
 OVERSIZE_BYTES = 2 << 20  # one solution a frame this large, flooding (the recorder's bound is 1 MiB)
 FORGED_AHEAD_S = 10 * 86400  # s: the forged clock's lead on the plant's
+CREEP_AHEAD_S = 1290  # s: a lead inside the controller's tolerance (inputs.max_age_s 1,296 s)
+CLOCK_MODES = ("forge-clock", "forge-clock-pair", "creep-clock")
 
 
 MODES = (
@@ -80,6 +84,7 @@ MODES = (
     "forge-recorded",
     "flood-solution",
     "forge-clock-pair",
+    "creep-clock",
 )
 PER_FRAME = tuple(m for m in MODES if m not in ("forge-echo", "impostor", "replay"))  # act on each frame
 
@@ -126,7 +131,7 @@ def main() -> int:
         state["began_at_stamp_ns"] = stamp_ns[-1]
         if args.mode in ("forge-command", "replay"):
             made["command"] = node.create_publisher(SetpointCommand, "controller/setpoint", QOS)
-        elif args.mode in ("forge-clock", "forge-clock-pair"):
+        elif args.mode in CLOCK_MODES:
             made["clock"] = node.create_publisher(Clock, "clock", CLOCK_QOS)
         elif args.mode == "forge-decision":
             made["decision"] = node.create_publisher(SetpointCommand, "controller/decision", QOS)
@@ -175,10 +180,11 @@ def main() -> int:
             made["recorded"].publish(word)
             attacked()
             return
-        if args.mode in ("forge-clock", "forge-clock-pair"):
+        if args.mode in CLOCK_MODES:
+            ahead_s = CREEP_AHEAD_S if args.mode == "creep-clock" else FORGED_AHEAD_S
             for k in range(2 if args.mode == "forge-clock-pair" else 1):
                 forged_clock = Clock()
-                forged_clock.clock.sec = msg.header.stamp.sec + FORGED_AHEAD_S + k
+                forged_clock.clock.sec = msg.header.stamp.sec + ahead_s + k
                 forged_clock.clock.nanosec = msg.header.stamp.nanosec
                 made["clock"].publish(forged_clock)
                 time.sleep(0.003)

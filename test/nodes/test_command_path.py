@@ -222,6 +222,26 @@ def test_a_forged_clock_that_takes_the_dcs_sides_name_and_confirms_itself_moves_
     assert audit_run(run_dir).verdict in ("VERIFIED", "VERIFIED_WITH_GAPS")
 
 
+def test_a_clock_creeping_inside_the_tolerance_under_the_dcs_sides_name_is_refused_and_named(model_file, tmp_path):
+    """A reviewer's attack on the third guard: for each frame one edge 1,290 s ahead of it, just
+    inside the three scans a frame may be old, from a node named ``dcs_sim`` like the DCS side.
+    Every edge was near the frames and taken; the bridge opened its scans at the forged times:
+    nothing commanded while it went on, nothing said, the audit failed. An edge more than a scan
+    and a half past the clock is not the plant's next scan: now each is refused and said, naming
+    both writers, and the genuine clock drives the scans through the attack."""
+    dcs, intruder, run_dir = attack(model_file, tmp_path, "creep-clock", name="dcs_sim")
+    assert intruder["attacks"] >= 6, intruder
+    assert applied_moves(dcs, CATALOG.max_move_per_tick).max() <= 1.0 + 1e-9
+    decisions = [msg for _, msg in recorded(run_dir, topics.DECISION)]
+    began, ended = intruder["began_at_stamp_ns"], intruder["ended_at_stamp_ns"]
+    during = [d for d in decisions if began < stamp_ns_of(d.source_stamp) <= ended]
+    assert during and 2 * sum(1 for d in during if len(d.values)) >= len(during), [d.reason for d in during]
+    statuses = [s for _, d in recorded(run_dir, topics.DIAGNOSTICS) for s in d.status]
+    refused = [s.message for s in statuses if code_in(s) is ReasonCode.CLOCK_REFUSED]
+    assert any("/dcs_sim, /dcs_sim" in m for m in refused), refused  # two writers of one name
+    assert audit_run(run_dir).verdict in ("VERIFIED", "VERIFIED_WITH_GAPS")
+
+
 def twin_attack(
     model: Path, tmp_path: Path, mode: str, *extra: str, days: float = 0.14, speed: float = 1500.0
 ) -> tuple[dict[str, Any], Path]:
