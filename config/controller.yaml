@@ -42,10 +42,13 @@ constraints:
   # on the dangerous side (over margin_window ticks, default 50), so a bias where the controller
   # now operates raises the floor within a few ticks; margin_sigma: the cold start, that many
   # validation RMSEs (alone, without a quantile: that many spreads of the compensated errors).
-  # analyser_accuracy (in the target's unit, default 0) is added to either: those errors are
+  # analyser_accuracy (in the target's unit, default 0) joins either: those errors are
   # measured against the analyser and cannot see its own error, which the true value carries.
   # Give the analyser's stated accuracy; 0.1 % O2 here (the twin's O2 analysers err by about
-  # 0.1 % O2, coloured and white together).
+  # 0.1 % O2, coloured and white together). analyser_combination: sum (added, the default) or
+  # quadrature (the root of the sum of squares, for independent errors). Added here: in
+  # quadrature the twin's true O2 went below its floor on up to 3.9 % of ticks, the second
+  # plant's (drifting probes) on up to 7.3 %, and no real plant can measure that (README).
   # mean_over_ticks N: a ceiling on the rolling mean over N ticks, as a permit is written
   # (8 ticks of 432 s: about an hour); the next value is held to what keeps that mean within it.
   outputs:

@@ -62,9 +62,10 @@ class OutputLimit:
     ``margin_quantile``: the margin is that quantile of the recent shortfalls of the compensated
     prediction (over ``margin_window`` ticks); ``margin_sigma``: its cold start, in validation
     RMSEs (alone, without a quantile: that many spreads of the compensated errors, the earlier
-    rule). ``analyser_accuracy`` (in the target's unit) is added to either: the errors are
-    measured against the analyser, so they cannot see the analyser's own error, which the true
-    value carries. ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks
+    rule). ``analyser_accuracy`` (in the target's unit) joins either: the errors are measured
+    against the analyser, so they cannot see the analyser's own error, which the true value
+    carries; ``analyser_combination`` says how: ``sum`` (added, the earlier rule) or
+    ``quadrature`` (the root of the sum of squares, as independent uncertainties combine). ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks
     (a permit), the next value held to what keeps that mean within it."""
 
     target: int  # index into catalog.targets
@@ -75,6 +76,7 @@ class OutputLimit:
     margin_window: int = 50
     mean_over_ticks: int = 1
     analyser_accuracy: float = 0.0
+    analyser_combination: str = "sum"  # how the accuracy joins the margin: "sum" or "quadrature"
 
 
 SOLVER_PASSES = 3  # at most: the first pass, its refinement, the rescaled last pass (core.qp)
@@ -343,7 +345,9 @@ OUTPUT_KEYS = (
     "margin_window",
     "mean_over_ticks",
     "analyser_accuracy",
+    "analyser_combination",
 )
+COMBINATIONS = ("sum", "quadrature")
 MAX_MEAN_TICKS = 10_000
 
 
@@ -355,7 +359,7 @@ def _valid_span(read: _Reader, name: str) -> float:
 
 def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, ...]:
     outputs: list[OutputLimit] = []
-    rules: dict[tuple[int, str], tuple[tuple[float, float | None, int, float], str]] = {}
+    rules: dict[tuple[int, str], tuple[tuple[float, float | None, int, float, str], str]] = {}
     for i, entry in enumerate(read.entries(constraints.get("outputs"), "constraints.outputs")):
         where = f"constraints.outputs[{i}]"
         o = read.mapping(entry, where, OUTPUT_KEYS)
@@ -375,6 +379,9 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
         )
         window = int(read.number(o.get("margin_window", 50), f"{where}.margin_window", 10, MAX_WINDOW, integer=True))
         accuracy = read.number(o.get("analyser_accuracy", 0.0), f"{where}.analyser_accuracy", 0.0, 1e6)
+        combination = o.get("analyser_combination", "sum")
+        if combination not in COMBINATIONS:
+            raise read.error(f"{where}.analyser_combination must be 'sum' or 'quadrature', found {combination!r}")
         for k in indices:
             span = _valid_span(read, read.targets[k])
             if accuracy >= span / 10:  # a typo (1000 for 0.1) would make the limit one no setting meets
@@ -391,7 +398,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
             for side, limit in (("min", lower), ("max", upper)):
                 if not math.isfinite(limit):
                     continue
-                rule = (sigma, quantile, window, accuracy)
+                rule = (sigma, quantile, window, accuracy, combination)
                 seen = rules.setdefault((k, side), (rule, where))
                 if seen[0] != rule:
                     raise read.error(
@@ -400,7 +407,7 @@ def _outputs(read: _Reader, constraints: dict[str, Any]) -> tuple[OutputLimit, .
                     )
             if mean_over > 1 and any(p.target == k and p.mean_over_ticks > 1 for p in outputs):
                 raise read.error(f"{where}: {read.targets[k]} has a rolling mean already; give one per target")
-            outputs.append(OutputLimit(k, lower, upper, sigma, quantile, window, mean_over, accuracy))
+            outputs.append(OutputLimit(k, lower, upper, sigma, quantile, window, mean_over, accuracy, combination))
     return tuple(outputs)
 
 

@@ -18,9 +18,16 @@ before this rule were held.
 **The analyser's own error.** Every error above is the prediction against the *analyser*; the
 limit is on the true value, which differs from the reading by the analyser's error (drift,
 noise), invisible to the controller by construction. ``analyser_accuracy`` (the instrument's
-stated accuracy, in the target's unit; default 0) is added to the margin of either rule. On the
-second plant (analyser drift and noise of about 0.06 % O2 together), the quantile alone left the
-true O2 below its floor on a quarter of the ticks while the predictions were unbiased.
+stated accuracy, in the target's unit; default 0) joins the margin of either rule: added
+(``analyser_combination: sum``, the earlier rule), or in quadrature (``quadrature``: the root of
+the sum of the squares, as independent uncertainties combine; the prediction's shortfall and
+the analyser's error have separate causes). On the second plant (analyser drift and noise of
+about 0.06 % O2 together), the quantile alone left the true O2 below its floor on a quarter of
+the ticks while the predictions were unbiased. Added, the true O2 went below its floor on under
+1 % of the ticks on either plant, where 5 % is the aim; in quadrature on up to 3.9 % on the twin
+(its O2 held lower, nearer the true-gain QP's) and up to 7.3 % on the second plant, whose probes
+drift: the errors are not independent there, and a real plant cannot measure which it has. So
+the configurations here add it (README).
 
 **Rolling means.** A permit written as a ceiling on a rolling mean (``mean_over_ticks: N``)
 holds the next value to ``(n + 1) max - sum`` of the n <= N - 1 values already in the window.
@@ -28,6 +35,7 @@ holds the next value to ``(n + 1) max - sum`` of the n <= N - 1 values already i
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,7 +55,12 @@ class SideRule:
     sigma: float  # cold start (and the earlier rule): this many spreads
     quantile: float | None  # None: the earlier rule, sigma spreads of the compensated errors
     window: int
-    accuracy: float = 0.0  # the analyser's stated accuracy, added to the margin
+    accuracy: float = 0.0  # the analyser's stated accuracy
+    quadrature: bool = False  # joined in quadrature (else added)
+
+    def join(self, margin: float) -> float:
+        """The margin with the analyser's accuracy joined."""
+        return math.hypot(margin, self.accuracy) if self.quadrature else margin + self.accuracy
 
 
 @dataclass(frozen=True)
@@ -69,9 +82,9 @@ class LimitContext:
         low, high = side_rules(config, spread.size)
         margin_low, margin_high, zeros = np.zeros(spread.size), np.zeros(spread.size), np.zeros(spread.size)
         for target, rule in low.items():
-            margin_low[target] = rule.sigma * spread[target] + rule.accuracy
+            margin_low[target] = rule.join(rule.sigma * spread[target])
         for target, rule in high.items():
-            margin_high[target] = rule.sigma * spread[target] + rule.accuracy
+            margin_high[target] = rule.join(rule.sigma * spread[target])
         return cls(margin_low, margin_high, zeros, zeros.copy())
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -104,7 +117,13 @@ def side_rules(config: ControllerConfig, n_targets: int) -> tuple[dict[int, Side
     low: dict[int, SideRule] = {}
     high: dict[int, SideRule] = {}
     for o in config.outputs:
-        rule = SideRule(o.margin_sigma, o.margin_quantile, o.margin_window, o.analyser_accuracy)
+        rule = SideRule(
+            o.margin_sigma,
+            o.margin_quantile,
+            o.margin_window,
+            o.analyser_accuracy,
+            o.analyser_combination == "quadrature",
+        )
         if np.isfinite(o.lower):
             low[o.target] = rule
         if np.isfinite(o.upper):
@@ -162,8 +181,8 @@ class LimitTracker:
         """``shortfall`` -1 for a floor (the actual below the prediction is the danger), +1 for
         a ceiling."""
         if rule.quantile is None:
-            return float(rule.sigma * max(float(np.nan_to_num(spread[target], nan=0.0)), 0.0)) + rule.accuracy
+            return rule.join(float(rule.sigma * max(float(np.nan_to_num(spread[target], nan=0.0)), 0.0)))
         recent = errors[-rule.window :, target]
         if recent.size < MIN_ERRORS:
-            return float(rule.sigma * self.validation_rmse[target]) + rule.accuracy
-        return max(0.0, float(np.quantile(shortfall * recent, rule.quantile))) + rule.accuracy
+            return rule.join(float(rule.sigma * self.validation_rmse[target]))
+        return rule.join(max(0.0, float(np.quantile(shortfall * recent, rule.quantile))))

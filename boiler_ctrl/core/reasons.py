@@ -131,7 +131,7 @@ _TEXT = {
     ReasonCode.HOLD_CLEARED: "the cause of HOLD is gone",
     ReasonCode.NO_COMMAND_KEY: "no command key: commands cannot be signed",
     ReasonCode.LINK_FORGED: "a prediction or solution not signed by the controller came in",
-    ReasonCode.CLOCK_REFUSED: "a plant clock edge far from the plant's frames was refused",
+    ReasonCode.CLOCK_REFUSED: "a plant clock edge that is not the plant's next scan was refused",
     ReasonCode.FORWARDED: "forwarded to the DCS",
     ReasonCode.COMMAND_UNSIGNED: "refused: the command is not signed",
     ReasonCode.SIGNATURE_INVALID: "refused: the signature is not the controller's",

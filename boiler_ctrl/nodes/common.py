@@ -219,7 +219,8 @@ class PlantClockSource(TimeSource):
         count, self.unsaid, self.said_at = self.unsaid, 0, time.monotonic()
         text = (
             f"{ReasonCode.CLOCK_REFUSED.text}: {count} edge{'s' if count > 1 else ''} not the plant's, the last "
-            f"{refusal.from_clock_ns / 1e9:+.0f} s from this node's clock (limit {self.guard.max_lead_ns / 1e9:g} s); "
+            f"{refusal.from_clock_ns / 1e9:+.0f} s from this node's clock (the next scan: not behind it, at most "
+            f"{self.guard.max_step_ns / 1e9:g} s past it, within {self.guard.max_lead_ns / 1e9:g} s of the frames); "
             f"{publishers_of(self.node, '/clock')}"
         )
         self.node.get_logger().warning(text)

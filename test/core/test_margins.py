@@ -144,6 +144,37 @@ def test_the_analysers_accuracy_is_added_to_the_margin_under_either_rule():
     assert LimitContext.from_spread(legacy, spread).margin_low[o2] == pytest.approx(2.0 * 0.04 + accuracy)
 
 
+def test_in_quadrature_the_accuracy_joins_the_margin_as_an_independent_uncertainty():
+    """``analyser_combination: quadrature``: the root of the sum of the squares, under every rule;
+    without the key the accuracy is added (configurations recorded before the key keep their
+    margins, which the audit derives again)."""
+    accuracy, rmse_o2 = 0.1, 0.05
+    limit = {"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": accuracy}
+    catalog, quadrature = _setup([{**limit, "margin_quantile": 0.95, "analyser_combination": "quadrature"}])
+    _, added = _setup([{**limit, "margin_quantile": 0.95}])
+    _, legacy = _setup([{**limit, "analyser_combination": "quadrature"}])
+    n_y = len(catalog.targets)
+    o2 = catalog.targets.index("o2_a")
+    rmse = np.full(n_y, rmse_o2)
+    tracker, plain = LimitTracker(quadrature, rmse), LimitTracker(added, rmse)
+    assert tracker.context(np.zeros(n_y)).margin_low[o2] == pytest.approx(np.hypot(2.0 * rmse_o2, accuracy))
+    assert plain.context(np.zeros(n_y)).margin_low[o2] == pytest.approx(2.0 * rmse_o2 + accuracy)
+    errors = np.zeros((60, n_y))
+    errors[:, o2] = np.random.default_rng(4).normal(0, 0.2, 60)
+    for error in errors:
+        tracker.observe(np.full(n_y, 3.0), error)
+    shortfall = np.quantile(-errors[-50:, o2], 0.95)
+    assert tracker.context(np.zeros(n_y)).margin_low[o2] == pytest.approx(np.hypot(shortfall, accuracy))
+    assert shortfall < tracker.context(np.zeros(n_y)).margin_low[o2] < shortfall + accuracy
+    spread = np.full(n_y, 0.04)
+    assert LimitContext.from_spread(legacy, spread).margin_low[o2] == pytest.approx(np.hypot(0.08, accuracy))
+
+
+def test_an_analyser_combination_other_than_sum_or_quadrature_is_refused():
+    with pytest.raises(ConfigError, match=r"outputs\[0\]\.analyser_combination must be 'sum' or 'quadrature'"):
+        _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_combination": "rss"}])
+
+
 def test_an_analyser_accuracy_must_be_a_number_not_below_zero():
     with pytest.raises(ConfigError, match=r"analyser_accuracy"):
         _setup([{"group": "flue_o2", "min": 2.0, "margin_sigma": 2.0, "analyser_accuracy": -0.1}])

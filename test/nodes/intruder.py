@@ -102,6 +102,7 @@ def main() -> int:
     parser.add_argument("--scans", type=int, default=8, help="frames the attack lasts")
     parser.add_argument("--linger-s", type=float, default=0.0, help="wall seconds to stay after the attack")
     parser.add_argument("--ready", default="", help="write this file once it listens (a test waits for it)")
+    parser.add_argument("--ahead-s", type=int, default=None, help="the forged clock's lead on each frame (s)")
     args = parser.parse_args()
     rclpy.init(args=[])
     node = Node(args.name, namespace=args.namespace or "/")
@@ -181,7 +182,7 @@ def main() -> int:
             attacked()
             return
         if args.mode in CLOCK_MODES:
-            ahead_s = CREEP_AHEAD_S if args.mode == "creep-clock" else FORGED_AHEAD_S
+            ahead_s = args.ahead_s or (CREEP_AHEAD_S if args.mode == "creep-clock" else FORGED_AHEAD_S)
             for k in range(2 if args.mode == "forge-clock-pair" else 1):
                 forged_clock = Clock()
                 forged_clock.clock.sec = msg.header.stamp.sec + ahead_s + k

@@ -66,6 +66,7 @@ def attack(
     after: int = 12,
     scans: int = 8,
     name: str = "intruder",
+    intruder_options: tuple[str, ...] = (),
     **options: Any,
 ) -> tuple[dict[str, Any], dict[str, Any], Path]:
     """The graph against the DCS process, with the intruder in a third; returns the DCS side's
@@ -76,7 +77,7 @@ def attack(
     )
     attacker = (sys.executable, str(HERE / "intruder.py"), mode, str(intruder_report))
     intruder = subprocess.Popen(
-        [*attacker, "--after", str(after), "--scans", str(scans), "--linger-s", "1", "--name", name]
+        [*attacker, "--after", str(after), "--scans", str(scans), "--linger-s", "1", "--name", name, *intruder_options]
     )
     try:
         run_in_process(
