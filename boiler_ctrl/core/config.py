@@ -65,8 +65,9 @@ class OutputLimit:
     rule). ``analyser_accuracy`` (in the target's unit) joins either: the errors are measured
     against the analyser, so they cannot see the analyser's own error, which the true value
     carries; ``analyser_combination`` says how: ``sum`` (added, the earlier rule) or
-    ``quadrature`` (the root of the sum of squares, as independent uncertainties combine). ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks
-    (a permit), the next value held to what keeps that mean within it."""
+    ``quadrature`` (the root of the sum of squares, as independent uncertainties combine).
+    ``mean_over_ticks`` > 1: the limit is on the rolling mean over that many ticks (a permit),
+    the next value held to what keeps that mean within it."""
 
     target: int  # index into catalog.targets
     lower: float  # -inf when absent

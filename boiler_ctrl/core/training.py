@@ -574,21 +574,21 @@ def _validity(
     sources = np.unique(segment)
     if sources.size > 1:
         boxes += [_box(u[segment == k], groups) for k in sources if np.sum(segment == k) >= MIN_SOURCE_ROWS]
-    lower = np.min([b[0] for b in boxes], axis=0)
-    upper = np.max([b[1] for b in boxes], axis=0)
-    sums = {name: (min(b[2][name][0] for b in boxes), max(b[2][name][1] for b in boxes)) for name, _ in groups}
-    return ValidityRegion(lower, upper, sums)
+    return ValidityRegion(
+        np.min([b.lower for b in boxes], axis=0),
+        np.max([b.upper for b in boxes], axis=0),
+        {g: (min(b.group_sums[g][0] for b in boxes), max(b.group_sums[g][1] for b in boxes)) for g, _ in groups},
+    )
 
 
-def _box(
-    u: np.ndarray, groups: Sequence[tuple[str, list[int]]]
-) -> tuple[np.ndarray, np.ndarray, dict[str, tuple[float, float]]]:
+def _box(u: np.ndarray, groups: Sequence[tuple[str, list[int]]]) -> ValidityRegion:
+    """The quantile box of the controllables ``u`` and of each group's sum."""
     q = VALIDITY_QUANTILE
     sums = {}
     for name, members in groups:
         total = u[:, members].sum(axis=1)
         sums[name] = (float(np.quantile(total, q)), float(np.quantile(total, 1 - q)))
-    return np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), sums
+    return ValidityRegion(np.quantile(u, q, axis=0), np.quantile(u, 1 - q, axis=0), sums)
 
 
 def row_accounting(history: PlantHistory, catalog: Catalog, used: TrainingSet) -> dict[str, Any]:
