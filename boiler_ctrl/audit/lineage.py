@@ -288,7 +288,16 @@ def _rederive(
             return
         if region not in (None, {"rule": DATA_RULE}):
             report.failures.append(f"{label}: a model without a parent whose region record is {region!r}")
-        _compare_data_region(report, label, model, catalog, history, [])
+        # trained on recordings too (train --recording, no --previous): its region is theirs as well
+        if any(s is None for s in sources):
+            report.gaps.append(f"{label}: its region cannot be derived again without every recording it names")
+            return
+        try:
+            records = [read_run(Path(s.run_dir), catalog) for s in sources if s is not None]
+        except BoilerCtrlError as err:
+            report.failures.append(f"{label}: a recording it names cannot be read: {err}")
+            return
+        _compare_data_region(report, label, model, catalog, history, records)
         return
     if not isinstance(region, dict) or region.get("rule") != REGION_RULE:
         report.failures.append(

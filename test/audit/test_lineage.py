@@ -168,6 +168,30 @@ def test_given_its_history_the_data_region_is_derived_again_and_holds(reidentifi
     )
 
 
+def test_a_model_trained_on_history_and_recordings_without_a_parent_is_their_data_region(reidentified, tmp_path):
+    """``train --recording`` without ``--previous``: the data's region of the history and the
+    recordings together (each source's own box joined). The audit derived it from the history
+    alone and failed it on every side the recording widened (a fresh-clone trial: 44 failures);
+    now it merges the recordings the model names, and without them it is a gap, not a failure."""
+    from dataclasses import replace
+
+    from boiler_ctrl.audit.lineage import History
+    from boiler_ctrl.io.bag import read_history_bag
+    from boiler_ctrl.nodes.launcher import RunOptions, run_in_process
+
+    trained = tmp_path / "data_region.json"
+    args = ["train", "--bag", str(reidentified.history), "--recording", str(reidentified.identify_run)]
+    assert cli([*args, "--lags", "2", "--out", str(trained)]) == 0
+    options = RunOptions(source="sim", models=trained, days=0.1, seed=3, record=tmp_path / "run", mode="ON")
+    run_in_process(replace(options, start_day=14.0))
+    history = History(reidentified.history, lambda catalog: read_history_bag(reidentified.history, catalog))
+    lineage = check_lineage([reidentified.identify_run, tmp_path / "run"], histories=[history])
+    assert lineage.verdict == "VERIFIED", (lineage.failures, lineage.gaps)
+    assert any("derived again from the history" in c for c in lineage.changes), lineage.changes
+    alone = check_lineage([tmp_path / "run"], histories=[history])
+    assert not alone.failures and any("recording" in g for g in alone.gaps), (alone.failures, alone.gaps)
+
+
 def test_a_first_model_given_its_history_is_its_data_region(model_file, tmp_path):
     """A model trained from history only names the history's hash: given that history, its region
     is derived again; raised and re-hashed, it fails."""
