@@ -51,13 +51,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "the model's data region is derived again from it (also with one recording)",
     )
     lineage.add_argument(
-        "--max-region-step", type=float, default=GrowthPolicy.max_step_fraction, help="the largest step allowed"
+        "--max-region-step",
+        type=float,
+        default=GrowthPolicy.max_step_fraction,
+        help="the largest step allowed (default %(default)s)",
     )
     lineage.add_argument(
-        "--max-error-ratio", type=float, default=GrowthPolicy.max_error_ratio, help="the largest error ratio allowed"
+        "--max-error-ratio",
+        type=float,
+        default=GrowthPolicy.max_error_ratio,
+        help="the largest error ratio allowed (default %(default)s)",
     )
     lineage.add_argument(
-        "--min-evidence-ticks", type=int, default=GrowthPolicy.min_ticks, help="the fewest evidence ticks allowed"
+        "--min-evidence-ticks",
+        type=int,
+        default=GrowthPolicy.min_ticks,
+        help="the fewest evidence ticks allowed (default %(default)s)",
     )
     add_csv_format(audit)
     audit.set_defaults(handler=handle)

@@ -68,19 +68,30 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
         "previous model's only by a bounded step per side, and only where the recorded compensated prediction errors "
         "beyond it stayed small",
     )
-    retrain.add_argument("--recording", action="append", default=[], help="a controller recording (run directory)")
+    retrain.add_argument(
+        "--recording",
+        action="append",
+        default=[],
+        help="a controller recording (run directory); repeat the option for more",
+    )
     retrain.add_argument("--previous", help="the model in force: its region is the start for the bounded growth")
     retrain.add_argument(
-        "--max-region-step", type=float, default=GrowthPolicy.max_step_fraction, help="of the previous span, per side"
+        "--max-region-step",
+        type=float,
+        default=GrowthPolicy.max_step_fraction,
+        help="of the previous span, per side (default %(default)s)",
     )
     retrain.add_argument(
         "--max-error-ratio",
         type=float,
         default=GrowthPolicy.max_error_ratio,
-        help="compensated error RMS beyond a side / inside the previous region, at most",
+        help="compensated error RMS beyond a side / inside the previous region, at most (default %(default)s)",
     )
     retrain.add_argument(
-        "--min-evidence-ticks", type=int, default=GrowthPolicy.min_ticks, help="recorded ticks beyond a side needed"
+        "--min-evidence-ticks",
+        type=int,
+        default=GrowthPolicy.min_ticks,
+        help="recorded ticks beyond a side needed (default %(default)s)",
     )
     train.add_argument(
         "--resample",
@@ -243,7 +254,17 @@ def train_and_save(
     records: list[RunRecord] = []
     recordings: list[Any] = []
     if update is not None:
+        own_stamps = history.stamps_ns
         history, records, recordings = update.merged(history, catalog)
+        for described, record in zip(recordings, records, strict=True):
+            repeated = int(np.isin(record.frame_stamps(), own_stamps).sum())
+            if repeated:
+                print(
+                    f"WARNING: recording {described['run']}: {repeated} of its {len(record.frames)} frames have stamps "
+                    "the history has too, and the history's rows are kept: it overlaps the history in time (record "
+                    "after it: run --start-day, or the plant's own clock)",
+                    file=sys.stderr,
+                )
     check_interval(history, catalog)
     span_s = (int(history.stamps_ns[-1]) - int(history.stamps_ns[0])) / 1e9
     print(

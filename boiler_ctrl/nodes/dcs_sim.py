@@ -259,18 +259,34 @@ def applied_moves(report: dict[str, Any], max_move: np.ndarray) -> np.ndarray:
 
 def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="dcs_sim", description=__doc__.split("\n\n")[0].replace("\n", " "))
-    parser.add_argument("--ticks", type=int, required=True)
+    parser.add_argument("--ticks", type=int, required=True, help="scans to serve, then end")
     parser.add_argument("--seed", type=int, default=1, help="twin disturbance seed (and the DCS's own timing)")
     parser.add_argument("--catalog", help="catalog YAML (default: config/signals.yaml)")
     parser.add_argument("--tag-map", help="tag map YAML (default: /dcs/in/<signal>, /dcs/out/<signal>)")
-    parser.add_argument("--trickle-ms", type=float, default=DcsTiming.trickle_ms)
-    parser.add_argument("--command-window-s", type=float, default=DcsTiming.command_window_s)
-    parser.add_argument("--start-delay-s", type=float, default=0.0)
+    parser.add_argument(
+        "--trickle-ms",
+        type=float,
+        default=DcsTiming.trickle_ms,
+        help="the longest random delay before each input tag, ms (default %(default)s)",
+    )
+    parser.add_argument(
+        "--command-window-s",
+        type=float,
+        default=DcsTiming.command_window_s,
+        help="wall seconds a scan waits for the command (default %(default)s)",
+    )
+    parser.add_argument("--start-delay-s", type=float, default=0.0, help="wall seconds before the first scan")
     parser.add_argument("--drop", action="append", default=[], help="TAG:FIRST_SCAN:SCANS (repeatable)")
-    parser.add_argument("--late", type=int, action="append", default=[], help="a scan without a command window")
-    parser.add_argument("--lag-scans", type=int, default=0)
-    parser.add_argument("--wait-for-controller", action="store_true")
-    parser.add_argument("--join-mid-scan", action="store_true")
+    parser.add_argument(
+        "--late", type=int, action="append", default=[], help="a scan without a command window (repeatable)"
+    )
+    parser.add_argument("--lag-scans", type=int, default=0, help="apply each command this many scans late")
+    parser.add_argument(
+        "--wait-for-controller", action="store_true", help="begin once the controller subscribed to every input tag"
+    )
+    parser.add_argument(
+        "--join-mid-scan", action="store_true", help="lose the first scan's first tags (a controller joining mid-scan)"
+    )
     parser.add_argument("--namespace", default="", help="the unit's ROS namespace (its tags and clock under it)")
     parser.add_argument("--atomic", action="store_true", help="take each command whole from dcs/out/command")
     parser.add_argument("--command-key", help="public command key (PEM): take only commands signed with it")

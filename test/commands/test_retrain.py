@@ -56,3 +56,14 @@ def test_previous_without_a_recording_is_refused(model_file, tmp_path, capsys):
     assert code == 2
     assert "--previous needs --recording" in capsys.readouterr().err
     assert not (tmp_path / "m.json").exists()
+
+
+def test_a_recording_that_overlaps_the_history_is_said(reidentified, tmp_path, capsys):
+    """A recording made without --start-day has the history's stamps: its frames were dropped as
+    repeated without a word (a fresh-clone trial). Now train says how many and why."""
+    catalog = load_catalog()
+    bag = write_history_bag(tmp_path / "history", simulate_history(catalog, 14, seed=31))  # covers day 12
+    args = ["train", "--bag", str(bag), "--recording", str(reidentified.identify_run), "--lags", "2"]
+    assert cli([*args, "--out", str(tmp_path / "m.json")]) == 0
+    err = capsys.readouterr().err
+    assert "overlaps the history in time" in err and str(reidentified.identify_run) in err, err
