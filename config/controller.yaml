@@ -4,7 +4,8 @@ schema: boiler_ctrl.controller/1
 
 # Error compensation: mean of the last S prediction errors (the paper: S = 50 for all). "model": each
 # target's S as training chose it on its validation rows from 0 (off), 1, 2, 5, 10, 20, 50 (a target whose
-# compensated error was worse runs uncompensated); a number: that S for every target.
+# compensated error was shown worse, beyond two standard errors, runs uncompensated); a number: that S
+# for every target.
 compensation_window: model
 
 # Objective, minimised each tick over the controllables u for the next tick. Every term is

@@ -29,7 +29,7 @@ DEFAULT_WINDOW = 50  # S where neither the model nor the configuration chose one
 MAX_WINDOW = 100_000  # ticks: about 1.4 years at 432 s
 
 
-OFF = 0  # a target's S when it runs uncompensated (training found compensation made it worse)
+OFF = 0  # a target's S when it runs uncompensated (training showed compensation made it worse)
 
 
 class ErrorCompensator:

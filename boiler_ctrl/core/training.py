@@ -365,7 +365,7 @@ def _scores(
     scores = []
     for k in range(train.y.shape[1]):
         by_window = {s: float(np.mean(e[at_val, k] ** 2)) for s, e in compensated.items()}
-        window = min(by_window, key=lambda s: (by_window[s], s))  # a tie: the smaller S (off first)
+        window = compensation_choice({s: e[at_val, k] for s, e in compensated.items()})
         run_error = compensated[window][at_verdict, k]
         actual = verdict.y[:, k]
         pick = picks[k]
@@ -390,6 +390,27 @@ def _scores(
             )
         )
     return tuple(scores)
+
+
+def compensation_choice(errors_by_window: dict[int, np.ndarray]) -> int:
+    """The S a target runs with, from its validation errors under each S tried (0: off): the best
+    S above 0, unless its squared errors are worse than off's by more than twice the standard
+    error of their mean difference (row by row, the same rows). So a target runs uncompensated
+    only where compensation is shown to hurt, not where the two are within noise: the validation
+    rows of a history with a recording appended are mostly base control, where the model is
+    unbiased, and off won there by a hair; in closed loop, in the region the controller took the
+    plant to, those zones were biased by 3 to 4 degC that the compensator would have removed
+    (held-out history 71, README). A tie between two S: the smaller."""
+    on = [s for s in errors_by_window if s > 0]
+    if not on:
+        return 0
+    mse = {s: float(np.mean(errors_by_window[s] ** 2)) for s in on}
+    best = min(on, key=lambda s: (mse[s], s))
+    difference = errors_by_window[best] ** 2 - errors_by_window.get(0, errors_by_window[best]) ** 2
+    if difference.size < 2:
+        return best
+    worse = float(difference.mean()) > 2.0 * float(difference.std(ddof=1)) / math.sqrt(difference.size)
+    return 0 if worse else best
 
 
 def _rows_of(ts: TrainingSet, keep: np.ndarray) -> TrainingSet:

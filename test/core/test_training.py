@@ -16,6 +16,7 @@ from boiler_ctrl.core.training import (
     FIT_TOL,
     MIN_SOURCE_ROWS,
     SPLIT,
+    compensation_choice,
     data_region,
     fit_linear_svr,
     fit_models,
@@ -227,10 +228,30 @@ def test_compensation_is_chosen_per_target_and_off_where_it_does_not_help(small_
     drifting, white = search.scores[0], search.scores[1:]
     assert windows[0] > 0, drifting.compensation_mse
     assert drifting.compensation_mse[windows[0]] < drifting.compensation_mse[0]
-    # a white-noise error gains nothing from the mean of past errors: such targets run uncompensated
-    assert sum(s.compensation_window == 0 for s in white) >= len(white) - 1, [s.compensation_mse for s in white]
-    for s in search.scores:  # the choice is the best S on the validation rows, off included
-        assert s.compensation_mse[s.compensation_window] == min(s.compensation_mse.values())
+    # a white-noise error gains nothing from the mean of past errors, and loses little: the mean
+    # of S errors adds 1/S of their variance, within the noise of a few hundred rows
+    for s in white:
+        assert s.compensation_mse[s.compensation_window] <= 1.05 * s.compensation_mse[0], s.compensation_mse
+
+
+def test_a_target_runs_uncompensated_only_where_compensation_is_shown_to_hurt():
+    """``compensation_choice``: the best S above 0 unless its squared errors exceed off's by more
+    than two standard errors of their mean difference, row by row."""
+    rng = np.random.default_rng(8)
+    off = rng.normal(0.0, 1.0, 400)
+    # within noise: on white errors the mean of the last 50 adds 2 % of their variance (100 rows:
+    # about 0.7 standard errors), the last one doubles it
+    short = off[:100]
+    within = {0: short, 1: short - np.roll(short, 1), 50: short + rng.normal(0.0, np.sqrt(0.02), 100)}
+    assert compensation_choice(within) == 50
+    # shown to hurt: every S adds a bias the uncompensated model does not have
+    hurt = {0: off, 5: off + 0.5, 50: off + 0.4}
+    assert compensation_choice(hurt) == 0
+    # a drift the compensator removes
+    drift = np.cumsum(rng.normal(0.0, 0.3, 400))
+    helped = {0: off + drift, 5: off + 0.1 * drift, 50: off + 0.5 * drift}
+    assert compensation_choice(helped) == 5
+    assert compensation_choice({0: off}) == 0
 
 
 def test_the_training_compensation_is_the_run_time_compensator(small_catalog):
