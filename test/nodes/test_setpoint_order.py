@@ -78,7 +78,12 @@ def harness(model_file: Any) -> Iterator[Harness]:
     setup = load_setup(model_file)
     rclpy.init()
     key = Ed25519PrivateKey.generate()
-    node = SetpointNode(setup, key, parameter_overrides=[Parameter("mode", value="ON")])
+    # a namespace no other test's graph uses: the node's DDS participant can outlive the test by a
+    # lease (its removal is a message that may be lost), and a later graph's launcher looking for
+    # an occupied namespace would find this setpoint there
+    node = SetpointNode(
+        setup, key, namespace="/setpoint_order_test", parameter_overrides=[Parameter("mode", value="ON")]
+    )
     node.trigger_configure()
     node.trigger_activate()
     try:
@@ -191,7 +196,8 @@ def test_a_solution_not_signed_by_the_controller_is_never_decided_and_is_named(h
     h.frame(1)
     assert h.codes() == [ReasonCode.COMMANDED]  # nothing decided for the three
     told = [s.status[0].message for s in h.said if "not signed by the controller" in s.status[0].message]
-    assert len(told) == 3 and all("publishers of /controller/solution" in t for t in told)
+    topic = f"{h.node.get_namespace()}/controller/solution"
+    assert len(told) == 3 and all(f"publishers of {topic}" in t for t in told)
     assert "is not signed (" in told[0] and "is not signed by key" in told[1] and "is not signed by key" in told[2]
     assert h.node.refusals.total == 3
     h.solution(1, h.u(1))
@@ -244,7 +250,7 @@ def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
 
     h = harness
     for message, topic in ((Solution, topics.SOLUTION), (PlantFrame, topics.PLANT_FRAME), (ModeState, topics.MODE)):
-        stranger = Node("stranger", context=h.node.context)
+        stranger = Node("stranger", namespace=h.node.get_namespace(), context=h.node.context)
         publisher = stranger.create_publisher(message, topic, 10)
         deadline = time.monotonic() + 30
         while h.node.count_publishers(topic) < 1 and time.monotonic() < deadline:
@@ -254,7 +260,7 @@ def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
         h.solution(i, h.u(i))
         held = h.decisions[-1]
         assert ReasonCode(held.reason_code) is ReasonCode.FOREIGN_PUBLISHER and not held.values
-        assert "/stranger publishes there" in held.reason and topic in held.reason
+        assert f"{h.node.get_namespace()}/stranger publishes there" in held.reason and topic in held.reason
         stranger.destroy_publisher(publisher)
         stranger.destroy_node()
         while h.node.count_publishers(topic) > 0 and time.monotonic() < deadline:
