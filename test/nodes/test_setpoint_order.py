@@ -250,10 +250,11 @@ def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
 
     h = harness
     for message, topic in ((Solution, topics.SOLUTION), (PlantFrame, topics.PLANT_FRAME), (ModeState, topics.MODE)):
+        own = h.node.count_publishers(topic)  # the node may write there itself (the mode topic)
         stranger = Node("stranger", namespace=h.node.get_namespace(), context=h.node.context)
         publisher = stranger.create_publisher(message, topic, 10)
         deadline = time.monotonic() + 30
-        while h.node.count_publishers(topic) < 1 and time.monotonic() < deadline:
+        while h.node.count_publishers(topic) <= own and time.monotonic() < deadline:
             time.sleep(0.05)
         i = len(h.decisions)
         h.frame(i)
@@ -263,7 +264,7 @@ def test_another_writer_of_solutions_or_frames_holds_and_is_named(harness):
         assert f"{h.node.get_namespace()}/stranger publishes there" in held.reason and topic in held.reason
         stranger.destroy_publisher(publisher)
         stranger.destroy_node()
-        while h.node.count_publishers(topic) > 0 and time.monotonic() < deadline:
+        while h.node.count_publishers(topic) > own and time.monotonic() < deadline:
             time.sleep(0.05)
         h.frame(i + 1)
         h.solution(i + 1, h.u(i + 1))
