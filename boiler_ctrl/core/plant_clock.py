@@ -37,8 +37,12 @@ Pure: no ROS. ``nodes.common.follow_plant_clock`` puts it between a node and its
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from boiler_ctrl.core.errors import ConfigError
+
+if TYPE_CHECKING:
+    from boiler_ctrl.core.setup import ControllerSetup
 
 __all__ = ["ClockGuard", "ClockRefusal"]
 
@@ -67,6 +71,12 @@ class _Pending:
 
 class ClockGuard:
     """Which ``/clock`` edges a node takes (see the module's safety argument)."""
+
+    @classmethod
+    def of(cls, setup: ControllerSetup) -> ClockGuard:
+        """The guard every node runs: a frame's own tolerance (``inputs.max_age_s``) and the
+        catalog's scan (``tick_s``)."""
+        return cls(round(setup.config.inputs.max_age_s * 1e9), round(setup.catalog.tick_s * 1e9))
 
     def __init__(self, max_lead_ns: int, scan_ns: int) -> None:
         if max_lead_ns <= 0:

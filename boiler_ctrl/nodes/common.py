@@ -175,9 +175,9 @@ class PlantClockSource(TimeSource):
     history) is a jump of the plant's time, said on the console only. ``frame`` is called by the
     node with each frame's stamp before it judges the frame."""
 
-    def __init__(self, node: Node, max_lead_s: float, tick_s: float, diag_pub: Any) -> None:
+    def __init__(self, node: Node, guard: ClockGuard, diag_pub: Any) -> None:
         super().__init__()
-        self.guard = ClockGuard(round(max_lead_s * 1e9), round(tick_s * 1e9))
+        self.guard = guard
         self.node, self.diag_pub = node, diag_pub
         self.said_at = -CLOCK_SAID_EVERY_S
         self.held: ClockRefusal | None = None  # the newest refused edge, not yet known to be forged
@@ -232,12 +232,12 @@ class PlantClockSource(TimeSource):
         )
 
 
-def follow_plant_clock(node: Node, max_lead_s: float, tick_s: float, diag_pub: Any) -> PlantClockSource:
+def follow_plant_clock(node: Node, setup: ControllerSetup, diag_pub: Any) -> PlantClockSource:
     """Put a guarded time source (``PlantClockSource``) in place of the one rclpy gave ``node``,
     keeping the time it has, saying refusals on ``diag_pub``; under wall time it does nothing but
-    pass frames by. ``tick_s``: the plant's scan, the furthest one edge moves the clock. Call once."""
+    pass frames by. The guard is ``setup``'s (``ClockGuard.of``). Call once."""
     given: TimeSource = node._time_source  # rclpy keeps it private; Jazzy's is what this replaces
-    source = PlantClockSource(node, max_lead_s, tick_s, diag_pub)
+    source = PlantClockSource(node, ClockGuard.of(setup), diag_pub)
     source._last_time_set = given._last_time_set
     given.detach_node()
     node.remove_on_set_parameters_callback(given._on_parameter_event)

@@ -111,10 +111,8 @@ class DcsBridgeNode(Node):
         self.frame_pub = self.create_publisher(PlantFrame, topics.PLANT_FRAME, TICK_QOS)
         self.readback_pub = self.create_publisher(PlantFrame, topics.READBACK, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        max_lead_s = self.setup.config.inputs.max_age_s
-        self.plant_clock = follow_plant_clock(self, max_lead_s, catalog.tick_s, self.diag_pub)  # this node's time
-        # the scans' edges (the time source says refusals)
-        self.scan_clock = ClockGuard(round(max_lead_s * 1e9), round(catalog.tick_s * 1e9))
+        self.plant_clock = follow_plant_clock(self, self.setup, self.diag_pub)  # this node's time
+        self.scan_clock = ClockGuard.of(self.setup)  # the scans' edges (the time source says refusals)
         self.path_pub = self.create_publisher(CommandPath, topics.COMMAND_PATH, TICK_QOS)
         for i, name in enumerate(catalog.names):
             self.create_subscription(Float64, tags.inputs[name], lambda msg, k=i: self._on_tag(k, msg.data), TAG_QOS)

@@ -74,9 +74,7 @@ class OptimizerNode(Node):
         self.waiting: OrderedDict[int, Prediction] = OrderedDict()
         self.pub = self.create_publisher(Solution, topics.SOLUTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
-        self.plant_clock = follow_plant_clock(
-            self, self.setup.config.inputs.max_age_s, self.setup.catalog.tick_s, self.diag_pub
-        )
+        self.plant_clock = follow_plant_clock(self, self.setup, self.diag_pub)
         guarded = partial(guard, self, self.diag_pub)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, guarded(self.on_frame), TICK_QOS)
         self.create_subscription(Prediction, topics.PREDICTION, guarded(self.on_prediction), TICK_QOS)

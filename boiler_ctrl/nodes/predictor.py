@@ -80,9 +80,7 @@ class PredictorNode(Node):
         self.pub = self.create_publisher(Prediction, topics.PREDICTION, TICK_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         self.info_pub = self.create_publisher(RunInfo, topics.RUN_INFO, STATE_QOS)
-        self.plant_clock = follow_plant_clock(
-            self, self.setup.config.inputs.max_age_s, self.setup.catalog.tick_s, self.diag_pub
-        )
+        self.plant_clock = follow_plant_clock(self, self.setup, self.diag_pub)
         self.create_subscription(PlantFrame, topics.PLANT_FRAME, guard(self, self.diag_pub, self.on_frame), TICK_QOS)
         self.announced = False
         self._publish_run_info()

@@ -149,9 +149,7 @@ class RecorderNode(LifecycleNode):
         self.state_pub = self.create_lifecycle_publisher(RecorderState, topics.RECORDED, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         if self.plant_clock is None:  # once per node: a second configure keeps the first's guard
-            self.plant_clock = follow_plant_clock(
-                self, setup.config.inputs.max_age_s, setup.catalog.tick_s, self.diag_pub
-            )
+            self.plant_clock = follow_plant_clock(self, setup, self.diag_pub)
         self.plant_clock.diag_pub = self.diag_pub
         self.tick_subs = []
         for topic, msg_type, type_name in RECORDED:

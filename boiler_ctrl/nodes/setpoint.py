@@ -175,7 +175,7 @@ class SetpointNode(LifecycleNode):
         self.mode_pub = self.create_lifecycle_publisher(ModeState, topics.MODE, STATE_QOS)
         self.diag_pub = self.create_lifecycle_publisher(DiagnosticArray, topics.DIAGNOSTICS, TICK_QOS)
         if self.plant_clock is None:  # once per node: a second configure keeps the first's guard
-            self.plant_clock = follow_plant_clock(self, self.max_ahead_s, catalog.tick_s, self.diag_pub)
+            self.plant_clock = follow_plant_clock(self, setup, self.diag_pub)
         self.plant_clock.diag_pub = self.diag_pub
         guard = self._guard
         self.subs = [
